@@ -1,0 +1,1 @@
+//! wary-nn placeholder

@@ -1,0 +1,49 @@
+//! The command-line convention every example follows.
+//!
+//! Each example takes `--out DIR` (default `runs/<example>`) and `--seed N` (default 0), writes all of its
+//! artifacts (PNG, JSON, CSV, checkpoints) into `DIR`, and ends with one summary line on stdout. Flatten
+//! [`RunArgs`] into the example's own `clap` parser to get both flags.
+
+use std::path::{Path, PathBuf};
+
+/// The `--out` / `--seed` flags shared by every example.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RunArgs {
+    /// Directory for this run's artifacts [default: runs/<example>].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Seed of every random stream in the run.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+impl RunArgs {
+    /// The output directory, `runs/<example>` unless `--out` was given, created if missing.
+    pub fn out_dir(&self, example: &str) -> anyhow::Result<PathBuf> {
+        let dir = self
+            .out
+            .clone()
+            .unwrap_or_else(|| Path::new("runs").join(example));
+        std::fs::create_dir_all(&dir)
+            .map_err(|e| anyhow::anyhow!("cannot create output directory {}: {e}", dir.display()))?;
+        Ok(dir)
+    }
+}
+
+/// Write `value` as pretty JSON to `path`, atomically (temp file, then rename).
+pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
+    let text = serde_json::to_string_pretty(value)?;
+    write_atomic(path, text.as_bytes())
+}
+
+/// Write `bytes` to `path` through a temporary file in the same directory and a rename, so a crash never
+/// leaves a half-written file behind.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    std::fs::write(&tmp, bytes).map_err(|e| anyhow::anyhow!("cannot write {}: {e}", tmp.display()))?;
+    std::fs::rename(&tmp, path)
+        .map_err(|e| anyhow::anyhow!("cannot rename {} to {}: {e}", tmp.display(), path.display()))?;
+    Ok(())
+}

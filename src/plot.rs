@@ -1,0 +1,132 @@
+//! Plotting helpers shared by the examples (plotters with its bitmap backend).
+//!
+//! plotters draws text through `ab_glyph` and needs a TrueType font at run time. [`init_fonts`] registers
+//! the first font found among common system locations (DejaVu Sans, Liberation Sans) or the file named by
+//! the `WARY_FONT` environment variable; without one, plots fail with an error saying so.
+
+use std::path::Path;
+use std::sync::OnceLock;
+
+use plotters::prelude::*;
+
+const FONT_CANDIDATES: &[&str] = &[
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+    "/Library/Fonts/Arial.ttf",
+    "C:\\Windows\\Fonts\\arial.ttf",
+];
+
+/// Register a TrueType font with plotters (once per process).
+///
+/// Looks at `$WARY_FONT` first, then common system paths. Returns an error naming the paths tried.
+pub fn init_fonts() -> anyhow::Result<()> {
+    static RESULT: OnceLock<Result<(), String>> = OnceLock::new();
+    RESULT
+        .get_or_init(|| {
+            let env = std::env::var("WARY_FONT").ok();
+            let candidates = env.iter().map(String::as_str).chain(FONT_CANDIDATES.iter().copied());
+            for path in candidates {
+                if let Ok(bytes) = std::fs::read(path) {
+                    let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                    for style in [FontStyle::Normal, FontStyle::Bold] {
+                        plotters::style::register_font("sans-serif", style, bytes)
+                            .map_err(|_| format!("{path} is not a usable TrueType font"))?;
+                    }
+                    return Ok(());
+                }
+            }
+            Err(format!(
+                "no TrueType font found for plot labels: set WARY_FONT=/path/to/font.ttf or install \
+                 fonts-dejavu-core (tried {FONT_CANDIDATES:?})"
+            ))
+        })
+        .clone()
+        .map_err(anyhow::Error::msg)
+}
+
+/// One named line of a [`line_chart`].
+pub struct Series<'a> {
+    /// Legend label.
+    pub label: &'a str,
+    /// (x, y) points.
+    pub points: &'a [(f64, f64)],
+    /// Line colour.
+    pub color: RGBColor,
+}
+
+/// Colours for successive series.
+pub const PALETTE: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+];
+
+/// Draw a simple line chart (e.g. a loss or learning curve) to a PNG file.
+pub fn line_chart(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series<'_>],
+    log_y: bool,
+) -> anyhow::Result<()> {
+    init_fonts()?;
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for s in series {
+        for &(x, y) in s.points {
+            if !x.is_finite() || !y.is_finite() || (log_y && y <= 0.0) {
+                continue;
+            }
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+    }
+    anyhow::ensure!(x0 <= x1 && y0 <= y1, "line_chart {}: no finite points to plot", path.display());
+    if x1 == x0 {
+        x1 = x0 + 1.0;
+    }
+    if y1 == y0 {
+        y1 = y0 + 1.0;
+    }
+    let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut builder = ChartBuilder::on(&root);
+    builder
+        .caption(title, ("sans-serif", 24))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70);
+    if log_y {
+        let mut chart = builder.build_cartesian_2d(x0..x1, (y0..y1).log_scale())?;
+        chart.configure_mesh().x_desc(x_label).y_desc(y_label).draw()?;
+        for s in series {
+            let pts = s.points.iter().copied().filter(|&(x, y)| x.is_finite() && y > 0.0);
+            chart
+                .draw_series(LineSeries::new(pts, s.color.stroke_width(2)))?
+                .label(s.label)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], s.color));
+        }
+        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+    } else {
+        let pad = 0.05 * (y1 - y0);
+        let mut chart = builder.build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))?;
+        chart.configure_mesh().x_desc(x_label).y_desc(y_label).draw()?;
+        for s in series {
+            let pts = s.points.iter().copied().filter(|&(x, y)| x.is_finite() && y.is_finite());
+            chart
+                .draw_series(LineSeries::new(pts, s.color.stroke_width(2)))?
+                .label(s.label)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], s.color));
+        }
+        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+    }
+    root.present()?;
+    Ok(())
+}
