@@ -1,0 +1,1500 @@
+//! Reverse-mode automatic differentiation on an explicit tape.
+//!
+//! A [`Tape`] owns every buffer; a [`Graph`] borrows the tape and a [`ParamStore`] for the duration of
+//! one forward (and backward) pass. Handles ([`Var`]) are `Copy` indices into the tape. The same forward
+//! code runs in two modes:
+//!
+//! - [`Tape::graph`]: records the ops so that [`Graph::backward`] can compute gradients;
+//! - [`Tape::no_grad`]: computes values only (no gradient bookkeeping), for rollouts and inference.
+//!
+//! In both modes the tape keeps its buffers between passes: a pass that creates the same sequence of
+//! nodes as the previous one reuses every buffer and allocates nothing.
+//!
+//! Every op reads its operands through their 2-D view (`rows` = product of all but the last axis,
+//! `cols` = last axis) unless documented otherwise.
+
+use faer::Par;
+
+use crate::kernels::gemm;
+use crate::params::{Grads, ParamId, ParamStore};
+use crate::tensor::{Shape, Tensor};
+
+/// Handle of a node of a [`Graph`]. Valid until the tape starts its next pass.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Var(u32);
+
+impl Var {
+    fn i(self) -> usize {
+        self.0 as usize
+    }
+}
+
+/// Elementwise functions of one argument.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Unary {
+    /// `e^x`
+    Exp,
+    /// `ln x`
+    Log,
+    /// `√x`
+    Sqrt,
+    /// `x²`
+    Square,
+    /// `|x|`
+    Abs,
+    /// `-x`
+    Neg,
+    /// `tanh x`
+    Tanh,
+    /// `1 / (1 + e^-x)`
+    Sigmoid,
+    /// `max(x, 0)`
+    Relu,
+    /// `x` for `x > 0`, else `α (e^x - 1)`
+    Elu(f32),
+    /// `x` for `x > 0`, else `slope · x`
+    LeakyRelu(f32),
+    /// `ln(1 + e^x)` (PyTorch's: linear above 20)
+    Softplus,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Bin {
+    Add,
+    Sub,
+    Mul,
+    Div,
+    Min,
+    Max,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum ScalarOp {
+    Add(f32),
+    Mul(f32),
+    Pow(f32),
+}
+
+/// How the right operand of a binary op is broadcast over the left one's `[rows, cols]` view.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Bcast {
+    Same,
+    Row,
+    Col,
+    Scalar,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Axis {
+    All,
+    Rows,
+    Cols,
+}
+
+#[derive(Clone, Copy, Debug)]
+enum Op {
+    Input,
+    Param(ParamId),
+    MatMul {
+        a: Var,
+        b: Var,
+        ta: bool,
+        tb: bool,
+    },
+    Linear {
+        x: Var,
+        w: Var,
+        b: Option<Var>,
+    },
+    EnsLinear {
+        x: Var,
+        w: Var,
+        b: Option<Var>,
+        shared: bool,
+    },
+    Bin {
+        a: Var,
+        b: Var,
+        op: Bin,
+        bc: Bcast,
+    },
+    Scalar {
+        a: Var,
+        op: ScalarOp,
+    },
+    Unary {
+        a: Var,
+        f: Unary,
+    },
+    Clamp {
+        a: Var,
+        lo: f32,
+        hi: f32,
+    },
+    Sum {
+        a: Var,
+        axis: Axis,
+        scale: f32,
+    },
+    Concat {
+        start: u32,
+        count: u32,
+    },
+    Slice {
+        a: Var,
+        start: usize,
+    },
+    SliceRows {
+        a: Var,
+        start: usize,
+    },
+    ConcatRows {
+        start: u32,
+        count: u32,
+    },
+    Copy {
+        a: Var,
+    },
+    Gather {
+        a: Var,
+        start: u32,
+    },
+    StopGrad,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Node {
+    op: Op,
+    shape: Shape,
+    /// Whether a gradient flows into this node.
+    rg: bool,
+}
+
+/// The buffers of a computation graph, reused from one pass to the next.
+#[derive(Default)]
+pub struct Tape {
+    nodes: Vec<Node>,
+    values: Vec<Vec<f32>>,
+    grads: Vec<Vec<f32>>,
+    vars: Vec<Var>,
+    idx: Vec<usize>,
+    len: usize,
+    grows: u64,
+}
+
+impl Tape {
+    /// An empty tape.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Start a recording pass: ops are recorded so that [`Graph::backward`] can run.
+    pub fn graph<'t>(&'t mut self, params: &'t ParamStore) -> Graph<'t> {
+        self.begin();
+        Graph {
+            tape: self,
+            params,
+            record: true,
+            par: Par::Seq,
+        }
+    }
+
+    /// Start a value-only pass: the same ops, no gradients, buffers reused.
+    pub fn no_grad<'t>(&'t mut self, params: &'t ParamStore) -> Graph<'t> {
+        self.begin();
+        Graph {
+            tape: self,
+            params,
+            record: false,
+            par: Par::Seq,
+        }
+    }
+
+    fn begin(&mut self) {
+        self.len = 0;
+        self.vars.clear();
+        self.idx.clear();
+    }
+
+    /// How many times a node buffer had to grow since the tape was made. Constant across passes once
+    /// the tape is warm (the zero-allocation contract of the no-grad mode).
+    pub fn grow_count(&self) -> u64 {
+        self.grows
+    }
+
+    /// Number of nodes created by the current (or last) pass.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// True when the current pass has created no node.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+}
+
+/// One forward (and backward) pass over a [`Tape`], reading parameters from a [`ParamStore`].
+pub struct Graph<'t> {
+    tape: &'t mut Tape,
+    params: &'t ParamStore,
+    record: bool,
+    par: Par,
+}
+
+fn node_value<'a>(
+    nodes: &[Node],
+    values: &'a [Vec<f32>],
+    params: &'a ParamStore,
+    v: Var,
+) -> &'a [f32] {
+    match nodes[v.i()].op {
+        Op::Param(id) => params.get(id).data(),
+        _ => &values[v.i()],
+    }
+}
+
+fn bcast_of(op: &str, a: Shape, b: Shape) -> Bcast {
+    let (r, c) = (a.rows(), a.cols());
+    if b.numel() == a.numel() && b.cols() == c {
+        Bcast::Same
+    } else if b.numel() == 1 {
+        Bcast::Scalar
+    } else if b.rows() == 1 && b.cols() == c {
+        Bcast::Row
+    } else if b.cols() == 1 && b.rows() == r {
+        Bcast::Col
+    } else {
+        panic!(
+            "{op}: shapes {a:?} and {b:?} do not broadcast (right operand must match, be a row [1, {c}], a column [{r}, 1] or a scalar)"
+        )
+    }
+}
+
+/// The right operand's value at (row, col) for a broadcast kind: a row slice, or one scalar per row.
+#[inline]
+fn b_row(b: &[f32], bc: Bcast, r: usize, c: usize) -> Result<&[f32], f32> {
+    match bc {
+        Bcast::Same => Ok(&b[r * c..(r + 1) * c]),
+        Bcast::Row => Ok(&b[..c]),
+        Bcast::Col => Err(b[r]),
+        Bcast::Scalar => Err(b[0]),
+    }
+}
+
+#[inline]
+fn bin_apply(op: Bin, x: f32, y: f32) -> f32 {
+    match op {
+        Bin::Add => x + y,
+        Bin::Sub => x - y,
+        Bin::Mul => x * y,
+        Bin::Div => x / y,
+        Bin::Min => x.min(y),
+        Bin::Max => x.max(y),
+    }
+}
+
+/// (∂/∂x, ∂/∂y) of a binary op.
+#[inline]
+fn bin_grad(op: Bin, x: f32, y: f32) -> (f32, f32) {
+    match op {
+        Bin::Add => (1.0, 1.0),
+        Bin::Sub => (1.0, -1.0),
+        Bin::Mul => (y, x),
+        Bin::Div => (1.0 / y, -x / (y * y)),
+        Bin::Min => {
+            if x <= y {
+                (1.0, 0.0)
+            } else {
+                (0.0, 1.0)
+            }
+        }
+        Bin::Max => {
+            if x >= y {
+                (1.0, 0.0)
+            } else {
+                (0.0, 1.0)
+            }
+        }
+    }
+}
+
+#[inline]
+fn unary_apply(f: Unary, x: f32) -> f32 {
+    match f {
+        Unary::Exp => x.exp(),
+        Unary::Log => x.ln(),
+        Unary::Sqrt => x.sqrt(),
+        Unary::Square => x * x,
+        Unary::Abs => x.abs(),
+        Unary::Neg => -x,
+        Unary::Tanh => x.tanh(),
+        Unary::Sigmoid => sigmoid(x),
+        Unary::Relu => x.max(0.0),
+        Unary::Elu(a) => {
+            if x > 0.0 {
+                x
+            } else {
+                a * x.exp_m1()
+            }
+        }
+        Unary::LeakyRelu(s) => {
+            if x > 0.0 {
+                x
+            } else {
+                s * x
+            }
+        }
+        Unary::Softplus => {
+            if x > 20.0 {
+                x
+            } else {
+                x.max(0.0) + (-x.abs()).exp().ln_1p()
+            }
+        }
+    }
+}
+
+/// dy/dx of a unary op given its input `x` and output `y`.
+#[inline]
+fn unary_grad(f: Unary, x: f32, y: f32) -> f32 {
+    match f {
+        Unary::Exp => y,
+        Unary::Log => 1.0 / x,
+        Unary::Sqrt => 0.5 / y,
+        Unary::Square => 2.0 * x,
+        Unary::Abs => {
+            if x > 0.0 {
+                1.0
+            } else if x < 0.0 {
+                -1.0
+            } else {
+                0.0
+            }
+        }
+        Unary::Neg => -1.0,
+        Unary::Tanh => 1.0 - y * y,
+        Unary::Sigmoid => y * (1.0 - y),
+        Unary::Relu => {
+            if x > 0.0 {
+                1.0
+            } else {
+                0.0
+            }
+        }
+        Unary::Elu(a) => {
+            if x > 0.0 {
+                1.0
+            } else {
+                y + a
+            }
+        }
+        Unary::LeakyRelu(s) => {
+            if x > 0.0 {
+                1.0
+            } else {
+                s
+            }
+        }
+        Unary::Softplus => {
+            if x > 20.0 {
+                1.0
+            } else {
+                sigmoid(x)
+            }
+        }
+    }
+}
+
+/// The logistic function, stable for large |x|.
+#[inline]
+pub fn sigmoid(x: f32) -> f32 {
+    if x >= 0.0 {
+        1.0 / (1.0 + (-x).exp())
+    } else {
+        let e = x.exp();
+        e / (1.0 + e)
+    }
+}
+
+fn add_into(dst: &mut [f32], src: &[f32]) {
+    for (d, s) in dst.iter_mut().zip(src) {
+        *d += s;
+    }
+}
+
+impl<'t> Graph<'t> {
+    /// Set the parallelism of matrix products (default [`Par::Seq`]).
+    pub fn set_par(&mut self, par: Par) {
+        self.par = par;
+    }
+
+    /// Whether this pass records for backward.
+    pub fn is_recording(&self) -> bool {
+        self.record
+    }
+
+    /// The parameter store this pass reads.
+    pub fn params(&self) -> &'t ParamStore {
+        self.params
+    }
+
+    fn alloc(&mut self, op: Op, shape: Shape, rg: bool) -> (Var, Vec<f32>) {
+        let t = &mut *self.tape;
+        let i = t.len;
+        t.len += 1;
+        let node = Node {
+            op,
+            shape,
+            rg: rg && self.record,
+        };
+        if i < t.nodes.len() {
+            t.nodes[i] = node;
+        } else {
+            t.nodes.push(node);
+            t.values.push(Vec::new());
+            t.grads.push(Vec::new());
+        }
+        let mut buf = std::mem::take(&mut t.values[i]);
+        let n = if matches!(op, Op::Param(_)) {
+            0
+        } else {
+            shape.numel()
+        };
+        if buf.capacity() < n {
+            t.grows += 1;
+        }
+        buf.resize(n, 0.0);
+        (Var(i as u32), buf)
+    }
+
+    fn put(&mut self, v: Var, buf: Vec<f32>) -> Var {
+        self.tape.values[v.i()] = buf;
+        v
+    }
+
+    fn node(&self, v: Var) -> Node {
+        self.tape.nodes[v.i()]
+    }
+
+    /// The shape of a node.
+    pub fn shape(&self, v: Var) -> Shape {
+        self.node(v).shape
+    }
+
+    /// The value of a node, row-major.
+    pub fn value(&self, v: Var) -> &[f32] {
+        node_value(&self.tape.nodes, &self.tape.values, self.params, v)
+    }
+
+    /// The value of a single-element node.
+    ///
+    /// # Panics
+    /// If the node has more than one element.
+    #[track_caller]
+    pub fn scalar(&self, v: Var) -> f32 {
+        let s = self.shape(v);
+        assert_eq!(s.numel(), 1, "Graph::scalar: node has shape {s:?}");
+        self.value(v)[0]
+    }
+
+    /// A copy of a node's value.
+    pub fn tensor(&self, v: Var) -> Tensor {
+        Tensor::from_slice(self.value(v), self.shape(v))
+    }
+
+    fn rg(&self, v: Var) -> bool {
+        self.tape.nodes[v.i()].rg
+    }
+
+    // ----- leaves -------------------------------------------------------------------------------
+
+    /// A constant input (no gradient), copied into a reused buffer.
+    pub fn input(&mut self, t: &Tensor) -> Var {
+        self.input_slice(t.data(), t.shape())
+    }
+
+    /// A constant input from a slice (no gradient), copied into a reused buffer.
+    ///
+    /// # Panics
+    /// If `data.len()` does not match `shape`.
+    #[track_caller]
+    pub fn input_slice(&mut self, data: &[f32], shape: impl Into<Shape>) -> Var {
+        let shape = shape.into();
+        assert_eq!(
+            data.len(),
+            shape.numel(),
+            "Graph::input: {} values for shape {shape:?}",
+            data.len()
+        );
+        let (v, mut buf) = self.alloc(Op::Input, shape, false);
+        buf.copy_from_slice(data);
+        self.put(v, buf)
+    }
+
+    /// A constant whose buffer is filled by `fill` (e.g. a dropout mask), without a temporary.
+    pub fn constant_with(&mut self, shape: impl Into<Shape>, fill: impl FnOnce(&mut [f32])) -> Var {
+        let (v, mut buf) = self.alloc(Op::Input, shape.into(), false);
+        fill(&mut buf);
+        self.put(v, buf)
+    }
+
+    /// A differentiable input: after [`Graph::backward`], [`Graph::grad`] returns its gradient.
+    pub fn leaf(&mut self, t: &Tensor) -> Var {
+        let (v, mut buf) = self.alloc(Op::Input, t.shape(), true);
+        buf.copy_from_slice(t.data());
+        self.put(v, buf)
+    }
+
+    /// A parameter, read in place from the store (no copy). Its gradient goes to [`Grads`].
+    pub fn param(&mut self, id: ParamId) -> Var {
+        let shape = self.params.get(id).shape();
+        let (v, buf) = self.alloc(Op::Param(id), shape, true);
+        self.put(v, buf)
+    }
+
+    /// A parameter used as a constant: no gradient flows into it (a frozen sub-network).
+    pub fn param_frozen(&mut self, id: ParamId) -> Var {
+        let shape = self.params.get(id).shape();
+        let (v, buf) = self.alloc(Op::Param(id), shape, false);
+        self.put(v, buf)
+    }
+
+    // ----- products -----------------------------------------------------------------------------
+
+    /// Matrix product `op(a) · op(b)` of 2-D views, where `op` transposes when the flag is set.
+    ///
+    /// `a: [m, k]` (or `[k, m]` with `ta`), `b: [k, n]` (or `[n, k]` with `tb`) → `[m, n]`.
+    ///
+    /// # Panics
+    /// If the inner dimensions differ.
+    #[track_caller]
+    pub fn matmul_t(&mut self, a: Var, b: Var, ta: bool, tb: bool) -> Var {
+        let (sa, sb) = (self.shape(a), self.shape(b));
+        let (m, k) = if ta {
+            (sa.cols(), sa.rows())
+        } else {
+            (sa.rows(), sa.cols())
+        };
+        let (k2, n) = if tb {
+            (sb.cols(), sb.rows())
+        } else {
+            (sb.rows(), sb.cols())
+        };
+        assert_eq!(
+            k, k2,
+            "matmul: inner dimensions differ: {sa:?} (ta={ta}) x {sb:?} (tb={tb})"
+        );
+        let rg = self.rg(a) || self.rg(b);
+        let (v, mut buf) = self.alloc(Op::MatMul { a, b, ta, tb }, Shape::new(&[m, n]), rg);
+        gemm(
+            &mut buf,
+            self.value(a),
+            self.value(b),
+            m,
+            k,
+            n,
+            ta,
+            tb,
+            false,
+            self.par,
+        );
+        self.put(v, buf)
+    }
+
+    /// Matrix product `a · b` of 2-D views: `[m, k] x [k, n] → [m, n]`.
+    ///
+    /// # Panics
+    /// If the inner dimensions differ.
+    #[track_caller]
+    pub fn matmul(&mut self, a: Var, b: Var) -> Var {
+        self.matmul_t(a, b, false, false)
+    }
+
+    /// Affine map `x · wᵀ + b` with PyTorch's weight layout.
+    ///
+    /// `x: [..., in]`, `w: [out, in]`, `b: [out]` → `[..., out]`.
+    ///
+    /// # Panics
+    /// If `x`'s last axis is not `in` or `b` is not `[out]`.
+    #[track_caller]
+    pub fn linear(&mut self, x: Var, w: Var, b: Option<Var>) -> Var {
+        let (sx, sw) = (self.shape(x), self.shape(w));
+        assert!(
+            sw.rank() == 2 && sx.cols() == sw.dims()[1],
+            "linear: input {sx:?} does not fit weight {sw:?} ([out, in])"
+        );
+        let (rows, k, n) = (sx.rows(), sw.dims()[1], sw.dims()[0]);
+        if let Some(b) = b {
+            let sb = self.shape(b);
+            assert_eq!(
+                sb.numel(),
+                n,
+                "linear: bias {sb:?} does not fit weight {sw:?}"
+            );
+        }
+        let rg = self.rg(x) || self.rg(w) || b.is_some_and(|b| self.rg(b));
+        let (v, mut buf) = self.alloc(Op::Linear { x, w, b }, sx.with_cols(n), rg);
+        gemm(
+            &mut buf,
+            self.value(x),
+            self.value(w),
+            rows,
+            k,
+            n,
+            false,
+            true,
+            false,
+            self.par,
+        );
+        if let Some(b) = b {
+            let bias = self.value(b);
+            for row in buf.chunks_exact_mut(n) {
+                add_into(row, bias);
+            }
+        }
+        self.put(v, buf)
+    }
+
+    /// K affine maps at once, one per ensemble member: `y[k] = x[k] · w[k]ᵀ + b[k]`.
+    ///
+    /// `x: [K, B, in]` (or `[B, in]`, shared by all members), `w: [K, out, in]`, `b: [K, out]` →
+    /// `[K, B, out]`.
+    ///
+    /// # Panics
+    /// If the shapes do not fit.
+    #[track_caller]
+    pub fn ensemble_linear(&mut self, x: Var, w: Var, b: Option<Var>) -> Var {
+        let (sx, sw) = (self.shape(x), self.shape(w));
+        assert_eq!(
+            sw.rank(),
+            3,
+            "ensemble_linear: weight {sw:?} is not [K, out, in]"
+        );
+        let (kk, n, k) = (sw.dims()[0], sw.dims()[1], sw.dims()[2]);
+        let shared = sx.rank() == 2;
+        assert!(
+            (shared && sx.dims()[1] == k)
+                || (sx.rank() == 3 && sx.dims()[0] == kk && sx.dims()[2] == k),
+            "ensemble_linear: input {sx:?} does not fit weight {sw:?} (want [{kk}, B, {k}] or [B, {k}])"
+        );
+        let bsz = if shared { sx.dims()[0] } else { sx.dims()[1] };
+        if let Some(b) = b {
+            let sb = self.shape(b);
+            assert_eq!(
+                sb.numel(),
+                kk * n,
+                "ensemble_linear: bias {sb:?} does not fit [{kk}, {n}]"
+            );
+        }
+        let rg = self.rg(x) || self.rg(w) || b.is_some_and(|b| self.rg(b));
+        let (v, mut buf) = self.alloc(
+            Op::EnsLinear { x, w, b, shared },
+            Shape::new(&[kk, bsz, n]),
+            rg,
+        );
+        let xv = self.value(x);
+        let wv = self.value(w);
+        for m in 0..kk {
+            let xm = if shared {
+                xv
+            } else {
+                &xv[m * bsz * k..(m + 1) * bsz * k]
+            };
+            let out = &mut buf[m * bsz * n..(m + 1) * bsz * n];
+            gemm(
+                out,
+                xm,
+                &wv[m * n * k..(m + 1) * n * k],
+                bsz,
+                k,
+                n,
+                false,
+                true,
+                false,
+                self.par,
+            );
+            if let Some(b) = b {
+                let bias = &self.value(b)[m * n..(m + 1) * n];
+                for row in out.chunks_exact_mut(n) {
+                    add_into(row, bias);
+                }
+            }
+        }
+        self.put(v, buf)
+    }
+
+    // ----- elementwise --------------------------------------------------------------------------
+
+    #[track_caller]
+    fn binary(&mut self, name: &str, a: Var, b: Var, op: Bin) -> Var {
+        let (sa, sb) = (self.shape(a), self.shape(b));
+        let bc = bcast_of(name, sa, sb);
+        let rg = self.rg(a) || self.rg(b);
+        let (v, mut buf) = self.alloc(Op::Bin { a, b, op, bc }, sa, rg);
+        let (av, bv) = (self.value(a), self.value(b));
+        let (r, c) = (sa.rows(), sa.cols());
+        for i in 0..r {
+            let out = &mut buf[i * c..(i + 1) * c];
+            let arow = &av[i * c..(i + 1) * c];
+            match b_row(bv, bc, i, c) {
+                Ok(brow) => {
+                    for ((o, &x), &y) in out.iter_mut().zip(arow).zip(brow) {
+                        *o = bin_apply(op, x, y);
+                    }
+                }
+                Err(y) => {
+                    for (o, &x) in out.iter_mut().zip(arow) {
+                        *o = bin_apply(op, x, y);
+                    }
+                }
+            }
+        }
+        self.put(v, buf)
+    }
+
+    /// `a + b`; `b` may be `a`'s shape, a row `[1, cols]`, a column `[rows, 1]` or a scalar.
+    ///
+    /// # Panics
+    /// If the shapes do not broadcast.
+    #[track_caller]
+    pub fn add(&mut self, a: Var, b: Var) -> Var {
+        self.binary("add", a, b, Bin::Add)
+    }
+
+    /// `a - b`, broadcasting `b` as in [`Graph::add`].
+    ///
+    /// # Panics
+    /// If the shapes do not broadcast.
+    #[track_caller]
+    pub fn sub(&mut self, a: Var, b: Var) -> Var {
+        self.binary("sub", a, b, Bin::Sub)
+    }
+
+    /// `a ⊙ b`, broadcasting `b` as in [`Graph::add`].
+    ///
+    /// # Panics
+    /// If the shapes do not broadcast.
+    #[track_caller]
+    pub fn mul(&mut self, a: Var, b: Var) -> Var {
+        self.binary("mul", a, b, Bin::Mul)
+    }
+
+    /// `a / b`, broadcasting `b` as in [`Graph::add`].
+    ///
+    /// # Panics
+    /// If the shapes do not broadcast.
+    #[track_caller]
+    pub fn div(&mut self, a: Var, b: Var) -> Var {
+        self.binary("div", a, b, Bin::Div)
+    }
+
+    /// Elementwise minimum (PPO's clipped surrogate), broadcasting `b` as in [`Graph::add`]. On ties
+    /// the gradient goes to `a`.
+    ///
+    /// # Panics
+    /// If the shapes do not broadcast.
+    #[track_caller]
+    pub fn minimum(&mut self, a: Var, b: Var) -> Var {
+        self.binary("minimum", a, b, Bin::Min)
+    }
+
+    /// Elementwise maximum, broadcasting `b` as in [`Graph::add`]. On ties the gradient goes to `a`.
+    ///
+    /// # Panics
+    /// If the shapes do not broadcast.
+    #[track_caller]
+    pub fn maximum(&mut self, a: Var, b: Var) -> Var {
+        self.binary("maximum", a, b, Bin::Max)
+    }
+
+    fn scalar_op(&mut self, a: Var, op: ScalarOp) -> Var {
+        let sa = self.shape(a);
+        let rg = self.rg(a);
+        let (v, mut buf) = self.alloc(Op::Scalar { a, op }, sa, rg);
+        let av = self.value(a);
+        match op {
+            ScalarOp::Add(c) => buf.iter_mut().zip(av).for_each(|(o, &x)| *o = x + c),
+            ScalarOp::Mul(c) => buf.iter_mut().zip(av).for_each(|(o, &x)| *o = x * c),
+            ScalarOp::Pow(p) => buf.iter_mut().zip(av).for_each(|(o, &x)| *o = x.powf(p)),
+        }
+        self.put(v, buf)
+    }
+
+    /// `a + c`.
+    pub fn add_scalar(&mut self, a: Var, c: f32) -> Var {
+        self.scalar_op(a, ScalarOp::Add(c))
+    }
+
+    /// `a · c`.
+    pub fn mul_scalar(&mut self, a: Var, c: f32) -> Var {
+        self.scalar_op(a, ScalarOp::Mul(c))
+    }
+
+    /// `c - a`.
+    pub fn rsub_scalar(&mut self, c: f32, a: Var) -> Var {
+        let n = self.neg(a);
+        self.add_scalar(n, c)
+    }
+
+    /// `a^p` elementwise.
+    pub fn pow(&mut self, a: Var, p: f32) -> Var {
+        self.scalar_op(a, ScalarOp::Pow(p))
+    }
+
+    /// An elementwise function.
+    pub fn unary(&mut self, a: Var, f: Unary) -> Var {
+        let sa = self.shape(a);
+        let rg = self.rg(a);
+        let (v, mut buf) = self.alloc(Op::Unary { a, f }, sa, rg);
+        let av = self.value(a);
+        for (o, &x) in buf.iter_mut().zip(av) {
+            *o = unary_apply(f, x);
+        }
+        self.put(v, buf)
+    }
+
+    /// `e^a`.
+    pub fn exp(&mut self, a: Var) -> Var {
+        self.unary(a, Unary::Exp)
+    }
+    /// `ln a`.
+    pub fn log(&mut self, a: Var) -> Var {
+        self.unary(a, Unary::Log)
+    }
+    /// `√a`.
+    pub fn sqrt(&mut self, a: Var) -> Var {
+        self.unary(a, Unary::Sqrt)
+    }
+    /// `a²`.
+    pub fn square(&mut self, a: Var) -> Var {
+        self.unary(a, Unary::Square)
+    }
+    /// `|a|`.
+    pub fn abs(&mut self, a: Var) -> Var {
+        self.unary(a, Unary::Abs)
+    }
+    /// `-a`.
+    pub fn neg(&mut self, a: Var) -> Var {
+        self.unary(a, Unary::Neg)
+    }
+    /// `tanh a`.
+    pub fn tanh(&mut self, a: Var) -> Var {
+        self.unary(a, Unary::Tanh)
+    }
+    /// `σ(a)`.
+    pub fn sigmoid(&mut self, a: Var) -> Var {
+        self.unary(a, Unary::Sigmoid)
+    }
+    /// `max(a, 0)`.
+    pub fn relu(&mut self, a: Var) -> Var {
+        self.unary(a, Unary::Relu)
+    }
+    /// ELU with `α = 1` (PyTorch's default).
+    pub fn elu(&mut self, a: Var) -> Var {
+        self.unary(a, Unary::Elu(1.0))
+    }
+    /// Leaky ReLU with the given negative slope.
+    pub fn leaky_relu(&mut self, a: Var, slope: f32) -> Var {
+        self.unary(a, Unary::LeakyRelu(slope))
+    }
+    /// `ln(1 + e^a)`.
+    pub fn softplus(&mut self, a: Var) -> Var {
+        self.unary(a, Unary::Softplus)
+    }
+
+    /// Clamp to `[lo, hi]`. The gradient passes where `lo ≤ a ≤ hi` and is zero outside (PyTorch's
+    /// `clamp`).
+    pub fn clamp(&mut self, a: Var, lo: f32, hi: f32) -> Var {
+        let sa = self.shape(a);
+        let rg = self.rg(a);
+        let (v, mut buf) = self.alloc(Op::Clamp { a, lo, hi }, sa, rg);
+        for (o, &x) in buf.iter_mut().zip(self.value(a)) {
+            *o = x.clamp(lo, hi);
+        }
+        self.put(v, buf)
+    }
+
+    // ----- reductions ---------------------------------------------------------------------------
+
+    fn reduce(&mut self, a: Var, axis: Axis, mean: bool) -> Var {
+        let sa = self.shape(a);
+        let (r, c) = (sa.rows(), sa.cols());
+        let (shape, count) = match axis {
+            Axis::All => (Shape::new(&[]), sa.numel()),
+            Axis::Rows => (Shape::new(&[1, c]), r),
+            Axis::Cols => (sa.with_cols(1), c),
+        };
+        let scale = if mean { 1.0 / count.max(1) as f32 } else { 1.0 };
+        let rg = self.rg(a);
+        let (v, mut buf) = self.alloc(Op::Sum { a, axis, scale }, shape, rg);
+        let av = self.value(a);
+        match axis {
+            Axis::All => {
+                let s: f64 = av.iter().map(|&x| x as f64).sum();
+                buf[0] = s as f32 * scale;
+            }
+            Axis::Rows => {
+                buf.fill(0.0);
+                for row in av.chunks_exact(c) {
+                    add_into(&mut buf, row);
+                }
+                buf.iter_mut().for_each(|x| *x *= scale);
+            }
+            Axis::Cols => {
+                for (o, row) in buf.iter_mut().zip(av.chunks_exact(c.max(1))) {
+                    *o = row.iter().sum::<f32>() * scale;
+                }
+            }
+        }
+        self.put(v, buf)
+    }
+
+    /// Sum of all elements → scalar (accumulated in f64).
+    pub fn sum(&mut self, a: Var) -> Var {
+        self.reduce(a, Axis::All, false)
+    }
+
+    /// Mean of all elements → scalar (accumulated in f64).
+    pub fn mean(&mut self, a: Var) -> Var {
+        self.reduce(a, Axis::All, true)
+    }
+
+    /// Sum along an axis of the 2-D view: `axis = 0` sums over rows (`[r, c] → [1, c]`), `axis = 1`
+    /// over the last axis (`[..., c] → [..., 1]`).
+    ///
+    /// # Panics
+    /// If `axis > 1`.
+    #[track_caller]
+    pub fn sum_axis(&mut self, a: Var, axis: usize) -> Var {
+        let ax = match axis {
+            0 => Axis::Rows,
+            1 => Axis::Cols,
+            _ => panic!("sum_axis: axis {axis} of the 2-D view must be 0 or 1"),
+        };
+        self.reduce(a, ax, false)
+    }
+
+    /// Mean along an axis of the 2-D view, as [`Graph::sum_axis`].
+    ///
+    /// # Panics
+    /// If `axis > 1`.
+    #[track_caller]
+    pub fn mean_axis(&mut self, a: Var, axis: usize) -> Var {
+        let ax = match axis {
+            0 => Axis::Rows,
+            1 => Axis::Cols,
+            _ => panic!("mean_axis: axis {axis} of the 2-D view must be 0 or 1"),
+        };
+        self.reduce(a, ax, true)
+    }
+
+    // ----- structure ----------------------------------------------------------------------------
+
+    /// Concatenate along the last axis. All parts must have the same leading shape.
+    ///
+    /// # Panics
+    /// If `parts` is empty or the leading shapes differ.
+    #[track_caller]
+    pub fn concat(&mut self, parts: &[Var]) -> Var {
+        assert!(!parts.is_empty(), "concat: no parts");
+        let s0 = self.shape(parts[0]);
+        let r = s0.rows();
+        let mut cols = 0;
+        for &p in parts {
+            let s = self.shape(p);
+            assert!(
+                s.rows() == r
+                    && s.rank() == s0.rank()
+                    && s.dims()[..s.rank().saturating_sub(1)]
+                        == s0.dims()[..s0.rank().saturating_sub(1)],
+                "concat: part {s:?} does not match leading shape of {s0:?}"
+            );
+            cols += s.cols();
+        }
+        let start = self.tape.vars.len() as u32;
+        self.tape.vars.extend_from_slice(parts);
+        let rg = parts.iter().any(|&p| self.rg(p));
+        let (v, mut buf) = self.alloc(
+            Op::Concat {
+                start,
+                count: parts.len() as u32,
+            },
+            s0.with_cols(cols),
+            rg,
+        );
+        let mut off = 0;
+        for &p in parts {
+            let c = self.shape(p).cols();
+            let pv = self.value(p);
+            for i in 0..r {
+                buf[i * cols + off..i * cols + off + c].copy_from_slice(&pv[i * c..(i + 1) * c]);
+            }
+            off += c;
+        }
+        self.put(v, buf)
+    }
+
+    /// Columns `start..start + len` of the last axis.
+    ///
+    /// # Panics
+    /// If the range is out of bounds.
+    #[track_caller]
+    pub fn slice(&mut self, a: Var, start: usize, len: usize) -> Var {
+        let sa = self.shape(a);
+        let (r, c) = (sa.rows(), sa.cols());
+        assert!(
+            start + len <= c,
+            "slice: columns {start}..{} of shape {sa:?}",
+            start + len
+        );
+        let rg = self.rg(a);
+        let (v, mut buf) = self.alloc(Op::Slice { a, start }, sa.with_cols(len), rg);
+        let av = self.value(a);
+        for i in 0..r {
+            buf[i * len..(i + 1) * len].copy_from_slice(&av[i * c + start..i * c + start + len]);
+        }
+        self.put(v, buf)
+    }
+
+    /// Rows `start..start + n` of the 2-D view → `[n, cols]`.
+    ///
+    /// # Panics
+    /// If the range is out of bounds.
+    #[track_caller]
+    pub fn slice_rows(&mut self, a: Var, start: usize, n: usize) -> Var {
+        let sa = self.shape(a);
+        let (r, c) = (sa.rows(), sa.cols());
+        assert!(
+            start + n <= r,
+            "slice_rows: rows {start}..{} of shape {sa:?}",
+            start + n
+        );
+        let rg = self.rg(a);
+        let (v, mut buf) = self.alloc(Op::SliceRows { a, start }, Shape::new(&[n, c]), rg);
+        buf.copy_from_slice(&self.value(a)[start * c..(start + n) * c]);
+        self.put(v, buf)
+    }
+
+    /// Stack 2-D views on top of each other (concatenate along rows) → `[Σ rows, cols]`.
+    ///
+    /// # Panics
+    /// If `parts` is empty or the column counts differ.
+    #[track_caller]
+    pub fn concat_rows(&mut self, parts: &[Var]) -> Var {
+        assert!(!parts.is_empty(), "concat_rows: no parts");
+        let c = self.shape(parts[0]).cols();
+        let mut rows = 0;
+        for &p in parts {
+            let s = self.shape(p);
+            assert_eq!(
+                s.cols(),
+                c,
+                "concat_rows: part {s:?} does not have {c} columns"
+            );
+            rows += s.rows();
+        }
+        let start = self.tape.vars.len() as u32;
+        self.tape.vars.extend_from_slice(parts);
+        let rg = parts.iter().any(|&p| self.rg(p));
+        let (v, mut buf) = self.alloc(
+            Op::ConcatRows {
+                start,
+                count: parts.len() as u32,
+            },
+            Shape::new(&[rows, c]),
+            rg,
+        );
+        let mut off = 0;
+        for &p in parts {
+            let pv = self.value(p);
+            buf[off..off + pv.len()].copy_from_slice(pv);
+            off += pv.len();
+        }
+        self.put(v, buf)
+    }
+
+    /// The same values under a new shape.
+    ///
+    /// # Panics
+    /// If the element counts differ.
+    #[track_caller]
+    pub fn reshape(&mut self, a: Var, shape: impl Into<Shape>) -> Var {
+        let shape = shape.into();
+        let sa = self.shape(a);
+        assert_eq!(
+            sa.numel(),
+            shape.numel(),
+            "reshape: {sa:?} -> {shape:?} changes the element count"
+        );
+        let rg = self.rg(a);
+        let (v, mut buf) = self.alloc(Op::Copy { a }, shape, rg);
+        buf.copy_from_slice(self.value(a));
+        self.put(v, buf)
+    }
+
+    /// Rows of the 2-D view picked by `indices` (repeats allowed) → `[indices.len(), cols]`.
+    ///
+    /// # Panics
+    /// If an index is out of bounds.
+    #[track_caller]
+    pub fn gather_rows(&mut self, a: Var, indices: &[usize]) -> Var {
+        let sa = self.shape(a);
+        let (r, c) = (sa.rows(), sa.cols());
+        if let Some(&bad) = indices.iter().find(|&&i| i >= r) {
+            panic!("gather_rows: index {bad} out of bounds for {r} rows of {sa:?}");
+        }
+        let start = self.tape.idx.len() as u32;
+        self.tape.idx.extend_from_slice(indices);
+        let rg = self.rg(a);
+        let (v, mut buf) = self.alloc(Op::Gather { a, start }, Shape::new(&[indices.len(), c]), rg);
+        let av = self.value(a);
+        for (o, &i) in buf.chunks_exact_mut(c.max(1)).zip(indices) {
+            o.copy_from_slice(&av[i * c..(i + 1) * c]);
+        }
+        self.put(v, buf)
+    }
+
+    /// The same value with no gradient flowing back (`detach`).
+    pub fn stop_gradient(&mut self, a: Var) -> Var {
+        let sa = self.shape(a);
+        let (v, mut buf) = self.alloc(Op::StopGrad, sa, false);
+        buf.copy_from_slice(self.value(a));
+        self.put(v, buf)
+    }
+
+    // ----- backward -----------------------------------------------------------------------------
+
+    /// Back-propagate from a scalar `loss`, adding parameter gradients into `grads` (which must match
+    /// the store; see [`Grads::reset`]). Gradients of [`Graph::leaf`] nodes are then in
+    /// [`Graph::grad`].
+    ///
+    /// # Panics
+    /// If the pass is not recording, `loss` is not a single element, or `grads` does not match the
+    /// store.
+    #[track_caller]
+    pub fn backward(&mut self, loss: Var, grads: &mut Grads) {
+        assert!(
+            self.record,
+            "backward: this pass was started with Tape::no_grad"
+        );
+        let sl = self.shape(loss);
+        assert_eq!(
+            sl.numel(),
+            1,
+            "backward: loss has shape {sl:?}, expected one element"
+        );
+        assert_eq!(
+            grads.len(),
+            self.params.len(),
+            "backward: grads do not match the parameter store"
+        );
+        let par = self.par;
+        let params = self.params;
+        let Tape {
+            nodes,
+            values,
+            grads: gbufs,
+            vars,
+            idx,
+            ..
+        } = &mut *self.tape;
+        let last = loss.i();
+        for i in 0..=last {
+            if nodes[i].rg {
+                let g = &mut gbufs[i];
+                g.clear();
+                g.resize(nodes[i].shape.numel(), 0.0);
+            }
+        }
+        if !nodes[last].rg {
+            return;
+        }
+        gbufs[last][0] = 1.0;
+        let val = |v: Var| node_value(nodes, values, params, v);
+        for i in (0..=last).rev() {
+            let node = nodes[i];
+            if !node.rg {
+                continue;
+            }
+            let gout = std::mem::take(&mut gbufs[i]);
+            let y = &values[i];
+            match node.op {
+                Op::Input => {}
+                Op::Param(id) => add_into(grads.get_mut(id).data_mut(), &gout),
+                Op::MatMul { a, b, ta, tb } => {
+                    let (sa, sb) = (nodes[a.i()].shape, nodes[b.i()].shape);
+                    let (m, k) = if ta {
+                        (sa.cols(), sa.rows())
+                    } else {
+                        (sa.rows(), sa.cols())
+                    };
+                    let n = if tb { sb.rows() } else { sb.cols() };
+                    if nodes[a.i()].rg {
+                        let ga = &mut gbufs[a.i()];
+                        if ta {
+                            gemm(ga, val(b), &gout, k, n, m, tb, true, true, par);
+                        } else {
+                            gemm(ga, &gout, val(b), m, n, k, false, !tb, true, par);
+                        }
+                    }
+                    if nodes[b.i()].rg {
+                        let gb = &mut gbufs[b.i()];
+                        if tb {
+                            gemm(gb, &gout, val(a), n, m, k, true, ta, true, par);
+                        } else {
+                            gemm(gb, val(a), &gout, k, m, n, !ta, false, true, par);
+                        }
+                    }
+                }
+                Op::Linear { x, w, b } => {
+                    let sw = nodes[w.i()].shape;
+                    let (n, k) = (sw.dims()[0], sw.dims()[1]);
+                    let rows = node.shape.rows();
+                    if nodes[x.i()].rg {
+                        gemm(
+                            &mut gbufs[x.i()],
+                            &gout,
+                            val(w),
+                            rows,
+                            n,
+                            k,
+                            false,
+                            false,
+                            true,
+                            par,
+                        );
+                    }
+                    if nodes[w.i()].rg {
+                        gemm(
+                            &mut gbufs[w.i()],
+                            &gout,
+                            val(x),
+                            n,
+                            rows,
+                            k,
+                            true,
+                            false,
+                            true,
+                            par,
+                        );
+                    }
+                    if let Some(b) = b.filter(|b| nodes[b.i()].rg) {
+                        let gb = &mut gbufs[b.i()];
+                        for row in gout.chunks_exact(n) {
+                            add_into(gb, row);
+                        }
+                    }
+                }
+                Op::EnsLinear { x, w, b, shared } => {
+                    let sw = nodes[w.i()].shape;
+                    let (kk, n, k) = (sw.dims()[0], sw.dims()[1], sw.dims()[2]);
+                    let bsz = node.shape.dims()[1];
+                    for m in 0..kk {
+                        let go = &gout[m * bsz * n..(m + 1) * bsz * n];
+                        if nodes[x.i()].rg {
+                            let gx = &mut gbufs[x.i()];
+                            let gx = if shared {
+                                &mut gx[..]
+                            } else {
+                                &mut gx[m * bsz * k..(m + 1) * bsz * k]
+                            };
+                            gemm(
+                                gx,
+                                go,
+                                &val(w)[m * n * k..(m + 1) * n * k],
+                                bsz,
+                                n,
+                                k,
+                                false,
+                                false,
+                                true,
+                                par,
+                            );
+                        }
+                        if nodes[w.i()].rg {
+                            let xv = val(x);
+                            let xm = if shared {
+                                xv
+                            } else {
+                                &xv[m * bsz * k..(m + 1) * bsz * k]
+                            };
+                            let gw = &mut gbufs[w.i()][m * n * k..(m + 1) * n * k];
+                            gemm(gw, go, xm, n, bsz, k, true, false, true, par);
+                        }
+                        if let Some(b) = b.filter(|b| nodes[b.i()].rg) {
+                            let gb = &mut gbufs[b.i()][m * n..(m + 1) * n];
+                            for row in go.chunks_exact(n) {
+                                add_into(gb, row);
+                            }
+                        }
+                    }
+                }
+                Op::Bin { a, b, op, bc } => {
+                    let (r, c) = (node.shape.rows(), node.shape.cols());
+                    let (av, bv) = (val(a), val(b));
+                    if nodes[a.i()].rg {
+                        let ga = &mut gbufs[a.i()];
+                        for i in 0..r {
+                            let arow = &av[i * c..(i + 1) * c];
+                            let grow = &gout[i * c..(i + 1) * c];
+                            let dst = &mut ga[i * c..(i + 1) * c];
+                            match b_row(bv, bc, i, c) {
+                                Ok(brow) => {
+                                    for j in 0..c {
+                                        dst[j] += grow[j] * bin_grad(op, arow[j], brow[j]).0;
+                                    }
+                                }
+                                Err(yb) => {
+                                    for j in 0..c {
+                                        dst[j] += grow[j] * bin_grad(op, arow[j], yb).0;
+                                    }
+                                }
+                            }
+                        }
+                    }
+                    if nodes[b.i()].rg {
+                        let gb = &mut gbufs[b.i()];
+                        for i in 0..r {
+                            let arow = &av[i * c..(i + 1) * c];
+                            let grow = &gout[i * c..(i + 1) * c];
+                            match bc {
+                                Bcast::Same | Bcast::Row => {
+                                    let off = if bc == Bcast::Same { i * c } else { 0 };
+                                    for j in 0..c {
+                                        gb[off + j] +=
+                                            grow[j] * bin_grad(op, arow[j], bv[off + j]).1;
+                                    }
+                                }
+                                Bcast::Col | Bcast::Scalar => {
+                                    let bi = if bc == Bcast::Col { i } else { 0 };
+                                    let yb = bv[bi];
+                                    let mut s = 0.0;
+                                    for j in 0..c {
+                                        s += grow[j] * bin_grad(op, arow[j], yb).1;
+                                    }
+                                    gb[bi] += s;
+                                }
+                            }
+                        }
+                    }
+                }
+                Op::Scalar { a, op } => {
+                    let av = val(a);
+                    let ga = &mut gbufs[a.i()];
+                    match op {
+                        ScalarOp::Add(_) => add_into(ga, &gout),
+                        ScalarOp::Mul(c) => ga.iter_mut().zip(&gout).for_each(|(d, g)| *d += g * c),
+                        ScalarOp::Pow(p) => {
+                            for ((d, g), &x) in ga.iter_mut().zip(&gout).zip(av) {
+                                *d += g * p * x.powf(p - 1.0);
+                            }
+                        }
+                    }
+                }
+                Op::Unary { a, f } => {
+                    let av = val(a);
+                    let ga = &mut gbufs[a.i()];
+                    for (((d, g), &x), &yv) in ga.iter_mut().zip(&gout).zip(av).zip(y) {
+                        *d += g * unary_grad(f, x, yv);
+                    }
+                }
+                Op::Clamp { a, lo, hi } => {
+                    let av = val(a);
+                    let ga = &mut gbufs[a.i()];
+                    for ((d, g), &x) in ga.iter_mut().zip(&gout).zip(av) {
+                        if x >= lo && x <= hi {
+                            *d += g;
+                        }
+                    }
+                }
+                Op::Sum { a, axis, scale } => {
+                    let sa = nodes[a.i()].shape;
+                    let c = sa.cols();
+                    let ga = &mut gbufs[a.i()];
+                    match axis {
+                        Axis::All => {
+                            let g = gout[0] * scale;
+                            ga.iter_mut().for_each(|d| *d += g);
+                        }
+                        Axis::Rows => {
+                            for row in ga.chunks_exact_mut(c) {
+                                for (d, g) in row.iter_mut().zip(&gout) {
+                                    *d += g * scale;
+                                }
+                            }
+                        }
+                        Axis::Cols => {
+                            for (row, g) in ga.chunks_exact_mut(c.max(1)).zip(&gout) {
+                                let g = g * scale;
+                                row.iter_mut().for_each(|d| *d += g);
+                            }
+                        }
+                    }
+                }
+                Op::Concat { start, count } => {
+                    let (r, cols) = (node.shape.rows(), node.shape.cols());
+                    let mut off = 0;
+                    for &p in &vars[start as usize..(start + count) as usize] {
+                        let c = nodes[p.i()].shape.cols();
+                        if nodes[p.i()].rg {
+                            let gp = &mut gbufs[p.i()];
+                            for i in 0..r {
+                                add_into(
+                                    &mut gp[i * c..(i + 1) * c],
+                                    &gout[i * cols + off..i * cols + off + c],
+                                );
+                            }
+                        }
+                        off += c;
+                    }
+                }
+                Op::Slice { a, start } => {
+                    let c = nodes[a.i()].shape.cols();
+                    let len = node.shape.cols();
+                    let ga = &mut gbufs[a.i()];
+                    for (i, g) in gout.chunks_exact(len.max(1)).enumerate() {
+                        add_into(&mut ga[i * c + start..i * c + start + len], g);
+                    }
+                }
+                Op::Copy { a } => add_into(&mut gbufs[a.i()], &gout),
+                Op::SliceRows { a, start } => {
+                    let c = node.shape.cols();
+                    add_into(&mut gbufs[a.i()][start * c..start * c + gout.len()], &gout);
+                }
+                Op::ConcatRows { start, count } => {
+                    let mut off = 0;
+                    for &p in &vars[start as usize..(start + count) as usize] {
+                        let n = nodes[p.i()].shape.numel();
+                        if nodes[p.i()].rg {
+                            add_into(&mut gbufs[p.i()], &gout[off..off + n]);
+                        }
+                        off += n;
+                    }
+                }
+                Op::Gather { a, start } => {
+                    let c = node.shape.cols();
+                    let n = node.shape.rows();
+                    let ga = &mut gbufs[a.i()];
+                    for (g, &row) in gout
+                        .chunks_exact(c.max(1))
+                        .zip(&idx[start as usize..start as usize + n])
+                    {
+                        add_into(&mut ga[row * c..(row + 1) * c], g);
+                    }
+                }
+                Op::StopGrad => {}
+            }
+            gbufs[i] = gout;
+        }
+    }
+
+    /// The gradient of a node after [`Graph::backward`] (of a [`Graph::leaf`], typically).
+    ///
+    /// # Panics
+    /// If the node carries no gradient.
+    #[track_caller]
+    pub fn grad(&self, v: Var) -> &[f32] {
+        assert!(self.rg(v), "grad: node {v:?} carries no gradient");
+        &self.tape.grads[v.i()]
+    }
+}

@@ -1,0 +1,341 @@
+//! Every differentiable op and layer agrees with central finite differences (the shared checker of
+//! `wary_nn::gradcheck`), including a composite Linear → ELU → GRU (3 steps) → Gaussian log-prob graph.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use wary_nn::gradcheck::{GradCheck, assert_gradients};
+use wary_nn::*;
+
+fn rng() -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(7)
+}
+
+/// Values in ±[lo, hi], away from zero (so kinks of abs/relu/clamp are not probed).
+fn away_from_zero(shape: &[usize], lo: f32, hi: f32, seed: u64) -> Tensor {
+    let mut r = ChaCha8Rng::seed_from_u64(seed);
+    let t = Tensor::uniform(shape, lo, hi, &mut r);
+    let signs = Tensor::uniform(shape, -1.0, 1.0, &mut r);
+    let d = t
+        .data()
+        .iter()
+        .zip(signs.data())
+        .map(|(x, s)| if *s < 0.0 { -x } else { *x })
+        .collect();
+    Tensor::from_vec(d, shape)
+}
+
+/// A weighted sum that makes every output element matter differently.
+fn weighted_sum(g: &mut Graph, y: Var) -> Var {
+    let s = g.shape(y);
+    let w = g.constant_with(s, |w| {
+        for (i, v) in w.iter_mut().enumerate() {
+            *v = ((i as f32) * 0.73).cos() + 0.1;
+        }
+    });
+    let p = g.mul(y, w);
+    g.sum(p)
+}
+
+fn check_unary(f: impl Fn(&mut Graph, Var) -> Var, x: Tensor) {
+    let mut store = ParamStore::new();
+    assert_gradients(&mut store, &[x], GradCheck::default(), |g, v| {
+        let y = f(g, v[0]);
+        weighted_sum(g, y)
+    });
+}
+
+#[test]
+fn unary_ops() {
+    let x = away_from_zero(&[3, 4], 0.2, 1.5, 1);
+    let pos = Tensor::uniform([3, 4], 0.3, 2.0, &mut rng());
+    check_unary(|g, v| g.exp(v), x.clone());
+    check_unary(|g, v| g.log(v), pos.clone());
+    check_unary(|g, v| g.sqrt(v), pos.clone());
+    check_unary(|g, v| g.square(v), x.clone());
+    check_unary(|g, v| g.pow(v, 2.5), pos.clone());
+    check_unary(|g, v| g.abs(v), x.clone());
+    check_unary(|g, v| g.neg(v), x.clone());
+    check_unary(|g, v| g.tanh(v), x.clone());
+    check_unary(|g, v| g.sigmoid(v), x.clone());
+    check_unary(|g, v| g.relu(v), x.clone());
+    check_unary(|g, v| g.elu(v), x.clone());
+    check_unary(|g, v| g.leaky_relu(v, 0.1), x.clone());
+    check_unary(|g, v| g.softplus(v), x.clone());
+    check_unary(|g, v| g.add_scalar(v, 0.3), x.clone());
+    check_unary(|g, v| g.mul_scalar(v, -1.7), x.clone());
+    check_unary(|g, v| g.rsub_scalar(1.0, v), x.clone());
+    // x values are in ±[0.2, 1.5]; the clamp bounds ±0.9 are never hit exactly.
+    check_unary(|g, v| g.clamp(v, -0.9, 0.9), x.clone());
+    check_unary(|g, v| g.sum(v), x.clone());
+    check_unary(|g, v| g.mean(v), x.clone());
+    check_unary(|g, v| g.sum_axis(v, 0), x.clone());
+    check_unary(|g, v| g.sum_axis(v, 1), x.clone());
+    check_unary(|g, v| g.mean_axis(v, 0), x.clone());
+    check_unary(|g, v| g.mean_axis(v, 1), x.clone());
+    check_unary(|g, v| g.slice(v, 1, 2), x.clone());
+    check_unary(|g, v| g.slice_rows(v, 1, 2), x.clone());
+    check_unary(|g, v| g.reshape(v, [2, 6]), x.clone());
+    check_unary(|g, v| g.gather_rows(v, &[2, 0, 2]), x.clone());
+    check_unary(
+        |g, v| {
+            let a = g.slice(v, 0, 1);
+            let b = g.slice(v, 1, 3);
+            g.concat(&[b, a, b])
+        },
+        x.clone(),
+    );
+    check_unary(
+        |g, v| {
+            let a = g.slice_rows(v, 0, 1);
+            let b = g.slice_rows(v, 1, 2);
+            g.concat_rows(&[b, a, b])
+        },
+        x.clone(),
+    );
+}
+
+#[test]
+fn stop_gradient_blocks_only_the_detached_branch() {
+    // Finite differences see through a detach, so this one is checked against the closed form:
+    // d/dx [sum(detach(x) · x + x)] = detach(x) + 1.
+    let x = away_from_zero(&[2, 3], 0.2, 1.0, 4);
+    let store = ParamStore::new();
+    let mut tape = Tape::new();
+    let mut grads = Grads::zeros_like(&store);
+    let mut g = tape.graph(&store);
+    let v = g.leaf(&x);
+    let d = g.stop_gradient(v);
+    let dd = g.mul(d, v);
+    let y = g.add(dd, v);
+    let l = g.sum(y);
+    g.backward(l, &mut grads);
+    for (gr, xv) in g.grad(v).iter().zip(x.data()) {
+        assert!((gr - (xv + 1.0)).abs() < 1e-6, "{gr} vs {}", xv + 1.0);
+    }
+}
+
+#[test]
+fn binary_ops_with_every_broadcast() {
+    let a = away_from_zero(&[3, 4], 0.3, 1.5, 2);
+    let shapes: [&[usize]; 5] = [&[3, 4], &[1, 4], &[4], &[3, 1], &[1]];
+    for (k, bs) in shapes.iter().enumerate() {
+        let b = away_from_zero(bs, 0.5, 1.5, 10 + k as u64);
+        let mut store = ParamStore::new();
+        let ops: [fn(&mut Graph, Var, Var) -> Var; 6] = [
+            |g, a, b| g.add(a, b),
+            |g, a, b| g.sub(a, b),
+            |g, a, b| g.mul(a, b),
+            |g, a, b| g.div(a, b),
+            |g, a, b| g.minimum(a, b),
+            |g, a, b| g.maximum(a, b),
+        ];
+        for (oi, op) in ops.iter().enumerate() {
+            let bad = wary_nn::gradcheck::check_gradients(
+                &mut store,
+                &[a.clone(), b.clone()],
+                GradCheck::default(),
+                |g, v| {
+                    let y = op(g, v[0], v[1]);
+                    weighted_sum(g, y)
+                },
+            );
+            // min/max have kinks where a == b; the random values never tie.
+            assert!(bad.is_empty(), "op {oi} with b shape {bs:?}: {:?}", bad);
+        }
+    }
+    // the same node on both sides
+    check_unary(|g, v| g.mul(v, v), away_from_zero(&[2, 3], 0.2, 1.0, 3));
+}
+
+#[test]
+fn matmul_with_every_transpose() {
+    for (ta, tb) in [(false, false), (true, false), (false, true), (true, true)] {
+        let a = if ta { [4, 3] } else { [3, 4] };
+        let b = if tb { [5, 4] } else { [4, 5] };
+        let a = Tensor::uniform(a, -1.0, 1.0, &mut rng());
+        let b = Tensor::uniform(b, -1.0, 1.0, &mut ChaCha8Rng::seed_from_u64(9));
+        let mut store = ParamStore::new();
+        assert_gradients(&mut store, &[a, b], GradCheck::default(), |g, v| {
+            let y = g.matmul_t(v[0], v[1], ta, tb);
+            weighted_sum(g, y)
+        });
+    }
+    // one-row left operand (the hand-written kernel)
+    let a = Tensor::uniform([1, 6], -1.0, 1.0, &mut rng());
+    let b = Tensor::uniform([6, 3], -1.0, 1.0, &mut rng());
+    let mut store = ParamStore::new();
+    assert_gradients(&mut store, &[a, b], GradCheck::default(), |g, v| {
+        let y = g.matmul(v[0], v[1]);
+        weighted_sum(g, y)
+    });
+}
+
+#[test]
+fn linear_and_mlp_layers() {
+    let mut r = rng();
+    let mut store = ParamStore::new();
+    let lin = Linear::new(&mut store, "lin", 5, 3, Init::TorchDefault, &mut r);
+    let x = Tensor::uniform([4, 5], -1.0, 1.0, &mut r);
+    assert_gradients(&mut store, &[x.clone()], GradCheck::default(), |g, v| {
+        let y = lin.forward(g, v[0]);
+        weighted_sum(g, y)
+    });
+    // (Piecewise-linear activations are checked elementwise away from their kink in `unary_ops`: inside
+    // an MLP some pre-activation always lies within one finite-difference step of zero.)
+    for act in [Activation::Elu, Activation::Tanh, Activation::Sigmoid] {
+        let mut store = ParamStore::new();
+        let mlp = Mlp::new(
+            &mut store,
+            "mlp",
+            &[5, 8, 6, 2],
+            act,
+            Init::Orthogonal(1.0),
+            Init::Orthogonal(0.5),
+            &mut r,
+        );
+        let bad = wary_nn::gradcheck::check_gradients(
+            &mut store,
+            &[x.clone()],
+            GradCheck::default(),
+            |g, v| {
+                let y = mlp.forward(g, v[0]);
+                weighted_sum(g, y)
+            },
+        );
+        assert!(bad.is_empty(), "{act:?}: {bad:?}");
+    }
+}
+
+#[test]
+fn gru_cell_and_sequence_runner_with_resets() {
+    let mut r = rng();
+    let mut store = ParamStore::new();
+    let cell = GruCell::new(&mut store, "gru", 3, 4, &mut r);
+    let x = Tensor::uniform([2, 3], -1.0, 1.0, &mut r);
+    let h = Tensor::uniform([2, 4], -1.0, 1.0, &mut r);
+    assert_gradients(&mut store, &[x, h.clone()], GradCheck::default(), |g, v| {
+        let y = cell.forward(g, v[0], v[1]);
+        weighted_sum(g, y)
+    });
+    let xs = Tensor::uniform([3 * 2, 3], -1.0, 1.0, &mut r);
+    let resets = [0.0, 0.0, 0.0, 1.0, 1.0, 0.0];
+    assert_gradients(&mut store, &[xs, h], GradCheck::default(), |g, v| {
+        let (out, last) = cell.run_sequence(g, v[0], v[1], Some(&resets), 3);
+        let a = weighted_sum(g, out);
+        let b = g.sum(last);
+        g.add(a, b)
+    });
+}
+
+#[test]
+fn reset_mask_cuts_the_gradient_to_the_initial_state() {
+    let mut r = rng();
+    let mut store = ParamStore::new();
+    let cell = GruCell::new(&mut store, "gru", 2, 3, &mut r);
+    let xs = Tensor::uniform([2, 2], -1.0, 1.0, &mut r);
+    let h0 = Tensor::uniform([1, 3], -1.0, 1.0, &mut r);
+    let mut tape = Tape::new();
+    let mut grads = Grads::zeros_like(&store);
+    let mut g = tape.graph(&store);
+    let (x, h) = (g.input(&xs), g.leaf(&h0));
+    // the episode restarts at step 1: the final state cannot depend on h0
+    let (_, last) = cell.run_sequence(&mut g, x, h, Some(&[0.0, 1.0]), 2);
+    let l = g.sum(last);
+    g.backward(l, &mut grads);
+    assert!(g.grad(h).iter().all(|&d| d == 0.0), "{:?}", g.grad(h));
+}
+
+#[test]
+fn dropout_with_explicit_mask_and_ensemble_layers() {
+    let mut r = rng();
+    let mut store = ParamStore::new();
+    let ens = EnsembleMlp::new(
+        &mut store,
+        "ens",
+        3,
+        &[4, 6, 2],
+        Activation::Elu,
+        Init::TorchDefault,
+        &mut r,
+    );
+    let drop = Dropout::new(0.3);
+    let mask = drop.sample_mask([3, 5, 6], &mut r);
+    let x = Tensor::uniform([5, 4], -1.0, 1.0, &mut r);
+    // shared input [B, in]
+    assert_gradients(&mut store, &[x.clone()], GradCheck::default(), |g, v| {
+        let y = ens.forward_with(g, v[0], |g, _, h| drop.forward_mask(g, h, &mask));
+        weighted_sum(g, y)
+    });
+    // per-member input [K, B, in]
+    let xk = Tensor::uniform([3, 5, 4], -1.0, 1.0, &mut r);
+    assert_gradients(&mut store, &[xk], GradCheck::default(), |g, v| {
+        let y = ens.forward(g, v[0]);
+        weighted_sum(g, y)
+    });
+}
+
+#[test]
+fn gaussian_log_prob_entropy_and_mse() {
+    let mut r = rng();
+    let mean = Tensor::uniform([4, 3], -1.0, 1.0, &mut r);
+    let log_std = Tensor::uniform([1, 3], -1.0, 0.5, &mut r);
+    let act = Tensor::uniform([4, 3], -1.0, 1.0, &mut r);
+    let mut store = ParamStore::new();
+    assert_gradients(
+        &mut store,
+        &[mean.clone(), log_std.clone(), act.clone()],
+        GradCheck::default(),
+        |g, v| {
+            let lp = gaussian_log_prob(g, v[0], v[1], v[2]);
+            let e = gaussian_entropy(g, v[1]);
+            let a = weighted_sum(g, lp);
+            let b = g.sum(e);
+            g.add(a, b)
+        },
+    );
+    assert_gradients(&mut store, &[mean, act], GradCheck::default(), |g, v| {
+        mse(g, v[0], v[1])
+    });
+}
+
+#[test]
+fn composite_linear_elu_gru_gaussian() {
+    let mut r = rng();
+    let mut store = ParamStore::new();
+    let enc = Linear::new(&mut store, "enc", 5, 4, Init::Orthogonal(1.0), &mut r);
+    let cell = GruCell::new(&mut store, "gru", 4, 3, &mut r);
+    let head = Linear::new(&mut store, "head", 3, 2, Init::Orthogonal(1.0), &mut r);
+    let log_std = store.add("log_std", Tensor::from_vec(vec![-0.3, 0.2], [1, 2]));
+    let obs = Tensor::uniform([3 * 2, 5], -1.0, 1.0, &mut r);
+    let actions = Tensor::uniform([3 * 2, 2], -1.0, 1.0, &mut r);
+    assert_gradients(&mut store, &[obs, actions], GradCheck::default(), |g, v| {
+        let e = enc.forward(g, v[0]);
+        let e = g.elu(e);
+        let h0 = g.constant_with([2, 3], |b| b.fill(0.1));
+        let (hs, _) = cell.run_sequence(g, e, h0, None, 3);
+        let mu = head.forward(g, hs);
+        let ls = g.param(log_std);
+        let lp = gaussian_log_prob(g, mu, ls, v[1]);
+        let m = g.mean(lp);
+        g.neg(m)
+    });
+}
+
+#[test]
+fn frozen_parameters_receive_no_gradient() {
+    let mut r = rng();
+    let mut store = ParamStore::new();
+    let a = Linear::new(&mut store, "a", 3, 3, Init::TorchDefault, &mut r);
+    let b = Linear::new(&mut store, "b", 3, 1, Init::TorchDefault, &mut r);
+    let x = Tensor::uniform([2, 3], -1.0, 1.0, &mut r);
+    let mut tape = Tape::new();
+    let mut grads = Grads::zeros_like(&store);
+    let mut g = tape.graph(&store);
+    let xv = g.input(&x);
+    let h = a.forward_frozen(&mut g, xv);
+    let y = b.forward(&mut g, h);
+    let l = g.sum(y);
+    g.backward(l, &mut grads);
+    assert!(grads.get(a.weight).data().iter().all(|&d| d == 0.0));
+    assert!(grads.get(b.weight).data().iter().any(|&d| d != 0.0));
+}
