@@ -1,0 +1,191 @@
+//! wary-nn speed: the teacher-ref update, single layers at batch 1 and large batch, and the one-row
+//! kernel against faer. All single-threaded (`Par::Seq`), buffers reused across iterations.
+//!
+//! `cargo bench --bench nn -- --noplot`. Throughput is reported in FLOP (multiply-add = 2) so that
+//! criterion's "elem/s" reads as FLOP/s; compare with the ~142 GFLOP/s single-core SGEMM peak.
+
+use std::hint::black_box;
+
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use wary_nn::kernels::{gemm, gemm_faer_nt};
+use wary_nn::*;
+
+/// The teacher-ref actor-critic of ARCHITECTURE.md §3.
+struct Teacher {
+    extero: Mlp,
+    privileged: Mlp,
+    actor: Mlp,
+    critic: Mlp,
+}
+
+impl Teacher {
+    fn new(store: &mut ParamStore, rng: &mut ChaCha8Rng) -> Self {
+        let e = Activation::Elu;
+        let i = Init::TorchDefault;
+        Self {
+            extero: Mlp::new(store, "extero", &[52, 80, 60], e, i, i, rng),
+            privileged: Mlp::new(store, "priv", &[50, 64, 32], e, i, i, rng),
+            actor: Mlp::new(store, "actor", &[405, 256, 160, 128, 16], e, i, i, rng),
+            critic: Mlp::new(store, "critic", &[405, 256, 160, 128, 1], e, i, i, rng),
+        }
+    }
+
+    /// Forward of both heads; returns (actions [B, 16], values [B, 1]).
+    fn forward(
+        &self,
+        g: &mut Graph,
+        prop: Var,
+        heights: Var,
+        privileged: Var,
+        b: usize,
+    ) -> (Var, Var) {
+        let h = g.reshape(heights, [b * 4, 52]);
+        let le = self.extero.forward(g, h);
+        let le = g.reshape(le, [b, 240]);
+        let lp = self.privileged.forward(g, privileged);
+        let x = g.concat(&[prop, le, lp]);
+        (self.actor.forward(g, x), self.critic.forward(g, x))
+    }
+}
+
+fn teacher_flops(b: usize) -> u64 {
+    let ex = 4 * (52 * 80 + 80 * 60);
+    let pr = 50 * 64 + 64 * 32;
+    let trunk = 405 * 256 + 256 * 160 + 160 * 128;
+    let fwd = 2 * (ex + pr + trunk + 128 * 16 + trunk + 128);
+    3 * fwd as u64 * b as u64
+}
+
+fn bench_teacher(c: &mut Criterion) {
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let b = 4096;
+    let mut store = ParamStore::new();
+    let net = Teacher::new(&mut store, &mut rng);
+    let mut adam = Adam::new(AdamConfig::default(), &store);
+    let prop = Tensor::randn([b, 133], &mut rng);
+    let heights = Tensor::randn([b, 208], &mut rng);
+    let privileged = Tensor::randn([b, 50], &mut rng);
+    let act_t = Tensor::randn([b, 16], &mut rng);
+    let val_t = Tensor::randn([b, 1], &mut rng);
+    let mut tape = Tape::new();
+    let mut grads = Grads::zeros_like(&store);
+    let mut group = c.benchmark_group("teacher_update");
+    group.sample_size(20);
+    group.throughput(Throughput::Elements(teacher_flops(b)));
+    group.bench_function(BenchmarkId::new("mse_both_heads_adam", b), |bench| {
+        bench.iter(|| {
+            grads.zero();
+            let mut g = tape.graph(&store);
+            let (p, h, s) = (g.input(&prop), g.input(&heights), g.input(&privileged));
+            let (a, v) = net.forward(&mut g, p, h, s, b);
+            let (at, vt) = (g.input(&act_t), g.input(&val_t));
+            let la = mse(&mut g, a, at);
+            let lv = mse(&mut g, v, vt);
+            let loss = g.add(la, lv);
+            g.backward(loss, &mut grads);
+            black_box(g.scalar(loss));
+            grads.clip_global_norm(1.0);
+            adam.step(&mut store, &grads);
+        })
+    });
+    group.finish();
+}
+
+fn bench_layers(c: &mut Criterion) {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut group = c.benchmark_group("layer_forward");
+    for &(inp, out, b) in &[(256usize, 256usize, 1usize), (405, 256, 4096)] {
+        let mut store = ParamStore::new();
+        let lin = Linear::new(&mut store, "l", inp, out, Init::TorchDefault, &mut rng);
+        let x = Tensor::randn([b, inp], &mut rng);
+        let mut tape = Tape::new();
+        group.throughput(Throughput::Elements((2 * inp * out * b) as u64));
+        group.bench_function(
+            BenchmarkId::new(format!("linear_{inp}x{out}"), b),
+            |bench| {
+                bench.iter(|| {
+                    let mut g = tape.no_grad(&store);
+                    let xv = g.input(&x);
+                    let y = lin.forward(&mut g, xv);
+                    black_box(g.value(y)[0]);
+                })
+            },
+        );
+    }
+    for &b in &[1usize, 256] {
+        let mut store = ParamStore::new();
+        let cell = GruCell::new(&mut store, "gru", 373, 256, &mut rng);
+        let x = Tensor::randn([b, 373], &mut rng);
+        let h = Tensor::randn([b, 256], &mut rng);
+        let mut tape = Tape::new();
+        group.throughput(Throughput::Elements((2 * (373 + 256) * 768 * b) as u64));
+        group.bench_function(BenchmarkId::new("gru_373x256", b), |bench| {
+            bench.iter(|| {
+                let mut g = tape.no_grad(&store);
+                let (xv, hv) = (g.input(&x), g.input(&h));
+                let y = cell.forward(&mut g, xv, hv);
+                black_box(g.value(y)[0]);
+            })
+        });
+    }
+    for &b in &[1usize, 256] {
+        let mut store = ParamStore::new();
+        let ens = EnsembleLinear::new(&mut store, "e", 5, 256, 256, Init::TorchDefault, &mut rng);
+        let x = Tensor::randn([5, b, 256], &mut rng);
+        let mut tape = Tape::new();
+        group.throughput(Throughput::Elements((2 * 5 * 256 * 256 * b) as u64));
+        group.bench_function(BenchmarkId::new("ensemble_linear_k5_256x256", b), |bench| {
+            bench.iter(|| {
+                let mut g = tape.no_grad(&store);
+                let xv = g.input(&x);
+                let y = ens.forward(&mut g, xv);
+                black_box(g.value(y)[0]);
+            })
+        });
+    }
+    group.finish();
+}
+
+/// The one-row kernel of `gemm` against faer's general product for the same `x · Wᵀ`.
+fn bench_matvec(c: &mut Criterion) {
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let mut group = c.benchmark_group("matvec");
+    for &(k, n) in &[(256usize, 256usize), (373, 768)] {
+        let x = Tensor::randn([1, k], &mut rng);
+        let w = Tensor::randn([n, k], &mut rng);
+        let mut y = vec![0.0f32; n];
+        group.throughput(Throughput::Elements((2 * k * n) as u64));
+        group.bench_function(
+            BenchmarkId::new("own_kernel", format!("{k}x{n}")),
+            |bench| {
+                bench.iter(|| {
+                    gemm(
+                        &mut y,
+                        x.data(),
+                        w.data(),
+                        1,
+                        k,
+                        n,
+                        false,
+                        true,
+                        false,
+                        Par::Seq,
+                    );
+                    black_box(y[0]);
+                })
+            },
+        );
+        group.bench_function(BenchmarkId::new("faer", format!("{k}x{n}")), |bench| {
+            bench.iter(|| {
+                gemm_faer_nt(&mut y, x.data(), w.data(), 1, k, n);
+                black_box(y[0]);
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_teacher, bench_layers, bench_matvec);
+criterion_main!(benches);
