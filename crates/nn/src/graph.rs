@@ -17,6 +17,7 @@ use faer::Par;
 
 use crate::kernels::gemm;
 use crate::params::{Grads, ParamId, ParamStore};
+use crate::simd;
 use crate::tensor::{Shape, Tensor};
 
 /// Handle of a node of a [`Graph`]. Valid until the tape starts its next pass.
@@ -270,139 +271,293 @@ fn bcast_of(op: &str, a: Shape, b: Shape) -> Bcast {
     }
 }
 
-/// The right operand's value at (row, col) for a broadcast kind: a row slice, or one scalar per row.
-#[inline]
-fn b_row(b: &[f32], bc: Bcast, r: usize, c: usize) -> Result<&[f32], f32> {
+/// `ln(1 + e^x)` as PyTorch computes it (linear above 20).
+#[inline(always)]
+fn softplus(x: f32) -> f32 {
+    if x > 20.0 {
+        x
+    } else {
+        x.max(0.0) + (-x.abs()).exp().ln_1p()
+    }
+}
+
+#[inline(always)]
+fn map1(out: &mut [f32], x: &[f32], f: impl Fn(f32) -> f32) {
+    let x = &x[..out.len()];
+    for (o, &v) in out.iter_mut().zip(x) {
+        *o = f(v);
+    }
+}
+
+/// `out = f(x)` elementwise, vectorised.
+fn unary_forward(f: Unary, x: &[f32], out: &mut [f32]) {
+    simd::dispatch(
+        #[inline(always)]
+        || match f {
+            Unary::Exp => map1(out, x, simd::exp),
+            Unary::Log => map1(out, x, f32::ln),
+            Unary::Sqrt => map1(out, x, f32::sqrt),
+            Unary::Square => map1(out, x, |v| v * v),
+            Unary::Abs => map1(out, x, f32::abs),
+            Unary::Neg => map1(out, x, |v| -v),
+            Unary::Tanh => map1(out, x, simd::tanh),
+            Unary::Sigmoid => map1(out, x, simd::sigmoid),
+            Unary::Relu => map1(out, x, |v| v.max(0.0)),
+            Unary::Elu(a) => map1(out, x, |v| if v > 0.0 { v } else { a * simd::expm1(v) }),
+            Unary::LeakyRelu(s) => map1(out, x, |v| if v > 0.0 { v } else { s * v }),
+            Unary::Softplus => map1(out, x, softplus),
+        },
+    )
+}
+
+#[inline(always)]
+fn acc_unary(gx: &mut [f32], gy: &[f32], x: &[f32], y: &[f32], d: impl Fn(f32, f32) -> f32) {
+    let n = gx.len();
+    let (gy, x, y) = (&gy[..n], &x[..n], &y[..n]);
+    for i in 0..n {
+        gx[i] += gy[i] * d(x[i], y[i]);
+    }
+}
+
+/// `gx += gy · f'(x)` given input `x` and output `y`, vectorised.
+fn unary_backward(f: Unary, x: &[f32], y: &[f32], gy: &[f32], gx: &mut [f32]) {
+    simd::dispatch(
+        #[inline(always)]
+        || match f {
+            Unary::Exp => acc_unary(gx, gy, x, y, |_, y| y),
+            Unary::Log => acc_unary(gx, gy, x, y, |x, _| 1.0 / x),
+            Unary::Sqrt => acc_unary(gx, gy, x, y, |_, y| 0.5 / y),
+            Unary::Square => acc_unary(gx, gy, x, y, |x, _| 2.0 * x),
+            Unary::Abs => acc_unary(gx, gy, x, y, |x, _| {
+                if x > 0.0 {
+                    1.0
+                } else if x < 0.0 {
+                    -1.0
+                } else {
+                    0.0
+                }
+            }),
+            Unary::Neg => acc_unary(gx, gy, x, y, |_, _| -1.0),
+            Unary::Tanh => acc_unary(gx, gy, x, y, |_, y| 1.0 - y * y),
+            Unary::Sigmoid => acc_unary(gx, gy, x, y, |_, y| y * (1.0 - y)),
+            Unary::Relu => acc_unary(gx, gy, x, y, |x, _| if x > 0.0 { 1.0 } else { 0.0 }),
+            Unary::Elu(a) => acc_unary(gx, gy, x, y, |x, y| if x > 0.0 { 1.0 } else { y + a }),
+            Unary::LeakyRelu(s) => acc_unary(gx, gy, x, y, |x, _| if x > 0.0 { 1.0 } else { s }),
+            Unary::Softplus => {
+                acc_unary(
+                    gx,
+                    gy,
+                    x,
+                    y,
+                    |x, _| if x > 20.0 { 1.0 } else { simd::sigmoid(x) },
+                )
+            }
+        },
+    )
+}
+
+#[inline(always)]
+fn bin_loop(
+    out: &mut [f32],
+    a: &[f32],
+    b: &[f32],
+    bc: Bcast,
+    c: usize,
+    f: impl Fn(f32, f32) -> f32,
+) {
     match bc {
-        Bcast::Same => Ok(&b[r * c..(r + 1) * c]),
-        Bcast::Row => Ok(&b[..c]),
-        Bcast::Col => Err(b[r]),
-        Bcast::Scalar => Err(b[0]),
-    }
-}
-
-#[inline]
-fn bin_apply(op: Bin, x: f32, y: f32) -> f32 {
-    match op {
-        Bin::Add => x + y,
-        Bin::Sub => x - y,
-        Bin::Mul => x * y,
-        Bin::Div => x / y,
-        Bin::Min => x.min(y),
-        Bin::Max => x.max(y),
-    }
-}
-
-/// (∂/∂x, ∂/∂y) of a binary op.
-#[inline]
-fn bin_grad(op: Bin, x: f32, y: f32) -> (f32, f32) {
-    match op {
-        Bin::Add => (1.0, 1.0),
-        Bin::Sub => (1.0, -1.0),
-        Bin::Mul => (y, x),
-        Bin::Div => (1.0 / y, -x / (y * y)),
-        Bin::Min => {
-            if x <= y {
-                (1.0, 0.0)
-            } else {
-                (0.0, 1.0)
+        Bcast::Same => {
+            let (a, b) = (&a[..out.len()], &b[..out.len()]);
+            for i in 0..out.len() {
+                out[i] = f(a[i], b[i]);
             }
         }
-        Bin::Max => {
-            if x >= y {
-                (1.0, 0.0)
-            } else {
-                (0.0, 1.0)
+        Bcast::Row => {
+            let b = &b[..c];
+            for (o, x) in out.chunks_exact_mut(c).zip(a.chunks_exact(c)) {
+                for j in 0..c {
+                    o[j] = f(x[j], b[j]);
+                }
+            }
+        }
+        Bcast::Col | Bcast::Scalar => {
+            for (r, (o, x)) in out.chunks_exact_mut(c).zip(a.chunks_exact(c)).enumerate() {
+                let y = if bc == Bcast::Col { b[r] } else { b[0] };
+                for j in 0..c {
+                    o[j] = f(x[j], y);
+                }
             }
         }
     }
 }
 
-#[inline]
-fn unary_apply(f: Unary, x: f32) -> f32 {
-    match f {
-        Unary::Exp => x.exp(),
-        Unary::Log => x.ln(),
-        Unary::Sqrt => x.sqrt(),
-        Unary::Square => x * x,
-        Unary::Abs => x.abs(),
-        Unary::Neg => -x,
-        Unary::Tanh => x.tanh(),
-        Unary::Sigmoid => sigmoid(x),
-        Unary::Relu => x.max(0.0),
-        Unary::Elu(a) => {
-            if x > 0.0 {
-                x
-            } else {
-                a * x.exp_m1()
+/// `out = a ∘ b` with `b` broadcast, vectorised.
+fn bin_forward(op: Bin, bc: Bcast, a: &[f32], b: &[f32], out: &mut [f32], c: usize) {
+    if out.is_empty() {
+        return;
+    }
+    simd::dispatch(
+        #[inline(always)]
+        || match op {
+            Bin::Add => bin_loop(out, a, b, bc, c, |x, y| x + y),
+            Bin::Sub => bin_loop(out, a, b, bc, c, |x, y| x - y),
+            Bin::Mul => bin_loop(out, a, b, bc, c, |x, y| x * y),
+            Bin::Div => bin_loop(out, a, b, bc, c, |x, y| x / y),
+            Bin::Min => bin_loop(out, a, b, bc, c, f32::min),
+            Bin::Max => bin_loop(out, a, b, bc, c, f32::max),
+        },
+    )
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum Side {
+    Left,
+    Right,
+}
+
+/// Accumulate `g · ∂f/∂(side)` into that operand's gradient (reduced over broadcast axes).
+#[inline(always)]
+fn bin_back_loop(
+    side: Side,
+    bc: Bcast,
+    a: &[f32],
+    b: &[f32],
+    g: &[f32],
+    dst: &mut [f32],
+    c: usize,
+    d: impl Fn(f32, f32) -> f32,
+) {
+    let n = g.len();
+    match (side, bc) {
+        (Side::Left, Bcast::Same) | (Side::Right, Bcast::Same) => {
+            let (a, b, dst) = (&a[..n], &b[..n], &mut dst[..n]);
+            for i in 0..n {
+                dst[i] += g[i] * d(a[i], b[i]);
             }
         }
-        Unary::LeakyRelu(s) => {
-            if x > 0.0 {
-                x
-            } else {
-                s * x
+        (Side::Left, Bcast::Row) => {
+            let b = &b[..c];
+            for ((dd, x), gg) in dst
+                .chunks_exact_mut(c)
+                .zip(a.chunks_exact(c))
+                .zip(g.chunks_exact(c))
+            {
+                for j in 0..c {
+                    dd[j] += gg[j] * d(x[j], b[j]);
+                }
             }
         }
-        Unary::Softplus => {
-            if x > 20.0 {
-                x
-            } else {
-                x.max(0.0) + (-x.abs()).exp().ln_1p()
+        (Side::Right, Bcast::Row) => {
+            let (b, dst) = (&b[..c], &mut dst[..c]);
+            for (x, gg) in a.chunks_exact(c).zip(g.chunks_exact(c)) {
+                for j in 0..c {
+                    dst[j] += gg[j] * d(x[j], b[j]);
+                }
+            }
+        }
+        (Side::Left, Bcast::Col | Bcast::Scalar) => {
+            for (r, ((dd, x), gg)) in dst
+                .chunks_exact_mut(c)
+                .zip(a.chunks_exact(c))
+                .zip(g.chunks_exact(c))
+                .enumerate()
+            {
+                let y = if bc == Bcast::Col { b[r] } else { b[0] };
+                for j in 0..c {
+                    dd[j] += gg[j] * d(x[j], y);
+                }
+            }
+        }
+        (Side::Right, Bcast::Col | Bcast::Scalar) => {
+            for (r, (x, gg)) in a.chunks_exact(c).zip(g.chunks_exact(c)).enumerate() {
+                let bi = if bc == Bcast::Col { r } else { 0 };
+                let y = b[bi];
+                let mut s = 0.0;
+                for j in 0..c {
+                    s += gg[j] * d(x[j], y);
+                }
+                dst[bi] += s;
             }
         }
     }
 }
 
-/// dy/dx of a unary op given its input `x` and output `y`.
-#[inline]
-fn unary_grad(f: Unary, x: f32, y: f32) -> f32 {
-    match f {
-        Unary::Exp => y,
-        Unary::Log => 1.0 / x,
-        Unary::Sqrt => 0.5 / y,
-        Unary::Square => 2.0 * x,
-        Unary::Abs => {
-            if x > 0.0 {
-                1.0
-            } else if x < 0.0 {
-                -1.0
-            } else {
-                0.0
-            }
-        }
-        Unary::Neg => -1.0,
-        Unary::Tanh => 1.0 - y * y,
-        Unary::Sigmoid => y * (1.0 - y),
-        Unary::Relu => {
-            if x > 0.0 {
-                1.0
-            } else {
-                0.0
-            }
-        }
-        Unary::Elu(a) => {
-            if x > 0.0 {
-                1.0
-            } else {
-                y + a
-            }
-        }
-        Unary::LeakyRelu(s) => {
-            if x > 0.0 {
-                1.0
-            } else {
-                s
-            }
-        }
-        Unary::Softplus => {
-            if x > 20.0 {
-                1.0
-            } else {
-                sigmoid(x)
-            }
-        }
+/// Backward of a binary op for one operand, vectorised.
+fn bin_backward(
+    op: Bin,
+    bc: Bcast,
+    side: Side,
+    a: &[f32],
+    b: &[f32],
+    g: &[f32],
+    dst: &mut [f32],
+    c: usize,
+) {
+    if g.is_empty() {
+        return;
     }
+    let left = side == Side::Left;
+    simd::dispatch(
+        #[inline(always)]
+        || match (op, left) {
+            (Bin::Add, _) => bin_back_loop(side, bc, a, b, g, dst, c, |_, _| 1.0),
+            (Bin::Sub, true) => bin_back_loop(side, bc, a, b, g, dst, c, |_, _| 1.0),
+            (Bin::Sub, false) => bin_back_loop(side, bc, a, b, g, dst, c, |_, _| -1.0),
+            (Bin::Mul, true) => bin_back_loop(side, bc, a, b, g, dst, c, |_, y| y),
+            (Bin::Mul, false) => bin_back_loop(side, bc, a, b, g, dst, c, |x, _| x),
+            (Bin::Div, true) => bin_back_loop(side, bc, a, b, g, dst, c, |_, y| 1.0 / y),
+            (Bin::Div, false) => bin_back_loop(side, bc, a, b, g, dst, c, |x, y| -x / (y * y)),
+            // ties go to the left operand
+            (Bin::Min, true) => {
+                bin_back_loop(
+                    side,
+                    bc,
+                    a,
+                    b,
+                    g,
+                    dst,
+                    c,
+                    |x, y| if x <= y { 1.0 } else { 0.0 },
+                )
+            }
+            (Bin::Min, false) => {
+                bin_back_loop(
+                    side,
+                    bc,
+                    a,
+                    b,
+                    g,
+                    dst,
+                    c,
+                    |x, y| if x <= y { 0.0 } else { 1.0 },
+                )
+            }
+            (Bin::Max, true) => {
+                bin_back_loop(
+                    side,
+                    bc,
+                    a,
+                    b,
+                    g,
+                    dst,
+                    c,
+                    |x, y| if x >= y { 1.0 } else { 0.0 },
+                )
+            }
+            (Bin::Max, false) => {
+                bin_back_loop(
+                    side,
+                    bc,
+                    a,
+                    b,
+                    g,
+                    dst,
+                    c,
+                    |x, y| if x >= y { 0.0 } else { 1.0 },
+                )
+            }
+        },
+    )
 }
 
 /// The logistic function, stable for large |x|.
@@ -731,24 +886,7 @@ impl<'t> Graph<'t> {
         let bc = bcast_of(name, sa, sb);
         let rg = self.rg(a) || self.rg(b);
         let (v, mut buf) = self.alloc(Op::Bin { a, b, op, bc }, sa, rg);
-        let (av, bv) = (self.value(a), self.value(b));
-        let (r, c) = (sa.rows(), sa.cols());
-        for i in 0..r {
-            let out = &mut buf[i * c..(i + 1) * c];
-            let arow = &av[i * c..(i + 1) * c];
-            match b_row(bv, bc, i, c) {
-                Ok(brow) => {
-                    for ((o, &x), &y) in out.iter_mut().zip(arow).zip(brow) {
-                        *o = bin_apply(op, x, y);
-                    }
-                }
-                Err(y) => {
-                    for (o, &x) in out.iter_mut().zip(arow) {
-                        *o = bin_apply(op, x, y);
-                    }
-                }
-            }
-        }
+        bin_forward(op, bc, self.value(a), self.value(b), &mut buf, sa.cols());
         self.put(v, buf)
     }
 
@@ -846,10 +984,7 @@ impl<'t> Graph<'t> {
         let sa = self.shape(a);
         let rg = self.rg(a);
         let (v, mut buf) = self.alloc(Op::Unary { a, f }, sa, rg);
-        let av = self.value(a);
-        for (o, &x) in buf.iter_mut().zip(av) {
-            *o = unary_apply(f, x);
-        }
+        unary_forward(f, self.value(a), &mut buf);
         self.put(v, buf)
     }
 
@@ -1330,52 +1465,13 @@ impl<'t> Graph<'t> {
                     }
                 }
                 Op::Bin { a, b, op, bc } => {
-                    let (r, c) = (node.shape.rows(), node.shape.cols());
+                    let c = node.shape.cols();
                     let (av, bv) = (val(a), val(b));
                     if nodes[a.i()].rg {
-                        let ga = &mut gbufs[a.i()];
-                        for i in 0..r {
-                            let arow = &av[i * c..(i + 1) * c];
-                            let grow = &gout[i * c..(i + 1) * c];
-                            let dst = &mut ga[i * c..(i + 1) * c];
-                            match b_row(bv, bc, i, c) {
-                                Ok(brow) => {
-                                    for j in 0..c {
-                                        dst[j] += grow[j] * bin_grad(op, arow[j], brow[j]).0;
-                                    }
-                                }
-                                Err(yb) => {
-                                    for j in 0..c {
-                                        dst[j] += grow[j] * bin_grad(op, arow[j], yb).0;
-                                    }
-                                }
-                            }
-                        }
+                        bin_backward(op, bc, Side::Left, av, bv, &gout, &mut gbufs[a.i()], c);
                     }
                     if nodes[b.i()].rg {
-                        let gb = &mut gbufs[b.i()];
-                        for i in 0..r {
-                            let arow = &av[i * c..(i + 1) * c];
-                            let grow = &gout[i * c..(i + 1) * c];
-                            match bc {
-                                Bcast::Same | Bcast::Row => {
-                                    let off = if bc == Bcast::Same { i * c } else { 0 };
-                                    for j in 0..c {
-                                        gb[off + j] +=
-                                            grow[j] * bin_grad(op, arow[j], bv[off + j]).1;
-                                    }
-                                }
-                                Bcast::Col | Bcast::Scalar => {
-                                    let bi = if bc == Bcast::Col { i } else { 0 };
-                                    let yb = bv[bi];
-                                    let mut s = 0.0;
-                                    for j in 0..c {
-                                        s += grow[j] * bin_grad(op, arow[j], yb).1;
-                                    }
-                                    gb[bi] += s;
-                                }
-                            }
-                        }
+                        bin_backward(op, bc, Side::Right, av, bv, &gout, &mut gbufs[b.i()], c);
                     }
                 }
                 Op::Scalar { a, op } => {
@@ -1392,10 +1488,8 @@ impl<'t> Graph<'t> {
                     }
                 }
                 Op::Unary { a, f } => {
-                    let av = val(a);
-                    let ga = &mut gbufs[a.i()];
-                    for (((d, g), &x), &yv) in ga.iter_mut().zip(&gout).zip(av).zip(y) {
-                        *d += g * unary_grad(f, x, yv);
+                    if nodes[a.i()].rg {
+                        unary_backward(f, val(a), y, &gout, &mut gbufs[a.i()]);
                     }
                 }
                 Op::Clamp { a, lo, hi } => {

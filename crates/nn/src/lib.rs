@@ -66,6 +66,7 @@ pub mod kernels;
 pub mod layers;
 pub mod optim;
 pub mod params;
+pub mod simd;
 mod tensor;
 
 pub use checkpoint::{Checkpoint, load_params, save_params};

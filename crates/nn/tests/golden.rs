@@ -24,6 +24,8 @@
 //! print(d.log_prob(a).sum(-1).tolist(), d.entropy().sum(-1).tolist())
 //! ```
 
+#![allow(clippy::excessive_precision)] // expected values are kept exactly as PyTorch printed them
+
 use approx::assert_relative_eq;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
