@@ -1,5 +1,4 @@
-//! wary-nn speed: the teacher-ref update, single layers at batch 1 and large batch, and the one-row
-//! kernel against faer. All single-threaded (`Par::Seq`), buffers reused across iterations.
+//! wary-nn speed: the teacher-ref update and single layers at batch 1 and large batch. All single-threaded (`Par::Seq`), buffers reused across iterations.
 //!
 //! `cargo bench --bench nn -- --noplot`. Throughput is reported in FLOP (multiply-add = 2) so that
 //! criterion's "elem/s" reads as FLOP/s; compare with the ~142 GFLOP/s single-core SGEMM peak.
@@ -9,7 +8,6 @@ use std::hint::black_box;
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use wary_nn::kernels::{gemm, gemm_faer_nt};
 use wary_nn::*;
 
 /// The teacher-ref actor-critic of ARCHITECTURE.md §3.
@@ -148,44 +146,5 @@ fn bench_layers(c: &mut Criterion) {
     group.finish();
 }
 
-/// The one-row kernel of `gemm` against faer's general product for the same `x · Wᵀ`.
-fn bench_matvec(c: &mut Criterion) {
-    let mut rng = ChaCha8Rng::seed_from_u64(2);
-    let mut group = c.benchmark_group("matvec");
-    for &(k, n) in &[(256usize, 256usize), (373, 768)] {
-        let x = Tensor::randn([1, k], &mut rng);
-        let w = Tensor::randn([n, k], &mut rng);
-        let mut y = vec![0.0f32; n];
-        group.throughput(Throughput::Elements((2 * k * n) as u64));
-        group.bench_function(
-            BenchmarkId::new("own_kernel", format!("{k}x{n}")),
-            |bench| {
-                bench.iter(|| {
-                    gemm(
-                        &mut y,
-                        x.data(),
-                        w.data(),
-                        1,
-                        k,
-                        n,
-                        false,
-                        true,
-                        false,
-                        Par::Seq,
-                    );
-                    black_box(y[0]);
-                })
-            },
-        );
-        group.bench_function(BenchmarkId::new("faer", format!("{k}x{n}")), |bench| {
-            bench.iter(|| {
-                gemm_faer_nt(&mut y, x.data(), w.data(), 1, k, n);
-                black_box(y[0]);
-            })
-        });
-    }
-    group.finish();
-}
-
-criterion_group!(benches, bench_teacher, bench_layers, bench_matvec);
+criterion_group!(benches, bench_teacher, bench_layers);
 criterion_main!(benches);

@@ -1,7 +1,8 @@
-//! Matrix products on row-major slices: faer's GEMM, and a hand-written kernel for one-row products.
+//! Matrix products on row-major slices, through faer's GEMM.
 //!
-//! faer is used for every product except a single-row left operand (`m == 1`, batch-1 inference), where
-//! its dispatch overhead dominates; `benches/nn.rs` (`matvec/*`) measures both paths side by side.
+//! A hand-written one-row kernel (eight FMA accumulators, four weight rows per pass, runtime AVX2
+//! dispatch) was measured against faer for batch-1 products and lost (256×256: 32 µs vs faer's 11 µs on
+//! the same loaded machine), so every product, batch 1 included, goes through faer.
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
@@ -54,10 +55,6 @@ pub fn gemm(
         }
         return;
     }
-    if m == 1 {
-        row_times(dst, a, b, k, n, tb, accumulate);
-        return;
-    }
     let lhs = if ta {
         MatRef::from_row_major_slice(a, k, m).transpose()
     } else {
@@ -75,101 +72,6 @@ pub fn gemm(
         Accum::Replace
     };
     matmul(out, beta, lhs, rhs, 1.0f32, par);
-}
-
-/// `y[n] (+)= x[k] · op(b)`: the one-row product, vectorised through runtime SIMD dispatch.
-fn row_times(y: &mut [f32], x: &[f32], b: &[f32], k: usize, n: usize, tb: bool, accumulate: bool) {
-    crate::simd::dispatch(
-        #[inline(always)]
-        || {
-            if tb {
-                // b stored [n, k]: y_j = <x, b_j>; four rows at a time share each load of x.
-                let mut j = 0;
-                while j + 4 <= n {
-                    let d = dot4(x, &b[j * k..(j + 4) * k], k);
-                    for (l, dl) in d.into_iter().enumerate() {
-                        y[j + l] = if accumulate { y[j + l] + dl } else { dl };
-                    }
-                    j += 4;
-                }
-                for j in j..n {
-                    let d = dot(x, &b[j * k..(j + 1) * k]);
-                    y[j] = if accumulate { y[j] + d } else { d };
-                }
-            } else {
-                // b stored [k, n]: y = sum_i x_i b_i, a sequence of axpys over contiguous rows.
-                if !accumulate {
-                    y.fill(0.0);
-                }
-                for (i, &xi) in x.iter().enumerate() {
-                    let row = &b[i * n..(i + 1) * n];
-                    for (yj, &bj) in y.iter_mut().zip(row) {
-                        *yj = xi.mul_add(bj, *yj);
-                    }
-                }
-            }
-        },
-    )
-}
-
-/// Four dot products `<x, w_l>` for the rows of `w: [4, k]`, with 8-wide accumulators.
-#[inline(always)]
-fn dot4(x: &[f32], w: &[f32], k: usize) -> [f32; 4] {
-    let (w0, rest) = w.split_at(k);
-    let (w1, rest) = rest.split_at(k);
-    let (w2, w3) = rest.split_at(k);
-    let mut acc = [[0.0f32; 8]; 4];
-    let chunks = k / 8;
-    for c in 0..chunks {
-        let o = c * 8;
-        let xs = &x[o..o + 8];
-        for (a, wr) in acc.iter_mut().zip([w0, w1, w2, w3]) {
-            let ws = &wr[o..o + 8];
-            for l in 0..8 {
-                a[l] = xs[l].mul_add(ws[l], a[l]);
-            }
-        }
-    }
-    let mut out = [0.0f32; 4];
-    for (r, (a, wr)) in acc.iter().zip([w0, w1, w2, w3]).enumerate() {
-        let mut s = ((a[0] + a[4]) + (a[1] + a[5])) + ((a[2] + a[6]) + (a[3] + a[7]));
-        for i in chunks * 8..k {
-            s = x[i].mul_add(wr[i], s);
-        }
-        out[r] = s;
-    }
-    out
-}
-
-/// Dot product with eight independent fused multiply-add accumulators (SIMD lanes once inlined
-/// into a dispatched caller).
-#[inline(always)]
-pub fn dot(a: &[f32], b: &[f32]) -> f32 {
-    let n = a.len().min(b.len());
-    let (a, b) = (&a[..n], &b[..n]);
-    let mut acc = [0.0f32; 8];
-    let chunks = n / 8;
-    for c in 0..chunks {
-        let (x, y) = (&a[c * 8..c * 8 + 8], &b[c * 8..c * 8 + 8]);
-        for l in 0..8 {
-            acc[l] = x[l].mul_add(y[l], acc[l]);
-        }
-    }
-    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
-    for i in chunks * 8..n {
-        s = a[i].mul_add(b[i], s);
-    }
-    s
-}
-
-/// `dst[m, n] = a[m, k] · b[n, k]^T` through faer only (no one-row kernel): the reference the bench
-/// compares [`gemm`]'s one-row path against.
-#[doc(hidden)]
-pub fn gemm_faer_nt(dst: &mut [f32], a: &[f32], b: &[f32], m: usize, k: usize, n: usize) {
-    let lhs = MatRef::from_row_major_slice(a, m, k);
-    let rhs = MatRef::from_row_major_slice(b, n, k).transpose();
-    let out = MatMut::from_row_major_slice_mut(dst, m, n);
-    matmul(out, Accum::Replace, lhs, rhs, 1.0f32, Par::Seq);
 }
 
 #[cfg(test)]
