@@ -5,6 +5,11 @@
 //!
 //! Dependency arrows: none to the other wary crates. `wary-sim` speaks plain `&[f32]` slices and its own
 //! structs, so it is usable without our nn, and the nn/rl crates are usable without rapier.
-//!
-//! ## Limitations
-//! - Filled in by the sim issues; this crate currently only fixes its place in the workspace.
+
+pub mod config;
+mod error;
+pub mod noise;
+pub mod scan;
+pub mod terrain;
+
+pub use error::SimError;

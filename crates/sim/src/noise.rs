@@ -1,0 +1,679 @@
+//! The paper's region noise (§2.1): the world is divided into random sub-regions, each with its own noise
+//! configuration, resampled every episode; every height-scan point is corrupted by the configuration of
+//! the region its (true) world position falls in.
+//!
+//! - [`NoiseConfig`]: what happens to one point (z noise, xy jitter, the region's constant offset,
+//!   outliers, missing points, drift over the episode), with the named presets of [`NoisePreset`] and
+//!   [`NoiseConfig::scaled`] for an intensity `i ∈ [0, 1]`.
+//! - [`RegionNoiseConfig`]: the partition (rectangles or Voronoi cells) and the distribution over presets
+//!   and intensities the regions draw from.
+//! - [`NoiseField`]: one environment's noise for one episode (its partition, its region configurations,
+//!   its clock and its per-point random stream), plus optional fixed [`NoiseRegion`]s that override the
+//!   random partition (the evaluation scenarios: a noisy band, a covered camera, an occluded box edge).
+//!
+//! Region configurations are not stored: a region's configuration is a pure function of the episode key
+//! and the region's cell index (a SplitMix64 hash), so a partition of any extent costs nothing to
+//! resample. Per-point noise comes from the field's own `ChaCha8Rng` stream.
+
+use glam::Vec2;
+use rand::{Rng, RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+
+use crate::SimError;
+use crate::config::{Validate, finite, non_negative, positive, probability};
+use crate::terrain::HeightGrid;
+
+/// The value a missing point takes in the noisy scan: `0.0`, i.e. terrain at the anchor's (foot's)
+/// height, which reads as flat ground. The scan's mask holds `1.0` for a missing point and `0.0`
+/// otherwise, so a task can tell a missing point from a real zero.
+pub const MISSING_FILL: f32 = 0.0;
+
+/// How one scan point is corrupted. Lengths in metres, rates in m/s, probabilities in `[0, 1]`.
+///
+/// For a point at true world position `p` at episode time `t`:
+/// 1. with probability `missing_prob` the point is missing ([`MISSING_FILL`], mask 1) and nothing else
+///    happens;
+/// 2. otherwise the height is read at `p + δ`, `δ ~ N(0, xy_sigma²)` per axis, and
+///    `z_offset + drift_rate·t + N(0, z_sigma²)` is added;
+/// 3. with probability `outlier_prob` a further `U(−outlier_magnitude, outlier_magnitude)` is added.
+///
+/// `Default` is the [`NoisePreset::Nominal`] preset at full intensity.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NoiseConfig {
+    /// Standard deviation of the per-point Gaussian z noise (m).
+    pub z_sigma: f32,
+    /// Standard deviation of the per-point Gaussian jitter of the sampled position, per axis (m).
+    pub xy_sigma: f32,
+    /// Constant z offset of the whole region (m, signed; region sampling draws the sign).
+    pub z_offset: f32,
+    /// Probability that a point is an outlier.
+    pub outlier_prob: f32,
+    /// Half-width of the uniform outlier displacement (m).
+    pub outlier_magnitude: f32,
+    /// Probability that a point is missing.
+    pub missing_prob: f32,
+    /// Growth of the offset with episode time (m/s, signed; region sampling draws the sign).
+    pub drift_rate: f32,
+}
+
+impl Default for NoiseConfig {
+    fn default() -> Self {
+        NoiseConfig::preset(NoisePreset::Nominal)
+    }
+}
+
+/// The named noise presets; [`NoiseConfig::preset`] gives their full-intensity (`i = 1`) values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NoisePreset {
+    /// A good elevation map: small z noise and jitter, rare outliers and holes.
+    Nominal,
+    /// A mis-registered map: the region sits higher or lower, and drifts.
+    Offset,
+    /// A bad map: large z noise and jitter, frequent outliers.
+    Noisy,
+    /// An occluded map: most points missing.
+    Missing,
+}
+
+impl NoisePreset {
+    /// All presets, in declaration order.
+    pub const ALL: [NoisePreset; 4] = [
+        NoisePreset::Nominal,
+        NoisePreset::Offset,
+        NoisePreset::Noisy,
+        NoisePreset::Missing,
+    ];
+
+    /// The snake_case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            NoisePreset::Nominal => "nominal",
+            NoisePreset::Offset => "offset",
+            NoisePreset::Noisy => "noisy",
+            NoisePreset::Missing => "missing",
+        }
+    }
+}
+
+impl NoiseConfig {
+    /// No noise at all.
+    pub const NONE: NoiseConfig = NoiseConfig {
+        z_sigma: 0.0,
+        xy_sigma: 0.0,
+        z_offset: 0.0,
+        outlier_prob: 0.0,
+        outlier_magnitude: 0.0,
+        missing_prob: 0.0,
+        drift_rate: 0.0,
+    };
+
+    /// The full-intensity values of a preset (ours; the paper gives none). `i = 1` is the strongest
+    /// noise used in training.
+    ///
+    /// | preset  | z σ  | xy σ | offset | outliers (p, ±m) | missing | drift |
+    /// |---------|------|------|--------|------------------|---------|-------|
+    /// | nominal | 0.02 | 0.02 | 0      | 0.01, 0.3        | 0.02    | 0     |
+    /// | offset  | 0.02 | 0.02 | 0.2    | 0.01, 0.3        | 0.02    | 0.01  |
+    /// | noisy   | 0.15 | 0.10 | 0      | 0.10, 1.0        | 0.05    | 0     |
+    /// | missing | 0.02 | 0.02 | 0      | 0.01, 0.3        | 0.90    | 0     |
+    pub fn preset(preset: NoisePreset) -> Self {
+        let nominal = NoiseConfig {
+            z_sigma: 0.02,
+            xy_sigma: 0.02,
+            z_offset: 0.0,
+            outlier_prob: 0.01,
+            outlier_magnitude: 0.3,
+            missing_prob: 0.02,
+            drift_rate: 0.0,
+        };
+        match preset {
+            NoisePreset::Nominal => nominal,
+            NoisePreset::Offset => NoiseConfig {
+                z_offset: 0.2,
+                drift_rate: 0.01,
+                ..nominal
+            },
+            NoisePreset::Noisy => NoiseConfig {
+                z_sigma: 0.15,
+                xy_sigma: 0.1,
+                outlier_prob: 0.1,
+                outlier_magnitude: 1.0,
+                missing_prob: 0.05,
+                ..nominal
+            },
+            NoisePreset::Missing => NoiseConfig {
+                missing_prob: 0.9,
+                ..nominal
+            },
+        }
+    }
+
+    /// This configuration at intensity `i`: every field (σ's, offset, drift, magnitudes and
+    /// probabilities) multiplied by `i`, so `i = 0` is [`NoiseConfig::NONE`] and `i = 1` is `self`.
+    ///
+    /// # Panics
+    /// If `i` is not in `[0, 1]`.
+    #[track_caller]
+    pub fn scaled(&self, i: f32) -> Self {
+        assert!(
+            (0.0..=1.0).contains(&i),
+            "NoiseConfig::scaled: intensity must be in [0, 1], got {i}"
+        );
+        NoiseConfig {
+            z_sigma: self.z_sigma * i,
+            xy_sigma: self.xy_sigma * i,
+            z_offset: self.z_offset * i,
+            outlier_prob: self.outlier_prob * i,
+            outlier_magnitude: self.outlier_magnitude * i,
+            missing_prob: self.missing_prob * i,
+            drift_rate: self.drift_rate * i,
+        }
+    }
+
+    /// Whether every point comes out exactly as the truth.
+    pub fn is_none(&self) -> bool {
+        self.z_sigma == 0.0
+            && self.xy_sigma == 0.0
+            && self.z_offset == 0.0
+            && self.outlier_prob == 0.0
+            && self.missing_prob == 0.0
+            && self.drift_rate == 0.0
+    }
+
+    /// Validate with field names prefixed by `prefix` (e.g. `presets.noisy`).
+    pub fn validate_at(&self, prefix: &str) -> Result<(), SimError> {
+        let f = |name: &str| {
+            if prefix.is_empty() {
+                name.to_owned()
+            } else {
+                format!("{prefix}.{name}")
+            }
+        };
+        non_negative(&f("z_sigma"), self.z_sigma)?;
+        non_negative(&f("xy_sigma"), self.xy_sigma)?;
+        finite(&f("z_offset"), self.z_offset)?;
+        probability(&f("outlier_prob"), self.outlier_prob)?;
+        non_negative(&f("outlier_magnitude"), self.outlier_magnitude)?;
+        probability(&f("missing_prob"), self.missing_prob)?;
+        finite(&f("drift_rate"), self.drift_rate)
+    }
+}
+
+impl Validate for NoiseConfig {
+    fn validate(&self) -> Result<(), SimError> {
+        self.validate_at("")
+    }
+}
+
+/// The full-intensity configuration of each preset (defaults: [`NoiseConfig::preset`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NoisePresets {
+    /// [`NoisePreset::Nominal`].
+    pub nominal: NoiseConfig,
+    /// [`NoisePreset::Offset`].
+    pub offset: NoiseConfig,
+    /// [`NoisePreset::Noisy`].
+    pub noisy: NoiseConfig,
+    /// [`NoisePreset::Missing`].
+    pub missing: NoiseConfig,
+}
+
+impl Default for NoisePresets {
+    fn default() -> Self {
+        NoisePresets {
+            nominal: NoiseConfig::preset(NoisePreset::Nominal),
+            offset: NoiseConfig::preset(NoisePreset::Offset),
+            noisy: NoiseConfig::preset(NoisePreset::Noisy),
+            missing: NoiseConfig::preset(NoisePreset::Missing),
+        }
+    }
+}
+
+impl NoisePresets {
+    /// The configuration of `preset`.
+    pub fn get(&self, preset: NoisePreset) -> &NoiseConfig {
+        match preset {
+            NoisePreset::Nominal => &self.nominal,
+            NoisePreset::Offset => &self.offset,
+            NoisePreset::Noisy => &self.noisy,
+            NoisePreset::Missing => &self.missing,
+        }
+    }
+}
+
+/// Relative weight of each preset when a region draws its configuration (need not sum to 1).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PresetWeights {
+    /// Weight of [`NoisePreset::Nominal`].
+    pub nominal: f32,
+    /// Weight of [`NoisePreset::Offset`].
+    pub offset: f32,
+    /// Weight of [`NoisePreset::Noisy`].
+    pub noisy: f32,
+    /// Weight of [`NoisePreset::Missing`].
+    pub missing: f32,
+}
+
+impl Default for PresetWeights {
+    /// Ours: half the regions nominal, the rest split evenly.
+    fn default() -> Self {
+        PresetWeights {
+            nominal: 0.5,
+            offset: 0.5 / 3.0,
+            noisy: 0.5 / 3.0,
+            missing: 0.5 / 3.0,
+        }
+    }
+}
+
+impl PresetWeights {
+    /// The weight of `preset`.
+    pub fn get(&self, preset: NoisePreset) -> f32 {
+        match preset {
+            NoisePreset::Nominal => self.nominal,
+            NoisePreset::Offset => self.offset,
+            NoisePreset::Noisy => self.noisy,
+            NoisePreset::Missing => self.missing,
+        }
+    }
+
+    /// The preset whose cumulative-weight interval contains `u · total`, for `u ∈ [0, 1)`.
+    fn pick(&self, u: f32) -> NoisePreset {
+        let total: f32 = NoisePreset::ALL.iter().map(|&p| self.get(p)).sum();
+        let x = u * total;
+        let mut acc = 0.0;
+        let mut last = NoisePreset::Nominal;
+        for p in NoisePreset::ALL {
+            let w = self.get(p);
+            if w <= 0.0 {
+                continue;
+            }
+            acc += w;
+            last = p;
+            if x < acc {
+                return p;
+            }
+        }
+        last
+    }
+}
+
+/// The shape of the random regions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PartitionShape {
+    /// Axis-aligned rectangles of a grid with a random phase; the two side lengths are drawn per episode.
+    Rectangles,
+    /// Voronoi cells of jittered sites, one per square cell of a grid with a random phase.
+    Voronoi,
+}
+
+/// The region partition and the distribution the regions draw their configurations from.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RegionNoiseConfig {
+    /// Rectangles (default) or Voronoi cells.
+    pub partition: PartitionShape,
+    /// Smallest region side (m); per episode the side is drawn uniformly in `[min, max]`.
+    pub region_size_min: f32,
+    /// Largest region side (m).
+    pub region_size_max: f32,
+    /// How often each preset is drawn.
+    pub weights: PresetWeights,
+    /// Lowest intensity a region draws (uniform in `[min, max]`).
+    pub intensity_min: f32,
+    /// Highest intensity a region draws; 1 = the strongest used in training.
+    pub intensity_max: f32,
+    /// The presets' full-intensity values.
+    pub presets: NoisePresets,
+}
+
+impl Default for RegionNoiseConfig {
+    /// Ours: rectangles of 1–4 m (an ANYmal is ~1 m long, so a scan often straddles two regions),
+    /// intensities uniform in `[0, 1]`, [`PresetWeights::default`].
+    fn default() -> Self {
+        RegionNoiseConfig {
+            partition: PartitionShape::Rectangles,
+            region_size_min: 1.0,
+            region_size_max: 4.0,
+            weights: PresetWeights::default(),
+            intensity_min: 0.0,
+            intensity_max: 1.0,
+            presets: NoisePresets::default(),
+        }
+    }
+}
+
+impl Validate for RegionNoiseConfig {
+    fn validate(&self) -> Result<(), SimError> {
+        positive("region_size_min", self.region_size_min)?;
+        positive("region_size_max", self.region_size_max)?;
+        if self.region_size_max < self.region_size_min {
+            return Err(SimError::invalid(
+                "region_size_max",
+                format!(
+                    "must be >= region_size_min {}, got {}",
+                    self.region_size_min, self.region_size_max
+                ),
+            ));
+        }
+        for p in NoisePreset::ALL {
+            non_negative(&format!("weights.{}", p.name()), self.weights.get(p))?;
+            self.presets
+                .get(p)
+                .validate_at(&format!("presets.{}", p.name()))?;
+        }
+        if NoisePreset::ALL
+            .iter()
+            .map(|&p| self.weights.get(p))
+            .sum::<f32>()
+            <= 0.0
+        {
+            return Err(SimError::invalid("weights", "must not all be zero"));
+        }
+        probability("intensity_min", self.intensity_min)?;
+        probability("intensity_max", self.intensity_max)?;
+        if self.intensity_max < self.intensity_min {
+            return Err(SimError::invalid(
+                "intensity_max",
+                format!(
+                    "must be >= intensity_min {}, got {}",
+                    self.intensity_min, self.intensity_max
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// A fixed axis-aligned region `[min, max)` with its own configuration, overriding the random partition.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct NoiseRegion {
+    /// Lower corner (world xy, m).
+    pub min: [f32; 2],
+    /// Upper corner (world xy, m).
+    pub max: [f32; 2],
+    /// The configuration inside.
+    pub config: NoiseConfig,
+}
+
+impl NoiseRegion {
+    /// Whether world `(x, y)` lies inside.
+    #[inline]
+    pub fn contains(&self, x: f32, y: f32) -> bool {
+        x >= self.min[0] && x < self.max[0] && y >= self.min[1] && y < self.max[1]
+    }
+}
+
+/// What covers the world outside the fixed regions.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Background {
+    /// The random partition of [`RegionNoiseConfig`], resampled every episode.
+    Regions(RegionNoiseConfig),
+    /// One configuration everywhere (e.g. [`NoiseConfig::NONE`] for the evaluation scenarios).
+    Uniform(NoiseConfig),
+}
+
+/// Identifies the region a point falls in (stable within an episode).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum RegionId {
+    /// The `k`-th fixed [`NoiseRegion`].
+    Fixed(usize),
+    /// A cell of the random partition.
+    Cell(i32, i32),
+    /// The uniform background.
+    Uniform,
+}
+
+/// One environment's observation noise for one episode: partition, region configurations, clock and
+/// per-point random stream.
+///
+/// Create one per environment with [`NoiseField::new`] (its stream is `(seed, env)`), call
+/// [`NoiseField::reset_episode`] when the environment resets and [`NoiseField::advance`] every control
+/// step. Same seed and call sequence, same noise, bit for bit.
+#[derive(Debug, Clone)]
+pub struct NoiseField {
+    background: Background,
+    fixed: Vec<NoiseRegion>,
+    rng: ChaCha8Rng,
+    key: u64,
+    inv_size: Vec2,
+    size: Vec2,
+    phase: Vec2,
+    time: f32,
+}
+
+/// One corrupted point: its noisy height, or `None` if missing.
+pub type NoisyHeight = Option<f32>;
+
+#[inline(always)]
+fn splitmix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// A uniform in `[0, 1)` from the top 24 bits.
+#[inline(always)]
+fn unit(h: u64) -> f32 {
+    (h >> 40) as f32 * (1.0 / (1u64 << 24) as f32)
+}
+
+impl NoiseField {
+    /// A field for environment `env` of a run seeded `seed`, with its first episode already drawn.
+    pub fn new(background: Background, seed: u64, env: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(env);
+        let mut field = NoiseField {
+            background,
+            fixed: Vec::new(),
+            rng,
+            key: 0,
+            inv_size: Vec2::ONE,
+            size: Vec2::ONE,
+            phase: Vec2::ZERO,
+            time: 0.0,
+        };
+        field.reset_episode();
+        field
+    }
+
+    /// Start a new episode: draw a new partition (sizes, phase) and new region configurations, and
+    /// reset the clock. Fixed regions are kept.
+    pub fn reset_episode(&mut self) {
+        self.key = self.rng.next_u64();
+        let (lo, hi) = match &self.background {
+            Background::Regions(c) => (c.region_size_min, c.region_size_max),
+            Background::Uniform(_) => (1.0, 1.0),
+        };
+        let voronoi = matches!(&self.background, Background::Regions(c) if c.partition == PartitionShape::Voronoi);
+        let sx = lo + (hi - lo) * self.rng.random::<f32>();
+        let sy = if voronoi {
+            sx
+        } else {
+            lo + (hi - lo) * self.rng.random::<f32>()
+        };
+        self.size = Vec2::new(sx, sy);
+        self.inv_size = Vec2::ONE / self.size;
+        self.phase = Vec2::new(sx * self.rng.random::<f32>(), sy * self.rng.random::<f32>());
+        self.time = 0.0;
+    }
+
+    /// Advance the episode clock by `dt` seconds (drives the drift).
+    pub fn advance(&mut self, dt: f32) {
+        self.time += dt;
+    }
+
+    /// Seconds since the episode started.
+    pub fn time(&self) -> f32 {
+        self.time
+    }
+
+    /// The background (random partition or uniform).
+    pub fn background(&self) -> &Background {
+        &self.background
+    }
+
+    /// Replace the background; takes effect at the next [`NoiseField::reset_episode`] for the partition
+    /// sizes, immediately for the configurations.
+    pub fn set_background(&mut self, background: Background) {
+        self.background = background;
+    }
+
+    /// Add a fixed region; earlier fixed regions take precedence where they overlap.
+    pub fn push_fixed(&mut self, region: NoiseRegion) {
+        self.fixed.push(region);
+    }
+
+    /// Remove all fixed regions.
+    pub fn clear_fixed(&mut self) {
+        self.fixed.clear();
+    }
+
+    /// The fixed regions.
+    pub fn fixed(&self) -> &[NoiseRegion] {
+        &self.fixed
+    }
+
+    /// This episode's partition cell size (m; for rectangles, x and y sides; for Voronoi, the site grid).
+    pub fn cell_size(&self) -> Vec2 {
+        self.size
+    }
+
+    /// The region world `(x, y)` falls in.
+    #[inline]
+    pub fn region_at(&self, x: f32, y: f32) -> RegionId {
+        for (k, r) in self.fixed.iter().enumerate() {
+            if r.contains(x, y) {
+                return RegionId::Fixed(k);
+            }
+        }
+        match &self.background {
+            Background::Uniform(_) => RegionId::Uniform,
+            Background::Regions(c) => {
+                let fx = (x - self.phase.x) * self.inv_size.x;
+                let fy = (y - self.phase.y) * self.inv_size.y;
+                let (cx, cy) = (fx.floor() as i32, fy.floor() as i32);
+                match c.partition {
+                    PartitionShape::Rectangles => RegionId::Cell(cx, cy),
+                    PartitionShape::Voronoi => {
+                        let mut best = (f32::INFINITY, cx, cy);
+                        for dy in -1..=1 {
+                            for dx in -1..=1 {
+                                let (sx, sy) = self.site(cx + dx, cy + dy);
+                                let d = (sx - fx) * (sx - fx) + (sy - fy) * (sy - fy);
+                                if d < best.0 {
+                                    best = (d, cx + dx, cy + dy);
+                                }
+                            }
+                        }
+                        RegionId::Cell(best.1, best.2)
+                    }
+                }
+            }
+        }
+    }
+
+    /// The Voronoi site of cell `(cx, cy)` in cell units (jittered within the cell's central 80 %).
+    #[inline]
+    fn site(&self, cx: i32, cy: i32) -> (f32, f32) {
+        let h = self.cell_hash(cx, cy) ^ 0x5bd1_e995;
+        let (a, b) = (splitmix(h), splitmix(h.wrapping_add(1)));
+        (
+            cx as f32 + 0.1 + 0.8 * unit(a),
+            cy as f32 + 0.1 + 0.8 * unit(b),
+        )
+    }
+
+    #[inline(always)]
+    fn cell_hash(&self, cx: i32, cy: i32) -> u64 {
+        splitmix(
+            self.key
+                ^ ((cx as u32 as u64) << 32 | cy as u32 as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15),
+        )
+    }
+
+    /// The configuration of `region`, before the drift is applied (see [`NoiseField::config_at`]).
+    ///
+    /// # Panics
+    /// If `region` is `Fixed(k)` with `k` out of range.
+    #[track_caller]
+    pub fn region_config(&self, region: RegionId) -> NoiseConfig {
+        match (region, &self.background) {
+            (RegionId::Fixed(k), _) => self.fixed[k].config,
+            (RegionId::Uniform, Background::Uniform(c)) => *c,
+            (RegionId::Cell(cx, cy), Background::Regions(c)) => {
+                let h = self.cell_hash(cx, cy);
+                let (h1, h2, h3) = (splitmix(h), splitmix(h ^ 1), splitmix(h ^ 2));
+                let preset = c.weights.pick(unit(h1));
+                let i = c.intensity_min + (c.intensity_max - c.intensity_min) * unit(h2);
+                let mut cfg = c.presets.get(preset).scaled(i.clamp(0.0, 1.0));
+                if h3 & 1 == 1 {
+                    cfg.z_offset = -cfg.z_offset;
+                }
+                if h3 & 2 == 2 {
+                    cfg.drift_rate = -cfg.drift_rate;
+                }
+                cfg
+            }
+            // A region id from another background: treat as no noise rather than guess.
+            _ => NoiseConfig::NONE,
+        }
+    }
+
+    /// The configuration of the region world `(x, y)` falls in.
+    pub fn config_at(&self, x: f32, y: f32) -> NoiseConfig {
+        self.region_config(self.region_at(x, y))
+    }
+
+    /// Corrupt the point at world `(x, y)` whose true height is `truth`, under `cfg`, drawing from this
+    /// field's stream. Returns the noisy height, or `None` if the point is missing.
+    #[inline]
+    pub fn corrupt(
+        &mut self,
+        grid: &HeightGrid,
+        cfg: &NoiseConfig,
+        x: f32,
+        y: f32,
+        truth: f32,
+    ) -> NoisyHeight {
+        if cfg.is_none() {
+            return Some(truth);
+        }
+        let bits = self.rng.next_u64();
+        if cfg.missing_prob > 0.0 && unit(bits) < cfg.missing_prob {
+            return None;
+        }
+        let mut h = if cfg.xy_sigma > 0.0 {
+            let dx: f32 = self.rng.sample(StandardNormal);
+            let dy: f32 = self.rng.sample(StandardNormal);
+            grid.height(x + cfg.xy_sigma * dx, y + cfg.xy_sigma * dy)
+        } else {
+            truth
+        };
+        h += cfg.z_offset + cfg.drift_rate * self.time;
+        if cfg.z_sigma > 0.0 {
+            let n: f32 = self.rng.sample(StandardNormal);
+            h += cfg.z_sigma * n;
+        }
+        // The low 24 bits of the same draw decide the outlier, independently of the missing decision.
+        if cfg.outlier_prob > 0.0 && unit(bits << 40) < cfg.outlier_prob {
+            h += cfg.outlier_magnitude * (2.0 * self.rng.random::<f32>() - 1.0);
+        }
+        Some(h)
+    }
+
+    /// Corrupt the point at world `(x, y)` by the configuration of its region (true height from `grid`).
+    pub fn sample(&mut self, grid: &HeightGrid, x: f32, y: f32) -> NoisyHeight {
+        let cfg = self.config_at(x, y);
+        let truth = grid.height(x, y);
+        self.corrupt(grid, &cfg, x, y, truth)
+    }
+}

@@ -1,0 +1,415 @@
+//! [`HeightGrid`]: a regular grid of height samples with a traversability flag per sample.
+
+use glam::Vec2;
+
+/// A height map: `nx × ny` samples spaced `resolution` metres apart, starting at `origin`.
+///
+/// # Layout
+/// Sample `(ix, iy)` lies at world `(origin.x + ix·resolution, origin.y + iy·resolution)` and is stored at
+/// `heights[iy * nx + ix]` (row-major with **x fastest**: one row is one line of constant y). The
+/// traversability flags use the same index; the flag of a sample stands for the `resolution`-sized
+/// square centred on it ([`HeightGrid::is_traversable`] looks up the nearest sample).
+///
+/// This layout is, unchanged, the column-major `Array2` that parry's `HeightField` expects with
+/// `nrows = nx` (parry's local z = world x) and `ncols = ny` (parry's local x = world y); see
+/// [`HeightGrid::parry_layout`] for the scale and pose that place it in a z-up world.
+///
+/// # Lookups
+/// - [`HeightGrid::height`] interpolates on the two triangles parry uses per cell, so observations agree
+///   with the physics surface to float precision. In cell coordinates `(u, v) ∈ [0, 1]²` (u along x) the
+///   split is the anti-diagonal from `(1, 0)` to `(0, 1)`: triangles `(p00, p10, p01)` and
+///   `(p10, p11, p01)` where `p10` is the `+x` neighbour.
+/// - [`HeightGrid::height_bilinear`] is the smooth bilinear alternative.
+///
+/// Points outside the grid are clamped to the nearest edge sample (the map's border is flat). A NaN
+/// coordinate gives a NaN height; it never panics.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HeightGrid {
+    origin: Vec2,
+    resolution: f32,
+    nx: usize,
+    ny: usize,
+    heights: Vec<f32>,
+    traversable: Vec<bool>,
+}
+
+/// Where and how to build a parry/rapier `HeightField` from a [`HeightGrid`], as plain numbers.
+///
+/// ```text
+/// let l = grid.parry_layout();
+/// let heights = Array2::new(l.nrows, l.ncols, grid.heights().to_vec());   // no reordering
+/// let shape = HeightField::new(heights, Vec3::from(l.scale));
+/// let pose = Pose3::from_parts(Vec3::from(l.translation), Quat::from_xyzw(l.rotation_xyzw...));
+/// ```
+/// The rotation is 120° about `(1, 1, 1)`: parry's local x → world y, local y (up) → world z,
+/// local z → world x.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ParryLayout {
+    /// Rows of parry's `Array2` (= `nx`, along world x).
+    pub nrows: usize,
+    /// Columns of parry's `Array2` (= `ny`, along world y).
+    pub ncols: usize,
+    /// parry's scale: (extent along world y, 1, extent along world x).
+    pub scale: [f32; 3],
+    /// World position of the heightfield's local origin (the grid's centre at height 0).
+    pub translation: [f32; 3],
+    /// The collider rotation as a quaternion `[x, y, z, w]`.
+    pub rotation_xyzw: [f32; 4],
+}
+
+impl HeightGrid {
+    /// A flat, traversable grid of `nx × ny` samples at height 0.
+    ///
+    /// # Panics
+    /// If `nx < 2` or `ny < 2` (a grid needs at least one cell), or `resolution` is not finite and
+    /// positive. Configs are validated before they get here ([`crate::terrain::TerrainConfig::validate`]).
+    #[track_caller]
+    pub fn flat(origin: Vec2, resolution: f32, nx: usize, ny: usize) -> Self {
+        assert!(
+            nx >= 2 && ny >= 2,
+            "HeightGrid::flat: need at least 2 × 2 samples, got nx = {nx}, ny = {ny}"
+        );
+        assert!(
+            resolution.is_finite() && resolution > 0.0,
+            "HeightGrid::flat: resolution must be finite and > 0, got {resolution}"
+        );
+        HeightGrid {
+            origin,
+            resolution,
+            nx,
+            ny,
+            heights: vec![0.0; nx * ny],
+            traversable: vec![true; nx * ny],
+        }
+    }
+
+    /// Build a grid from existing samples (layout as in the type docs).
+    ///
+    /// # Panics
+    /// If `heights.len()` or `traversable.len()` is not `nx * ny`, or as [`HeightGrid::flat`].
+    #[track_caller]
+    pub fn from_parts(
+        origin: Vec2,
+        resolution: f32,
+        nx: usize,
+        ny: usize,
+        heights: Vec<f32>,
+        traversable: Vec<bool>,
+    ) -> Self {
+        assert!(
+            heights.len() == nx * ny && traversable.len() == nx * ny,
+            "HeightGrid::from_parts: nx × ny = {nx} × {ny} = {} samples, got {} heights and {} flags",
+            nx * ny,
+            heights.len(),
+            traversable.len()
+        );
+        let mut g = HeightGrid::flat(origin, resolution, nx, ny);
+        g.heights = heights;
+        g.traversable = traversable;
+        g
+    }
+
+    /// World position of sample `(0, 0)`.
+    pub fn origin(&self) -> Vec2 {
+        self.origin
+    }
+
+    /// Move the grid so that sample `(0, 0)` lies at `origin`.
+    pub fn set_origin(&mut self, origin: Vec2) {
+        self.origin = origin;
+    }
+
+    /// Distance between neighbouring samples, in metres.
+    pub fn resolution(&self) -> f32 {
+        self.resolution
+    }
+
+    /// Number of samples along x.
+    pub fn nx(&self) -> usize {
+        self.nx
+    }
+
+    /// Number of samples along y.
+    pub fn ny(&self) -> usize {
+        self.ny
+    }
+
+    /// World position of the last sample `(nx - 1, ny - 1)`.
+    pub fn max_corner(&self) -> Vec2 {
+        self.origin + self.resolution * Vec2::new((self.nx - 1) as f32, (self.ny - 1) as f32)
+    }
+
+    /// All heights, `[ny][nx]` row-major (index `iy * nx + ix`).
+    pub fn heights(&self) -> &[f32] {
+        &self.heights
+    }
+
+    /// All heights, mutable (same layout).
+    pub fn heights_mut(&mut self) -> &mut [f32] {
+        &mut self.heights
+    }
+
+    /// All traversability flags (same layout as the heights).
+    pub fn traversable(&self) -> &[bool] {
+        &self.traversable
+    }
+
+    /// All traversability flags, mutable.
+    pub fn traversable_mut(&mut self) -> &mut [bool] {
+        &mut self.traversable
+    }
+
+    /// Heights and flags at once, mutable (for painting both in one pass).
+    pub fn parts_mut(&mut self) -> (&mut [f32], &mut [bool]) {
+        (&mut self.heights, &mut self.traversable)
+    }
+
+    /// Linear index of sample `(ix, iy)`.
+    ///
+    /// # Panics
+    /// If `ix >= nx` or `iy >= ny`.
+    #[track_caller]
+    #[inline]
+    pub fn index(&self, ix: usize, iy: usize) -> usize {
+        assert!(
+            ix < self.nx && iy < self.ny,
+            "HeightGrid::index: ({ix}, {iy}) outside a {} × {} grid",
+            self.nx,
+            self.ny
+        );
+        iy * self.nx + ix
+    }
+
+    /// Height of sample `(ix, iy)`.
+    ///
+    /// # Panics
+    /// As [`HeightGrid::index`].
+    #[track_caller]
+    pub fn sample(&self, ix: usize, iy: usize) -> f32 {
+        self.heights[self.index(ix, iy)]
+    }
+
+    /// Set the height and flag of sample `(ix, iy)`.
+    ///
+    /// # Panics
+    /// As [`HeightGrid::index`].
+    #[track_caller]
+    pub fn set(&mut self, ix: usize, iy: usize, height: f32, traversable: bool) {
+        let i = self.index(ix, iy);
+        self.heights[i] = height;
+        self.traversable[i] = traversable;
+    }
+
+    /// Cell index and in-cell coordinates of world `(x, y)`, clamped to the grid.
+    #[inline(always)]
+    fn locate(&self, x: f32, y: f32) -> (usize, f32, f32) {
+        let inv = 1.0 / self.resolution;
+        let max_x = (self.nx - 1) as f32;
+        let max_y = (self.ny - 1) as f32;
+        // `clamp` keeps NaN, and `NaN as usize` is 0, so a NaN input yields a NaN height, never a panic.
+        let fx = ((x - self.origin.x) * inv).clamp(0.0, max_x);
+        let fy = ((y - self.origin.y) * inv).clamp(0.0, max_y);
+        let ix = (fx as usize).min(self.nx - 2);
+        let iy = (fy as usize).min(self.ny - 2);
+        (iy * self.nx + ix, fx - ix as f32, fy - iy as f32)
+    }
+
+    /// Height at world `(x, y)` on parry's triangulation (see the type docs).
+    #[inline]
+    pub fn height(&self, x: f32, y: f32) -> f32 {
+        let (i, u, v) = self.locate(x, y);
+        let h = &self.heights;
+        let h10 = h[i + 1];
+        let h01 = h[i + self.nx];
+        if u + v <= 1.0 {
+            let h00 = h[i];
+            h00 + u * (h10 - h00) + v * (h01 - h00)
+        } else {
+            let h11 = h[i + self.nx + 1];
+            h11 + (1.0 - u) * (h01 - h11) + (1.0 - v) * (h10 - h11)
+        }
+    }
+
+    /// Bilinear height at world `(x, y)`.
+    #[inline]
+    pub fn height_bilinear(&self, x: f32, y: f32) -> f32 {
+        let (i, u, v) = self.locate(x, y);
+        let h = &self.heights;
+        let a = h[i] + u * (h[i + 1] - h[i]);
+        let b = h[i + self.nx] + u * (h[i + self.nx + 1] - h[i + self.nx]);
+        a + v * (b - a)
+    }
+
+    /// Index of the sample nearest to world `(x, y)`, clamped to the grid (NaN maps to sample 0).
+    #[inline]
+    pub fn nearest_index(&self, x: f32, y: f32) -> usize {
+        let inv = 1.0 / self.resolution;
+        let ix = (((x - self.origin.x) * inv).round().max(0.0) as usize).min(self.nx - 1);
+        let iy = (((y - self.origin.y) * inv).round().max(0.0) as usize).min(self.ny - 1);
+        iy * self.nx + ix
+    }
+
+    /// Whether the terrain at world `(x, y)` is walkable (nearest sample's flag). `false` marks pits,
+    /// walls, boxes and the voids between stepping stones, so a task can tell "fell into a pit" from
+    /// "walked".
+    #[inline]
+    pub fn is_traversable(&self, x: f32, y: f32) -> bool {
+        self.traversable[self.nearest_index(x, y)]
+    }
+
+    /// Minimum and maximum height.
+    pub fn height_range(&self) -> (f32, f32) {
+        self.heights
+            .iter()
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &h| {
+                (lo.min(h), hi.max(h))
+            })
+    }
+
+    /// Copy `tile` into this grid with its sample `(0, 0)` at sample `(ix0, iy0)` of this grid.
+    ///
+    /// # Panics
+    /// If the tile does not fit.
+    #[track_caller]
+    pub fn blit(&mut self, tile: &HeightGrid, ix0: usize, iy0: usize) {
+        assert!(
+            ix0 + tile.nx <= self.nx && iy0 + tile.ny <= self.ny,
+            "HeightGrid::blit: a {} × {} tile at ({ix0}, {iy0}) does not fit a {} × {} grid",
+            tile.nx,
+            tile.ny,
+            self.nx,
+            self.ny
+        );
+        for ty in 0..tile.ny {
+            let dst = (iy0 + ty) * self.nx + ix0;
+            let src = ty * tile.nx;
+            self.heights[dst..dst + tile.nx].copy_from_slice(&tile.heights[src..src + tile.nx]);
+            self.traversable[dst..dst + tile.nx]
+                .copy_from_slice(&tile.traversable[src..src + tile.nx]);
+        }
+    }
+
+    /// The numbers that build a parry `HeightField` (and rapier collider) identical to this grid.
+    pub fn parry_layout(&self) -> ParryLayout {
+        let ext_x = (self.nx - 1) as f32 * self.resolution;
+        let ext_y = (self.ny - 1) as f32 * self.resolution;
+        ParryLayout {
+            nrows: self.nx,
+            ncols: self.ny,
+            scale: [ext_y, 1.0, ext_x],
+            translation: [
+                self.origin.x + 0.5 * ext_x,
+                self.origin.y + 0.5 * ext_y,
+                0.0,
+            ],
+            rotation_xyzw: [0.5, 0.5, 0.5, 0.5],
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ramp() -> HeightGrid {
+        // h = 2x + 3y on a 0.5 m grid starting at (1, -1).
+        let mut g = HeightGrid::flat(Vec2::new(1.0, -1.0), 0.5, 5, 4);
+        for iy in 0..4 {
+            for ix in 0..5 {
+                let (x, y) = (1.0 + 0.5 * ix as f32, -1.0 + 0.5 * iy as f32);
+                g.set(ix, iy, 2.0 * x + 3.0 * y, true);
+            }
+        }
+        g
+    }
+
+    #[test]
+    fn both_lookups_reproduce_a_plane_and_the_samples() {
+        let g = ramp();
+        for &(x, y) in &[
+            (1.0, -1.0),
+            (1.3, -0.8),
+            (2.74, 0.2),
+            (2.0, 0.5),
+            (1.49, -0.01),
+        ] {
+            let want = 2.0 * x + 3.0 * y;
+            assert!((g.height(x, y) - want).abs() < 1e-5, "tri at ({x}, {y})");
+            assert!(
+                (g.height_bilinear(x, y) - want).abs() < 1e-5,
+                "bilinear at ({x}, {y})"
+            );
+        }
+        assert_eq!(g.sample(2, 1), g.heights()[g.index(2, 1)]);
+        assert_eq!(g.height(2.0, -0.5), 2.0 * 2.0 + 3.0 * -0.5);
+    }
+
+    #[test]
+    fn triangle_split_is_parrys_anti_diagonal() {
+        // One cell with only p11 raised: on the (p00, p10, p01) half the height is 0, on the other half
+        // it rises linearly towards p11; bilinear would give u·v instead.
+        let mut g = HeightGrid::flat(Vec2::ZERO, 1.0, 2, 2);
+        g.set(1, 1, 1.0, true);
+        assert_eq!(g.height(0.4, 0.5), 0.0);
+        assert!((g.height(0.75, 0.75) - 0.5).abs() < 1e-6);
+        assert!((g.height_bilinear(0.75, 0.75) - 0.5625).abs() < 1e-6);
+        // Only p00 raised: the first triangle slopes, the second is flat.
+        let mut g = HeightGrid::flat(Vec2::ZERO, 1.0, 2, 2);
+        g.set(0, 0, 1.0, true);
+        assert!((g.height(0.25, 0.25) - 0.5).abs() < 1e-6);
+        assert_eq!(g.height(0.8, 0.8), 0.0);
+    }
+
+    #[test]
+    fn outside_points_clamp_and_nan_propagates() {
+        let g = ramp();
+        let corner = g.max_corner();
+        assert_eq!(g.height(100.0, 100.0), g.height(corner.x, corner.y));
+        assert_eq!(g.height(-100.0, -100.0), g.sample(0, 0));
+        assert!(g.height(f32::NAN, 0.0).is_nan());
+        assert!(g.height_bilinear(0.0, f32::NAN).is_nan());
+        assert!(g.is_traversable(f32::NAN, f32::NAN));
+    }
+
+    #[test]
+    fn traversable_uses_the_nearest_sample() {
+        let mut g = HeightGrid::flat(Vec2::ZERO, 0.1, 10, 10);
+        g.set(3, 4, -1.0, false);
+        assert!(!g.is_traversable(0.3, 0.4));
+        assert!(!g.is_traversable(0.34, 0.36));
+        assert!(g.is_traversable(0.36, 0.4));
+        assert!(g.is_traversable(0.3, 0.46));
+    }
+
+    #[test]
+    fn blit_copies_rows_into_place() {
+        let mut big = HeightGrid::flat(Vec2::ZERO, 1.0, 6, 5);
+        let tile = ramp();
+        big.blit(&tile, 1, 1);
+        assert_eq!(big.sample(1, 1), tile.sample(0, 0));
+        assert_eq!(big.sample(5, 4), tile.sample(4, 3));
+        assert_eq!(big.sample(0, 0), 0.0);
+    }
+
+    #[test]
+    #[should_panic(expected = "does not fit a 6 × 5 grid")]
+    fn blit_names_the_sizes() {
+        let mut big = HeightGrid::flat(Vec2::ZERO, 1.0, 6, 5);
+        big.blit(&ramp(), 2, 2);
+    }
+
+    #[test]
+    #[should_panic(expected = "nx × ny = 3 × 3 = 9 samples, got 8 heights")]
+    fn from_parts_names_the_sizes() {
+        HeightGrid::from_parts(Vec2::ZERO, 1.0, 3, 3, vec![0.0; 8], vec![true; 9]);
+    }
+
+    #[test]
+    fn parry_layout_places_the_grid() {
+        let g = ramp();
+        let l = g.parry_layout();
+        assert_eq!((l.nrows, l.ncols), (5, 4));
+        assert_eq!(l.scale, [1.5, 1.0, 2.0]);
+        assert_eq!(l.translation, [2.0, -0.25, 0.0]);
+    }
+}
