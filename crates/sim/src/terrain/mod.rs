@@ -351,7 +351,9 @@ impl TerrainMap {
         self.config.columns
     }
 
-    /// World xy of the centre of tile `(level, column)`, the spawn point; its height is 0 for every kind.
+    /// World xy of the centre of tile `(level, column)`, the spawn point: always on the tile's flat,
+    /// traversable platform (at height 0, or at the summit/bottom of slopes and stairs; read it with
+    /// [`HeightGrid::height`]).
     ///
     /// # Panics
     /// If `level >= levels` or `column >= columns`.
