@@ -8,6 +8,7 @@
 
 pub mod config;
 mod error;
+mod gauss;
 pub mod noise;
 pub mod scan;
 pub mod terrain;

@@ -18,7 +18,6 @@
 use glam::Vec2;
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use crate::SimError;
@@ -447,6 +446,87 @@ pub struct NoiseField {
     size: Vec2,
     phase: Vec2,
     time: f32,
+    gauss: &'static [f32; 512],
+}
+
+/// A region's configuration turned into per-point thresholds at the current episode time.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Prepared {
+    none: bool,
+    missing_below: u64,
+    outlier_below: u64,
+    shift: f32,
+    z_sigma: f32,
+    xy_sigma: f32,
+    outlier_magnitude: f32,
+}
+
+/// `p · 2³²` as a threshold on 32 random bits (`p = 1` is always, `p = 0` never).
+fn threshold(p: f32) -> u64 {
+    ((p.clamp(0.0, 1.0) as f64) * 4_294_967_296.0) as u64
+}
+
+/// `floor(v)` as an integer without the libm call `f32::floor` compiles to on baseline x86-64.
+#[inline(always)]
+fn floor_i32(v: f32) -> i32 {
+    let i = v as i32;
+    i - ((i as f32) > v) as i32
+}
+
+/// One point's random outcome: missing, xy displacement and total z change.
+struct Outcome {
+    missing: bool,
+    dx: f32,
+    dy: f32,
+    dz: f32,
+}
+
+/// The per-point noise model on two 64-bit draws: `r0` decides missing (high 32 bits) and outlier (low
+/// 32 bits; given an outlier, `low / threshold` is uniform in `[0, 1)` and sets its size), `r1` holds the
+/// three normals (xy jitter, z noise).
+#[inline(always)]
+fn kernel<R: Rng + ?Sized>(p: &Prepared, r0: u64, r1: u64, q: &[f32; 512], rng: &mut R) -> Outcome {
+    let [nx, ny, nz] = crate::gauss::three(q, r1, rng);
+    let lo = r0 & 0xffff_ffff;
+    let outlier = if lo < p.outlier_below {
+        let u = (lo as f64 / p.outlier_below as f64) as f32;
+        p.outlier_magnitude * (2.0 * u - 1.0)
+    } else {
+        0.0
+    };
+    Outcome {
+        missing: (r0 >> 32) < p.missing_below,
+        dx: p.xy_sigma * nx,
+        dy: p.xy_sigma * ny,
+        dz: p.shift + p.z_sigma * nz + outlier,
+    }
+}
+
+/// Reusable buffers of [`NoiseField::corrupt_many`].
+#[derive(Debug, Clone, Default)]
+pub(crate) struct NoiseScratch {
+    regions: Vec<(RegionId, Prepared)>,
+    slot: Vec<u32>,
+    rnd: Vec<u64>,
+    jx: Vec<f32>,
+    jy: Vec<f32>,
+    dz: Vec<f32>,
+}
+
+/// The last Voronoi cell looked up and its 3 × 3 neighbouring sites (cell units), for the scanner.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct SiteCache {
+    cell: (i32, i32),
+    sites: [(f32, f32); 9],
+}
+
+impl Default for SiteCache {
+    fn default() -> Self {
+        SiteCache {
+            cell: (i32::MIN, i32::MIN),
+            sites: [(0.0, 0.0); 9],
+        }
+    }
 }
 
 /// One corrupted point: its noisy height, or `None` if missing.
@@ -480,6 +560,7 @@ impl NoiseField {
             size: Vec2::ONE,
             phase: Vec2::ZERO,
             time: 0.0,
+            gauss: crate::gauss::quantiles(),
         };
         field.reset_episode();
         field
@@ -550,6 +631,12 @@ impl NoiseField {
     /// The region world `(x, y)` falls in.
     #[inline]
     pub fn region_at(&self, x: f32, y: f32) -> RegionId {
+        self.region_at_cached(x, y, &mut SiteCache::default())
+    }
+
+    /// [`NoiseField::region_at`], reusing the Voronoi sites of the previous lookup's cell.
+    #[inline]
+    pub(crate) fn region_at_cached(&self, x: f32, y: f32, cache: &mut SiteCache) -> RegionId {
         for (k, r) in self.fixed.iter().enumerate() {
             if r.contains(x, y) {
                 return RegionId::Fixed(k);
@@ -560,21 +647,25 @@ impl NoiseField {
             Background::Regions(c) => {
                 let fx = (x - self.phase.x) * self.inv_size.x;
                 let fy = (y - self.phase.y) * self.inv_size.y;
-                let (cx, cy) = (fx.floor() as i32, fy.floor() as i32);
+                let (cx, cy) = (floor_i32(fx), floor_i32(fy));
                 match c.partition {
                     PartitionShape::Rectangles => RegionId::Cell(cx, cy),
                     PartitionShape::Voronoi => {
-                        let mut best = (f32::INFINITY, cx, cy);
-                        for dy in -1..=1 {
-                            for dx in -1..=1 {
-                                let (sx, sy) = self.site(cx + dx, cy + dy);
-                                let d = (sx - fx) * (sx - fx) + (sy - fy) * (sy - fy);
-                                if d < best.0 {
-                                    best = (d, cx + dx, cy + dy);
-                                }
+                        if cache.cell != (cx, cy) {
+                            cache.cell = (cx, cy);
+                            for k in 0..9 {
+                                cache.sites[k] =
+                                    self.site(cx + k as i32 % 3 - 1, cy + k as i32 / 3 - 1);
                             }
                         }
-                        RegionId::Cell(best.1, best.2)
+                        let mut best = (f32::INFINITY, 4);
+                        for (k, &(sx, sy)) in cache.sites.iter().enumerate() {
+                            let d = (sx - fx) * (sx - fx) + (sy - fy) * (sy - fy);
+                            if d < best.0 {
+                                best = (d, k);
+                            }
+                        }
+                        RegionId::Cell(cx + best.1 as i32 % 3 - 1, cy + best.1 as i32 / 3 - 1)
                     }
                 }
             }
@@ -635,6 +726,9 @@ impl NoiseField {
 
     /// Corrupt the point at world `(x, y)` whose true height is `truth`, under `cfg`, drawing from this
     /// field's stream. Returns the noisy height, or `None` if the point is missing.
+    ///
+    /// Probabilities are resolved to 2⁻³²; the Gaussian draws use the fast sampler described in the
+    /// crate docs (exact bin masses, exact tails beyond 3.1 σ).
     #[inline]
     pub fn corrupt(
         &mut self,
@@ -644,30 +738,112 @@ impl NoiseField {
         y: f32,
         truth: f32,
     ) -> NoisyHeight {
-        if cfg.is_none() {
-            return Some(truth);
+        let p = self.prepare(cfg);
+        self.corrupt_prepared(grid, &p, x, y, truth)
+    }
+
+    /// Thresholds and the current offset (`z_offset + drift_rate · t`) of `cfg`.
+    #[inline]
+    pub(crate) fn prepare(&self, cfg: &NoiseConfig) -> Prepared {
+        Prepared {
+            none: cfg.is_none(),
+            missing_below: threshold(cfg.missing_prob),
+            outlier_below: threshold(cfg.outlier_prob),
+            shift: cfg.z_offset + cfg.drift_rate * self.time,
+            z_sigma: cfg.z_sigma,
+            xy_sigma: cfg.xy_sigma,
+            outlier_magnitude: cfg.outlier_magnitude,
         }
-        let bits = self.rng.next_u64();
-        if cfg.missing_prob > 0.0 && unit(bits) < cfg.missing_prob {
+    }
+
+    /// [`NoiseField::corrupt`] with a prepared configuration.
+    #[inline(always)]
+    pub(crate) fn corrupt_prepared(
+        &mut self,
+        grid: &HeightGrid,
+        p: &Prepared,
+        x: f32,
+        y: f32,
+        truth: f32,
+    ) -> NoisyHeight {
+        let (r0, r1) = (self.rng.next_u64(), self.rng.next_u64());
+        let k = kernel(p, r0, r1, self.gauss, &mut self.rng);
+        if k.missing {
             return None;
         }
-        let mut h = if cfg.xy_sigma > 0.0 {
-            let dx: f32 = self.rng.sample(StandardNormal);
-            let dy: f32 = self.rng.sample(StandardNormal);
-            grid.height(x + cfg.xy_sigma * dx, y + cfg.xy_sigma * dy)
+        let h = if p.xy_sigma > 0.0 {
+            grid.height(x + k.dx, y + k.dy)
         } else {
             truth
         };
-        h += cfg.z_offset + cfg.drift_rate * self.time;
-        if cfg.z_sigma > 0.0 {
-            let n: f32 = self.rng.sample(StandardNormal);
-            h += cfg.z_sigma * n;
+        Some(h + k.dz)
+    }
+
+    /// Corrupt many points at once (the scanner's path; same per-point model as
+    /// [`NoiseField::corrupt`], two 64-bit draws per point taken in one block).
+    ///
+    /// `xs, ys`: world positions; `truth`: their true heights; on return `noisy[k]` is the noisy height
+    /// and `missing[k]` whether the point is missing (its `noisy[k]` is then meaningless).
+    pub(crate) fn corrupt_many(
+        &mut self,
+        grid: &HeightGrid,
+        xs: &[f32],
+        ys: &[f32],
+        truth: &[f32],
+        noisy: &mut [f32],
+        missing: &mut [bool],
+        s: &mut NoiseScratch,
+    ) {
+        let n = xs.len();
+        s.regions.clear();
+        s.slot.clear();
+        let mut sites = SiteCache::default();
+        let mut last: Option<(RegionId, u32)> = None;
+        for k in 0..n {
+            let id = self.region_at_cached(xs[k], ys[k], &mut sites);
+            let slot = match last {
+                Some((l, slot)) if l == id => slot,
+                _ => {
+                    let slot = match s.regions.iter().position(|(r, _)| *r == id) {
+                        Some(j) => j as u32,
+                        None => {
+                            s.regions.push((id, self.prepare(&self.region_config(id))));
+                            (s.regions.len() - 1) as u32
+                        }
+                    };
+                    last = Some((id, slot));
+                    slot
+                }
+            };
+            s.slot.push(slot);
         }
-        // The low 24 bits of the same draw decide the outlier, independently of the missing decision.
-        if cfg.outlier_prob > 0.0 && unit(bits << 40) < cfg.outlier_prob {
-            h += cfg.outlier_magnitude * (2.0 * self.rng.random::<f32>() - 1.0);
+        if s.regions.iter().all(|(_, p)| p.none) {
+            noisy.copy_from_slice(truth);
+            missing.fill(false);
+            return;
         }
-        Some(h)
+        let jitter = s.regions.iter().any(|(_, p)| p.xy_sigma > 0.0);
+        s.rnd.resize(2 * n, 0);
+        self.rng.fill(&mut s.rnd[..]);
+        s.jx.resize(n, 0.0);
+        s.jy.resize(n, 0.0);
+        s.dz.resize(n, 0.0);
+        for k in 0..n {
+            let p = &s.regions[s.slot[k] as usize].1;
+            let r = kernel(p, s.rnd[2 * k], s.rnd[2 * k + 1], self.gauss, &mut self.rng);
+            missing[k] = r.missing;
+            s.jx[k] = xs[k] + r.dx;
+            s.jy[k] = ys[k] + r.dy;
+            s.dz[k] = r.dz;
+        }
+        if jitter {
+            grid.heights_at(&s.jx, &s.jy, noisy);
+        } else {
+            noisy.copy_from_slice(truth);
+        }
+        for (z, dz) in noisy.iter_mut().zip(&s.dz) {
+            *z += dz;
+        }
     }
 
     /// Corrupt the point at world `(x, y)` by the configuration of its region (true height from `grid`).

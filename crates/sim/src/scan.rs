@@ -18,7 +18,7 @@
 use glam::Vec2;
 use rayon::prelude::*;
 
-use crate::noise::{MISSING_FILL, NoiseConfig, NoiseField, RegionId};
+use crate::noise::{MISSING_FILL, NoiseField, NoiseScratch};
 use crate::terrain::HeightGrid;
 
 /// Ring radii of the foot scan (m), inner first.
@@ -155,6 +155,17 @@ pub struct ScanOutput<'a> {
     pub missing: &'a mut [f32],
 }
 
+/// Per-worker buffers of the scanner (struct-of-arrays over one robot's points).
+#[derive(Debug, Default)]
+struct Scratch {
+    rot: Vec<Vec2>,
+    x: Vec<f32>,
+    y: Vec<f32>,
+    h: Vec<f32>,
+    missing: Vec<bool>,
+    noise: NoiseScratch,
+}
+
 /// Samples a [`ScanPattern`] on a [`HeightGrid`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scanner {
@@ -225,14 +236,6 @@ impl Scanner {
         );
     }
 
-    #[inline(always)]
-    fn lookup(&self, grid: &HeightGrid, x: f32, y: f32) -> f32 {
-        match self.interpolation {
-            Interpolation::Triangles => grid.height(x, y),
-            Interpolation::Bilinear => grid.height_bilinear(x, y),
-        }
-    }
-
     /// True heights only (no noise), `truth: [n][points_per_robot]`.
     ///
     /// # Panics
@@ -241,10 +244,15 @@ impl Scanner {
     pub fn scan_true(&self, grid: &HeightGrid, input: ScanInput<'_>, truth: &mut [f32]) {
         let n = self.robots(&input, &[("truth", truth.len())], None);
         let p = self.pattern.points_per_robot();
-        let mut rot = Vec::with_capacity(self.pattern.offsets.len());
+        let mut scratch = Scratch::default();
         for r in 0..n {
-            self.rotated(input.yaw[r], &mut rot);
-            self.robot_true(grid, &input, r, &rot, &mut truth[r * p..(r + 1) * p]);
+            self.robot_true(
+                grid,
+                &input,
+                r,
+                &mut scratch,
+                &mut truth[r * p..(r + 1) * p],
+            );
         }
     }
 
@@ -253,15 +261,46 @@ impl Scanner {
         grid: &HeightGrid,
         input: &ScanInput<'_>,
         r: usize,
-        rot: &[Vec2],
+        s: &mut Scratch,
         out: &mut [f32],
     ) {
         let a = self.pattern.anchors;
-        let k = rot.len();
+        let k = self.pattern.offsets.len();
+        self.positions(input, r, s);
+        self.heights(grid, s);
         for j in 0..a {
-            let [ax, ay, az] = input.anchors[r * a + j];
-            for (o, v) in rot.iter().zip(&mut out[j * k..(j + 1) * k]) {
-                *v = self.lookup(grid, ax + o.x, ay + o.y) - az;
+            let az = input.anchors[r * a + j][2];
+            for i in j * k..(j + 1) * k {
+                out[i] = s.h[i] - az;
+            }
+        }
+    }
+
+    /// World xy of every point of robot `r` into `s.x, s.y`.
+    fn positions(&self, input: &ScanInput<'_>, r: usize, s: &mut Scratch) {
+        let a = self.pattern.anchors;
+        let k = self.pattern.offsets.len();
+        self.rotated(input.yaw[r], &mut s.rot);
+        s.x.resize(a * k, 0.0);
+        s.y.resize(a * k, 0.0);
+        for j in 0..a {
+            let [ax, ay, _] = input.anchors[r * a + j];
+            for (i, o) in s.rot.iter().enumerate() {
+                s.x[j * k + i] = ax + o.x;
+                s.y[j * k + i] = ay + o.y;
+            }
+        }
+    }
+
+    /// True heights at `s.x, s.y` into `s.h`.
+    fn heights(&self, grid: &HeightGrid, s: &mut Scratch) {
+        s.h.resize(s.x.len(), 0.0);
+        match self.interpolation {
+            Interpolation::Triangles => grid.heights_at(&s.x, &s.y, &mut s.h),
+            Interpolation::Bilinear => {
+                for i in 0..s.x.len() {
+                    s.h[i] = grid.height_bilinear(s.x[i], s.y[i]);
+                }
             }
         }
     }
@@ -271,41 +310,25 @@ impl Scanner {
         grid: &HeightGrid,
         input: &ScanInput<'_>,
         r: usize,
-        rot: &[Vec2],
         field: &mut NoiseField,
+        s: &mut Scratch,
         truth: &mut [f32],
         noisy: &mut [f32],
         missing: &mut [f32],
     ) {
         let a = self.pattern.anchors;
-        let k = rot.len();
-        let mut cached: Option<(RegionId, NoiseConfig)> = None;
+        let k = self.pattern.offsets.len();
+        self.positions(input, r, s);
+        self.heights(grid, s);
+        s.missing.resize(a * k, false);
+        field.corrupt_many(grid, &s.x, &s.y, &s.h, noisy, &mut s.missing, &mut s.noise);
         for j in 0..a {
-            let [ax, ay, az] = input.anchors[r * a + j];
-            for (i, o) in rot.iter().enumerate() {
-                let idx = j * k + i;
-                let (x, y) = (ax + o.x, ay + o.y);
-                let h = self.lookup(grid, x, y);
-                truth[idx] = h - az;
-                let region = field.region_at(x, y);
-                let cfg = match cached {
-                    Some((id, cfg)) if id == region => cfg,
-                    _ => {
-                        let cfg = field.region_config(region);
-                        cached = Some((region, cfg));
-                        cfg
-                    }
-                };
-                match field.corrupt(grid, &cfg, x, y, h) {
-                    Some(z) => {
-                        noisy[idx] = z - az;
-                        missing[idx] = 0.0;
-                    }
-                    None => {
-                        noisy[idx] = MISSING_FILL;
-                        missing[idx] = 1.0;
-                    }
-                }
+            let az = input.anchors[r * a + j][2];
+            for i in j * k..(j + 1) * k {
+                truth[i] = s.h[i] - az;
+                let m = s.missing[i];
+                noisy[i] = if m { MISSING_FILL } else { noisy[i] - az };
+                missing[i] = if m { 1.0 } else { 0.0 };
             }
         }
     }
@@ -336,16 +359,15 @@ impl Scanner {
             Some(fields.len()),
         );
         let p = self.pattern.points_per_robot();
-        let mut rot = Vec::with_capacity(self.pattern.offsets.len());
+        let mut scratch = Scratch::default();
         for r in 0..n {
-            self.rotated(input.yaw[r], &mut rot);
             let s = r * p..(r + 1) * p;
             self.robot(
                 grid,
                 &input,
                 r,
-                &rot,
                 &mut fields[r],
+                &mut scratch,
                 &mut out.truth[s.clone()],
                 &mut out.noisy[s.clone()],
                 &mut out.missing[s],
@@ -381,12 +403,8 @@ impl Scanner {
             .zip(out.missing.par_chunks_mut(p))
             .zip(fields.par_iter_mut())
             .enumerate()
-            .for_each_init(
-                || Vec::with_capacity(self.pattern.offsets.len()),
-                |rot, (r, (((t, nz), m), f))| {
-                    self.rotated(input.yaw[r], rot);
-                    self.robot(grid, &input, r, rot, f, t, nz, m);
-                },
-            );
+            .for_each_init(Scratch::default, |scratch, (r, (((t, nz), m), f))| {
+                self.robot(grid, &input, r, f, scratch, t, nz, m);
+            });
     }
 }

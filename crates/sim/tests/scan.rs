@@ -365,3 +365,39 @@ fn missing_anchors_panic_naming_the_sizes() {
         &mut truth,
     );
 }
+
+/// Value stability: freezes the batched scan path (truth, noise and mask) for seed 7 on a seed-1 map.
+#[test]
+fn seeded_scan_values_are_frozen() {
+    let map = TerrainMap::generate(
+        &TerrainConfig {
+            levels: 3,
+            columns: 8,
+            ..Default::default()
+        },
+        1,
+    )
+    .unwrap();
+    let scanner = Scanner::new(ScanPattern::foot_rings());
+    let (feet, yaw, mut fields) = batch(6);
+    let mut b = Buffers::new(6 * 208);
+    for f in fields.iter_mut() {
+        f.advance(3.0);
+    }
+    scanner.scan(
+        map.grid(),
+        ScanInput {
+            anchors: &feet,
+            yaw: &yaw,
+        },
+        &mut fields,
+        b.out(),
+    );
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for v in b.truth.iter().chain(&b.noisy).chain(&b.missing) {
+        for byte in v.to_bits().to_le_bytes() {
+            h = (h ^ byte as u64).wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    assert_eq!(h, 2_970_334_862_236_695_139, "seeded scan values changed");
+}

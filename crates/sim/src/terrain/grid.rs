@@ -27,6 +27,7 @@ use glam::Vec2;
 pub struct HeightGrid {
     origin: Vec2,
     resolution: f32,
+    inv_resolution: f32,
     nx: usize,
     ny: usize,
     heights: Vec<f32>,
@@ -76,6 +77,7 @@ impl HeightGrid {
         HeightGrid {
             origin,
             resolution,
+            inv_resolution: 1.0 / resolution,
             nx,
             ny,
             heights: vec![0.0; nx * ny],
@@ -203,12 +205,11 @@ impl HeightGrid {
     /// Cell index and in-cell coordinates of world `(x, y)`, clamped to the grid.
     #[inline(always)]
     fn locate(&self, x: f32, y: f32) -> (usize, f32, f32) {
-        let inv = 1.0 / self.resolution;
-        let max_x = (self.nx - 1) as f32;
-        let max_y = (self.ny - 1) as f32;
-        // `clamp` keeps NaN, and `NaN as usize` is 0, so a NaN input yields a NaN height, never a panic.
-        let fx = ((x - self.origin.x) * inv).clamp(0.0, max_x);
-        let fy = ((y - self.origin.y) * inv).clamp(0.0, max_y);
+        let inv = self.inv_resolution;
+        // Clamp to the last cell (not the last sample) so `ix + 1` is always valid; `u, v` then reach 1
+        // on the far edge. `clamp` keeps NaN, and `NaN as usize` is 0, so a NaN input yields a NaN height.
+        let fx = ((x - self.origin.x) * inv).clamp(0.0, (self.nx - 1) as f32);
+        let fy = ((y - self.origin.y) * inv).clamp(0.0, (self.ny - 1) as f32);
         let ix = (fx as usize).min(self.nx - 2);
         let iy = (fy as usize).min(self.ny - 2);
         (iy * self.nx + ix, fx - ix as f32, fy - iy as f32)
@@ -218,15 +219,63 @@ impl HeightGrid {
     #[inline]
     pub fn height(&self, x: f32, y: f32) -> f32 {
         let (i, u, v) = self.locate(x, y);
-        let h = &self.heights;
-        let h10 = h[i + 1];
-        let h01 = h[i + self.nx];
-        if u + v <= 1.0 {
-            let h00 = h[i];
-            h00 + u * (h10 - h00) + v * (h01 - h00)
-        } else {
-            let h11 = h[i + self.nx + 1];
-            h11 + (1.0 - u) * (h01 - h11) + (1.0 - v) * (h10 - h11)
+        // Two 2-sample slices: two bounds checks instead of four.
+        let r0 = &self.heights[i..i + 2];
+        let r1 = &self.heights[i + self.nx..i + self.nx + 2];
+        let (h00, h10, h01, h11) = (r0[0], r0[1], r1[0], r1[1]);
+        // Both triangles, then a branch-free select (the split is unpredictable for scan points).
+        let lower = h00 + u * (h10 - h00) + v * (h01 - h00);
+        let upper = h11 + (1.0 - u) * (h01 - h11) + (1.0 - v) * (h10 - h11);
+        if u + v <= 1.0 { lower } else { upper }
+    }
+
+    /// [`HeightGrid::height`] at many points: `out[k] = height(xs[k], ys[k])`, bit-identical to the
+    /// one-point lookup. Processes blocks of 64 points in passes the compiler vectorizes (cell and
+    /// in-cell coordinates, then the four-sample gather, then the triangle select), which is what the
+    /// scanner uses.
+    ///
+    /// # Panics
+    /// If `xs`, `ys` and `out` differ in length.
+    #[track_caller]
+    pub fn heights_at(&self, xs: &[f32], ys: &[f32], out: &mut [f32]) {
+        assert!(
+            xs.len() == ys.len() && xs.len() == out.len(),
+            "HeightGrid::heights_at: {} xs, {} ys and {} outputs",
+            xs.len(),
+            ys.len(),
+            out.len()
+        );
+        const B: usize = 64;
+        let (mut ixs, mut iys) = ([0i32; B], [0i32; B]);
+        let (mut us, mut vs) = ([0.0f32; B], [0.0f32; B]);
+        let (ox, oy, inv) = (self.origin.x, self.origin.y, self.inv_resolution);
+        let (max_x, max_y) = ((self.nx - 1) as f32, (self.ny - 1) as f32);
+        let (lim_x, lim_y) = ((self.nx - 2) as f32, (self.ny - 2) as f32);
+        let (h, nx) = (&self.heights, self.nx);
+        for ((bx, by), bo) in xs.chunks(B).zip(ys.chunks(B)).zip(out.chunks_mut(B)) {
+            let n = bx.len();
+            // Pass 1 (vectorized): cell and in-cell coordinates. As in `locate`, a NaN coordinate keeps
+            // NaN in `u`/`v` (so the height is NaN) while the cell index stays valid.
+            for k in 0..n {
+                let fx = ((bx[k] - ox) * inv).clamp(0.0, max_x);
+                let fy = ((by[k] - oy) * inv).clamp(0.0, max_y);
+                let (cx, cy) = (fx.min(lim_x) as i32, fy.min(lim_y) as i32);
+                ixs[k] = cx;
+                iys[k] = cy;
+                us[k] = fx - cx as f32;
+                vs[k] = fy - cy as f32;
+            }
+            // Pass 2: gather the four samples and interpolate on parry's triangles.
+            for k in 0..n {
+                let i = iys[k] as usize * nx + ixs[k] as usize;
+                let r0 = &h[i..i + 2];
+                let r1 = &h[i + nx..i + nx + 2];
+                let (h00, h10, h01, h11) = (r0[0], r0[1], r1[0], r1[1]);
+                let (u, v) = (us[k], vs[k]);
+                let lower = h00 + u * (h10 - h00) + v * (h01 - h00);
+                let upper = h11 + (1.0 - u) * (h01 - h11) + (1.0 - v) * (h10 - h11);
+                bo[k] = if u + v <= 1.0 { lower } else { upper };
+            }
         }
     }
 
@@ -234,16 +283,17 @@ impl HeightGrid {
     #[inline]
     pub fn height_bilinear(&self, x: f32, y: f32) -> f32 {
         let (i, u, v) = self.locate(x, y);
-        let h = &self.heights;
-        let a = h[i] + u * (h[i + 1] - h[i]);
-        let b = h[i + self.nx] + u * (h[i + self.nx + 1] - h[i + self.nx]);
+        let r0 = &self.heights[i..i + 2];
+        let r1 = &self.heights[i + self.nx..i + self.nx + 2];
+        let a = r0[0] + u * (r0[1] - r0[0]);
+        let b = r1[0] + u * (r1[1] - r1[0]);
         a + v * (b - a)
     }
 
     /// Index of the sample nearest to world `(x, y)`, clamped to the grid (NaN maps to sample 0).
     #[inline]
     pub fn nearest_index(&self, x: f32, y: f32) -> usize {
-        let inv = 1.0 / self.resolution;
+        let inv = self.inv_resolution;
         let ix = (((x - self.origin.x) * inv).round().max(0.0) as usize).min(self.nx - 1);
         let iy = (((y - self.origin.y) * inv).round().max(0.0) as usize).min(self.ny - 1);
         iy * self.nx + ix
@@ -342,6 +392,31 @@ mod tests {
         }
         assert_eq!(g.sample(2, 1), g.heights()[g.index(2, 1)]);
         assert_eq!(g.height(2.0, -0.5), 2.0 * 2.0 + 3.0 * -0.5);
+    }
+
+    #[test]
+    fn batched_lookup_is_bit_identical_to_single_lookups() {
+        let mut g = HeightGrid::flat(Vec2::new(-0.7, 0.3), 0.05, 40, 30);
+        for (k, h) in g.heights_mut().iter_mut().enumerate() {
+            *h = ((k * 7919) % 1000) as f32 * 1e-3 - 0.5;
+        }
+        // Inside, on sample lines, outside on every side, and NaN; 150 points = 2 full blocks + a tail.
+        let xs: Vec<f32> = (0..150).map(|k| -1.5 + 0.0237 * k as f32).collect();
+        let mut ys: Vec<f32> = (0..150)
+            .map(|k| -0.5 + 0.0191 * ((k * 31) % 150) as f32)
+            .collect();
+        ys[7] = f32::NAN;
+        ys[8] = 0.3 + 0.05 * 3.0;
+        let mut out = vec![0.0; 150];
+        g.heights_at(&xs, &ys, &mut out);
+        for k in 0..150 {
+            let want = g.height(xs[k], ys[k]);
+            assert!(
+                want.to_bits() == out[k].to_bits() || (want.is_nan() && out[k].is_nan()),
+                "point {k}"
+            );
+        }
+        assert!(out[7].is_nan());
     }
 
     #[test]
