@@ -2,10 +2,16 @@
 //! default curriculum map, under the default region-noise distribution; serial and over the rayon pool.
 //! Also the true scan alone and the 187-point base grid. Buffers are allocated once.
 //!
+//! The `scan_cpu` group repeats the serial cases measured in CPU time of the benchmarking thread
+//! (Linux `/proc/thread-self/schedstat`, which advances at scheduler ticks, hence flat sampling with
+//! long samples), which stays meaningful on a shared, busy machine where wall time mostly measures the
+//! wait for a core.
+//!
 //! Run: `cargo bench --bench scan -- --noplot`
 
 use std::hint::black_box;
 
+use criterion::measurement::{Measurement, ValueFormatter, WallTime};
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use wary_sim::noise::{Background, NoiseField, PartitionShape, RegionNoiseConfig};
 use wary_sim::scan::{ScanInput, ScanOutput, ScanPattern, Scanner};
@@ -47,6 +53,87 @@ fn batch(map: &TerrainMap, scanner: &Scanner, n: usize, noise: RegionNoiseConfig
         noisy: vec![0.0; p],
         missing: vec![0.0; p],
     }
+}
+
+/// CPU time of the calling thread in ns (Linux), `None` elsewhere.
+fn thread_cpu_ns() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    text.split_whitespace().next()?.parse().ok()
+}
+
+/// A criterion measurement: CPU time of the benchmarking thread (ns), formatted like wall time.
+struct ThreadCpu {
+    wall: WallTime,
+}
+
+impl Measurement for ThreadCpu {
+    type Intermediate = u64;
+    type Value = u64;
+    fn start(&self) -> u64 {
+        thread_cpu_ns().unwrap_or(0)
+    }
+    fn end(&self, start: u64) -> u64 {
+        thread_cpu_ns().unwrap_or(0).saturating_sub(start)
+    }
+    fn add(&self, a: &u64, b: &u64) -> u64 {
+        a + b
+    }
+    fn zero(&self) -> u64 {
+        0
+    }
+    fn to_f64(&self, v: &u64) -> f64 {
+        *v as f64
+    }
+    fn formatter(&self) -> &dyn ValueFormatter {
+        self.wall.formatter()
+    }
+}
+
+fn bench_scan_cpu(c: &mut Criterion<ThreadCpu>) {
+    if thread_cpu_ns().is_none() {
+        eprintln!("scan_cpu: no /proc/thread-self/schedstat, skipped");
+        return;
+    }
+    let map = TerrainMap::generate(&TerrainConfig::default(), 0).expect("default terrain");
+    let grid = map.grid();
+    let feet = Scanner::new(ScanPattern::foot_rings());
+    let mut g = c.benchmark_group("scan_cpu");
+    // schedstat advances at scheduler ticks (1–4 ms): flat sampling keeps every sample ~50 ms long.
+    g.sampling_mode(criterion::SamplingMode::Flat);
+    for &n in &[1usize, 256] {
+        g.throughput(Throughput::Elements(n as u64));
+        let mut b = batch(&map, &feet, n, RegionNoiseConfig::default());
+        g.bench_with_input(
+            BenchmarkId::new("feet_208_true_noisy", n),
+            &n,
+            |bench, _| {
+                bench.iter(|| {
+                    let input = ScanInput {
+                        anchors: &b.anchors,
+                        yaw: &b.yaw,
+                    };
+                    let out = ScanOutput {
+                        truth: &mut b.truth,
+                        noisy: &mut b.noisy,
+                        missing: &mut b.missing,
+                    };
+                    feet.scan(black_box(grid), input, &mut b.fields, out);
+                    black_box(&b.noisy);
+                })
+            },
+        );
+        g.bench_with_input(BenchmarkId::new("feet_208_true_only", n), &n, |bench, _| {
+            bench.iter(|| {
+                let input = ScanInput {
+                    anchors: &b.anchors,
+                    yaw: &b.yaw,
+                };
+                feet.scan_true(black_box(grid), input, &mut b.truth);
+                black_box(&b.truth);
+            })
+        });
+    }
+    g.finish();
 }
 
 fn bench_scan(c: &mut Criterion) {
@@ -121,4 +208,9 @@ fn bench_scan(c: &mut Criterion) {
 }
 
 criterion_group!(benches, bench_scan);
-criterion_main!(benches);
+criterion_group! {
+    name = cpu;
+    config = Criterion::default().with_measurement(ThreadCpu { wall: WallTime });
+    targets = bench_scan_cpu
+}
+criterion_main!(benches, cpu);

@@ -4,9 +4,10 @@
 //! equal-probability bins of |x|, 11 bits placing it inside the bin). Inside the 511 body bins the
 //! inverse CDF is linear between exact quantiles `q_j = Φ⁻¹(0.5 + j/1024)`, i.e. the density is
 //! piecewise constant with exactly the right mass per bin; the last bin, `|x| > q_511 ≈ 3.097`
-//! (probability 1/512), is sampled exactly with Marsaglia's tail method from extra draws. Compared with
-//! the ziggurat of `rand_distr` this is about 3× cheaper per normal (measured by `benches/scan.rs`
-//! through the scan) at a distribution error far below anything a height map would show.
+//! (probability 1/512), is sampled exactly with Marsaglia's tail method from extra draws. It replaced
+//! `rand_distr`'s (f64) ziggurat in the scan's per-point loop, where three normals per point dominated
+//! the cost; its distribution error (a piecewise-constant density within bins of probability 1/1024) is
+//! far below anything a height map would show. The tests check quantiles, moments, kurtosis and tails.
 
 use std::sync::OnceLock;
 

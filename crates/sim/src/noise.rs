@@ -447,6 +447,9 @@ pub struct NoiseField {
     phase: Vec2,
     time: f32,
     gauss: &'static [f32; 512],
+    /// The scanner's buffers for this environment, kept so that scanning allocates nothing after the
+    /// first call.
+    pub(crate) scratch: crate::scan::Scratch,
 }
 
 /// A region's configuration turned into per-point thresholds at the current episode time.
@@ -561,6 +564,7 @@ impl NoiseField {
             phase: Vec2::ZERO,
             time: 0.0,
             gauss: crate::gauss::quantiles(),
+            scratch: Default::default(),
         };
         field.reset_episode();
         field

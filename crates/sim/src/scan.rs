@@ -156,8 +156,8 @@ pub struct ScanOutput<'a> {
 }
 
 /// Per-worker buffers of the scanner (struct-of-arrays over one robot's points).
-#[derive(Debug, Default)]
-struct Scratch {
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Scratch {
     rot: Vec<Vec2>,
     x: Vec<f32>,
     y: Vec<f32>,
@@ -311,6 +311,21 @@ impl Scanner {
         input: &ScanInput<'_>,
         r: usize,
         field: &mut NoiseField,
+        truth: &mut [f32],
+        noisy: &mut [f32],
+        missing: &mut [f32],
+    ) {
+        let mut s = std::mem::take(&mut field.scratch);
+        self.robot_with(grid, input, r, field, &mut s, truth, noisy, missing);
+        field.scratch = s;
+    }
+
+    fn robot_with(
+        &self,
+        grid: &HeightGrid,
+        input: &ScanInput<'_>,
+        r: usize,
+        field: &mut NoiseField,
         s: &mut Scratch,
         truth: &mut [f32],
         noisy: &mut [f32],
@@ -359,7 +374,6 @@ impl Scanner {
             Some(fields.len()),
         );
         let p = self.pattern.points_per_robot();
-        let mut scratch = Scratch::default();
         for r in 0..n {
             let s = r * p..(r + 1) * p;
             self.robot(
@@ -367,7 +381,6 @@ impl Scanner {
                 &input,
                 r,
                 &mut fields[r],
-                &mut scratch,
                 &mut out.truth[s.clone()],
                 &mut out.noisy[s.clone()],
                 &mut out.missing[s],
@@ -403,8 +416,6 @@ impl Scanner {
             .zip(out.missing.par_chunks_mut(p))
             .zip(fields.par_iter_mut())
             .enumerate()
-            .for_each_init(Scratch::default, |scratch, (r, (((t, nz), m), f))| {
-                self.robot(grid, &input, r, f, scratch, t, nz, m);
-            });
+            .for_each(|(r, (((t, nz), m), f))| self.robot(grid, &input, r, f, t, nz, m));
     }
 }

@@ -251,7 +251,10 @@ impl HeightGrid {
         let (ox, oy, inv) = (self.origin.x, self.origin.y, self.inv_resolution);
         let (max_x, max_y) = ((self.nx - 1) as f32, (self.ny - 1) as f32);
         let (lim_x, lim_y) = ((self.nx - 2) as f32, (self.ny - 2) as f32);
-        let (h, nx) = (&self.heights, self.nx);
+        let (h, nx) = (&self.heights[..], self.nx);
+        // Every cell index is at most `last` (ix <= nx - 2, iy <= ny - 2); saying so with a `min` lets the
+        // compiler drop the per-sample bounds checks of the gather.
+        let last = h.len() - nx - 2;
         for ((bx, by), bo) in xs.chunks(B).zip(ys.chunks(B)).zip(out.chunks_mut(B)) {
             let n = bx.len();
             // Pass 1 (vectorized): cell and in-cell coordinates. As in `locate`, a NaN coordinate keeps
@@ -267,10 +270,8 @@ impl HeightGrid {
             }
             // Pass 2: gather the four samples and interpolate on parry's triangles.
             for k in 0..n {
-                let i = iys[k] as usize * nx + ixs[k] as usize;
-                let r0 = &h[i..i + 2];
-                let r1 = &h[i + nx..i + nx + 2];
-                let (h00, h10, h01, h11) = (r0[0], r0[1], r1[0], r1[1]);
+                let i = (iys[k] as usize * nx + ixs[k] as usize).min(last);
+                let (h00, h10, h01, h11) = (h[i], h[i + 1], h[i + nx], h[i + nx + 1]);
                 let (u, v) = (us[k], vs[k]);
                 let lower = h00 + u * (h10 - h00) + v * (h01 - h00);
                 let upper = h11 + (1.0 - u) * (h01 - h11) + (1.0 - v) * (h10 - h11);
