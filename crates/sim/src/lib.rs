@@ -11,10 +11,15 @@
 //! ```
 //! use wary_sim::noise::{Background, NoiseField, RegionNoiseConfig};
 //! use wary_sim::scan::{ScanInput, ScanOutput, ScanPattern, Scanner};
-//! use wary_sim::terrain::{TerrainConfig, TerrainMap};
+//! use wary_sim::terrain::{TerrainConfig, TerrainKind, TerrainMap, TerrainProportions};
 //!
-//! // A small curriculum map: 2 levels × 3 columns of 8 m tiles at 0.05 m.
-//! let cfg = TerrainConfig { levels: 2, columns: 3, ..TerrainConfig::default() };
+//! // A small curriculum map: 2 levels × 3 columns of 8 m tiles with pits, at 0.05 m.
+//! let cfg = TerrainConfig {
+//!     levels: 2,
+//!     columns: 3,
+//!     proportions: TerrainProportions::only(TerrainKind::Pits),
+//!     ..TerrainConfig::default()
+//! };
 //! let map = TerrainMap::generate(&cfg, 0)?;
 //! let grid = map.grid();
 //!
@@ -43,8 +48,11 @@
 //!     &mut fields,
 //!     ScanOutput { truth: &mut truth, noisy: &mut noisy, missing: &mut missing },
 //! );
-//! // Spawn platforms are flat: every true point of robot 0 is at foot height.
-//! assert!(truth[..208].iter().all(|h| h.abs() < 1e-6));
+//! // Spawn platforms are flat: every true point of both robots is at foot height ...
+//! assert!(truth.iter().all(|h| h.abs() < 1e-6));
+//! // ... while the noisy scan is not, and missing points are flagged in the mask.
+//! assert!(noisy.iter().zip(&truth).any(|(z, t)| z != t));
+//! assert!(missing.iter().all(|&m| m == 0.0 || m == 1.0));
 //! # Ok::<(), wary_sim::SimError>(())
 //! ```
 //!
