@@ -1,7 +1,7 @@
 //! Tile generators: each paints one square tile as a function of a difficulty `d ∈ [0, 1]` and a seeded
 //! RNG.
 //!
-//! Numbers follow legged_gym's `terrain_utils` (the terrain of the paper's reference [12]) unless marked
+//! Numbers follow legged_gym's `terrain_utils` (the terrain of the paper's reference \[12\]) unless marked
 //! (ours); the non-traversable kinds ([`pits`], [`walls`]) are the paper's addition (§2.1, Fig. 5d).
 //! Every tile keeps a flat, traversable platform around its centre where robots spawn, and its outer
 //! edge at height 0 (pyramids, stairs) so neighbouring tiles meet without a step. Voids (pits, gaps and

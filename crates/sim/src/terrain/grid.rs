@@ -63,7 +63,7 @@ impl HeightGrid {
     ///
     /// # Panics
     /// If `nx < 2` or `ny < 2` (a grid needs at least one cell), or `resolution` is not finite and
-    /// positive. Configs are validated before they get here ([`crate::terrain::TerrainConfig::validate`]).
+    /// positive. Configs are validated before they get here (`TerrainConfig::validate`, see [`crate::config::Validate`]).
     #[track_caller]
     pub fn flat(origin: Vec2, resolution: f32, nx: usize, ny: usize) -> Self {
         assert!(
