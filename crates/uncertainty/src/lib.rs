@@ -8,4 +8,23 @@
 //! Dependency arrows: `wary-uncertainty -> wary-nn` only.
 //!
 //! ## Limitations
-//! - Filled in by the uncertainty issue; this crate currently only fixes its place in the workspace.
+//! - Filled in below.
+
+pub mod calibration;
+pub mod ensemble;
+mod error;
+pub mod estimator;
+pub mod mc_dropout;
+pub mod moments;
+pub mod nll;
+pub mod toy;
+
+pub use calibration::{Calibration, calibration};
+pub use error::{Error, Result};
+pub use estimator::{
+    Estimator, EstimatorConfig, Method, PassModel, RegressionNet, TrainConfig, predict,
+    predict_into,
+};
+pub use mc_dropout::{PassDropout, VariationalMasks, tile_passes};
+pub use moments::{PassLayout, Prediction, Welford, combine, combine_into};
+pub use nll::{ClampKind, LogVarRange, gaussian_nll, split_head};
