@@ -119,7 +119,7 @@ pub fn combine(values: &[f32], layout: PassLayout) -> Prediction {
 }
 
 /// Combine `M` passes laid out as `layout` into `out` (no allocation): two-pass mean and population
-/// variance of the means (epistemic), mean of `e^{clamp(s)}` (aleatoric), and their sum (eq. 3).
+/// variance of the means (epistemic; exactly zero when all passes agree), mean of `e^{clamp(s)}` (aleatoric), and their sum (eq. 3).
 ///
 /// # Panics
 /// If `values.len()` is not `M·B·W`, `M` is zero, or `out` is not `[B, O]`.
@@ -146,18 +146,28 @@ pub fn combine_into(values: &[f32], layout: PassLayout, out: &mut Prediction) {
     );
     let inv_m = 1.0 / m as f32;
     let bw = b * w;
-    // pass 1: mean
+    // pass 1: mean, accumulated as offsets from the first pass (mean = ŷ_1 + 1/M Σ (ŷ_m − ŷ_1)), so
+    // that identical passes give exactly their value and, below, exactly zero variance
     {
+        let (first, rest) = values.split_at(bw);
         let mean = out.mean.data_mut();
         mean.fill(0.0);
-        for pass in values.chunks_exact(bw) {
-            for (row, acc) in pass.chunks_exact(w).zip(mean.chunks_exact_mut(o)) {
-                for (a, &y) in acc.iter_mut().zip(&row[..o]) {
-                    *a += y;
+        for pass in rest.chunks_exact(bw) {
+            for ((row, acc), f) in pass
+                .chunks_exact(w)
+                .zip(mean.chunks_exact_mut(o))
+                .zip(first.chunks_exact(w))
+            {
+                for ((a, &y), &y0) in acc.iter_mut().zip(&row[..o]).zip(&f[..o]) {
+                    *a += y - y0;
                 }
             }
         }
-        mean.iter_mut().for_each(|v| *v *= inv_m);
+        for (acc, f) in mean.chunks_exact_mut(o).zip(first.chunks_exact(w)) {
+            for (a, &y0) in acc.iter_mut().zip(&f[..o]) {
+                *a = y0 + *a * inv_m;
+            }
+        }
     }
     // pass 2: epistemic = mean of squared deviations from the mean (never E[y²] − E[y]²)
     {

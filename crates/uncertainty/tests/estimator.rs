@@ -98,7 +98,9 @@ fn p_zero_dropout_gives_zero_mc_variance_and_the_deterministic_pass() {
     let mut est = Estimator::new(cfg.clone(), &mut rng(0)).unwrap();
     let x = Tensor::uniform([5, 2], -2.0, 2.0, &mut rng(1));
     let mc = est.predict(&x, &mut rng(2));
-    assert!(mc.epistemic.data().iter().all(|&e| e == 0.0), "{:?}", mc.epistemic);
+    // zero up to the rounding of the matrix kernels (rows of one product may be computed by different
+    // micro-kernels); here it is exactly zero
+    assert!(mc.epistemic.data().iter().all(|&e| e <= 1e-12), "{:?}", mc.epistemic);
     // the same weights with a single deterministic pass
     let mut det = Estimator::new(
         EstimatorConfig {
@@ -109,8 +111,9 @@ fn p_zero_dropout_gives_zero_mc_variance_and_the_deterministic_pass() {
     )
     .unwrap();
     let d = det.predict(&x, &mut rng(2));
-    assert_eq!(mc.mean, d.mean);
-    assert_eq!(mc.aleatoric, d.aleatoric);
+    // the same numbers up to f32 rounding: a [D·B] product and a [B] product may block differently
+    assert!(mc.mean.max_abs_diff(&d.mean) < 1e-5, "{:?} vs {:?}", mc.mean, d.mean);
+    assert!(mc.aleatoric.max_abs_diff(&d.aleatoric) < 1e-5);
     // and with p > 0 the passes do differ
     let mut drop = Estimator::new(EstimatorConfig { dropout: 0.2, ..cfg }, &mut rng(0)).unwrap();
     let p = drop.predict(&x, &mut rng(2));
