@@ -27,7 +27,7 @@ use wary::cli::{RunArgs, write_json};
 use wary::plot::init_fonts;
 use wary_nn::Tensor;
 use wary_uncertainty::toy::{Problem, ToyMetrics, toy_metrics};
-use wary_uncertainty::{Estimator, EstimatorConfig, Prediction, TrainConfig};
+use wary_uncertainty::{Estimator, EstimatorConfig, MaskSharing, Prediction, TrainConfig};
 
 #[derive(Parser, Debug)]
 #[command(about = "Uncertainty estimators on the cubic and sine toy problems")]
@@ -42,9 +42,14 @@ struct Args {
     train_scale: f64,
 }
 
-/// The four estimators of the issue, with display names.
+/// The four estimators of the issue, with display names. The D dropout passes share one mask per pass
+/// over the batch, so each pass is one sub-network and the curves over the grid are smooth.
 fn estimators() -> Vec<(&'static str, &'static str, EstimatorConfig)> {
-    vec![
+    let per_pass = |cfg: EstimatorConfig| EstimatorConfig {
+        mask_sharing: MaskSharing::PerPass,
+        ..cfg
+    };
+    let list = vec![
         ("heteroscedastic", "heteroscedastic", EstimatorConfig::heteroscedastic()),
         (
             "mc_dropout",
@@ -57,7 +62,8 @@ fn estimators() -> Vec<(&'static str, &'static str, EstimatorConfig)> {
             "ensemble 5 × MC dropout 8",
             EstimatorConfig::ensemble_mc_dropout(5, 8, 0.1),
         ),
-    ]
+    ];
+    list.into_iter().map(|(k, l, c)| (k, l, per_pass(c))).collect()
 }
 
 fn train_config(problem: Problem, scale: f64) -> TrainConfig {
@@ -246,6 +252,8 @@ const MEAN: RGBColor = RGBColor(200, 30, 30);
 const TRUTH: RGBColor = RGBColor(0, 0, 0);
 const ALEATORIC: RGBColor = RGBColor(31, 119, 180);
 const EPISTEMIC: RGBColor = RGBColor(255, 127, 14);
+const ALEATORIC_BAND: RGBColor = RGBColor(160, 198, 232);
+const EPISTEMIC_BAND: RGBColor = RGBColor(255, 196, 140);
 
 fn draw_problem(path: &Path, problem: Problem, x: &Tensor, y: &Tensor, panels: &[Panel]) -> Result<()> {
     let (w, h) = (1600u32, 1240u32);
@@ -303,13 +311,13 @@ fn draw_problem(path: &Path, problem: Problem, x: &Tensor, y: &Tensor, panels: &
             p
         };
         chart
-            .draw_series(std::iter::once(Polygon::new(poly(&tu, &tl), EPISTEMIC.mix(0.45).filled())))?
-            .label("±2σ total (orange rim: epistemic addition)")
-            .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], EPISTEMIC.mix(0.45).filled()));
+            .draw_series(std::iter::once(Polygon::new(poly(&tu, &tl), EPISTEMIC_BAND.filled())))?
+            .label("±2σ total: the orange rim is what the epistemic variance adds")
+            .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], EPISTEMIC_BAND.filled()));
         chart
-            .draw_series(std::iter::once(Polygon::new(poly(&au, &al), ALEATORIC.mix(0.35).filled())))?
+            .draw_series(std::iter::once(Polygon::new(poly(&au, &al), ALEATORIC_BAND.filled())))?
             .label("±2σ aleatoric")
-            .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], ALEATORIC.mix(0.35).filled()));
+            .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], ALEATORIC_BAND.filled()));
         chart
             .draw_series(LineSeries::new(
                 g.iter().map(|&x| (x, clampy(problem.true_mean(x)))),

@@ -23,7 +23,7 @@ use wary_nn::{
 
 use crate::ensemble::{bootstrap_indices, member_loss_scale, member_rows};
 use crate::error::{Error, Result, config_err};
-use crate::mc_dropout::{PassDropout, tile_passes};
+use crate::mc_dropout::{MaskSharing, McDropout, PassDropout, tile_passes};
 use crate::moments::{PassLayout, Prediction, combine_into};
 use crate::nll::{LogVarRange, gaussian_nll, split_head};
 
@@ -67,6 +67,8 @@ pub struct EstimatorConfig {
     pub bootstrap: bool,
     /// Range and clamp of `s`.
     pub log_var: LogVarRange,
+    /// Whether the D prediction passes draw a mask per sample or one per pass.
+    pub mask_sharing: MaskSharing,
 }
 
 impl Default for EstimatorConfig {
@@ -82,6 +84,7 @@ impl Default for EstimatorConfig {
             heteroscedastic: true,
             bootstrap: false,
             log_var: LogVarRange::default(),
+            mask_sharing: MaskSharing::PerSample,
         }
     }
 }
@@ -134,6 +137,15 @@ impl EstimatorConfig {
             (false, true) => Method::McDropout,
             (true, false) => Method::Ensemble,
             (true, true) => Method::EnsembleMcDropout,
+        }
+    }
+
+    /// The MC-dropout setting of a prediction.
+    pub fn mc(&self) -> McDropout {
+        McDropout {
+            passes: self.passes,
+            p: self.dropout,
+            sharing: self.mask_sharing,
         }
     }
 
@@ -263,8 +275,8 @@ pub trait PassModel {
 }
 
 /// Run `model`'s `M = K·D` passes over `x: [B, in]` as one batched no-grad forward over `[D·B, in]`
-/// (fresh dropout masks of probability `p` per row when `passes > 1`, the deterministic pass
-/// otherwise), and combine them (eq. 2–3) into `out: [B, O]`.
+/// (fresh dropout masks of probability `mc.p`, per row or per pass as `mc.sharing` says, when
+/// `mc.passes > 1`; the deterministic pass otherwise), and combine them (eq. 2–3) into `out: [B, O]`.
 ///
 /// # Panics
 /// If the model's output is not `[K, D·B, W]`, or `out` is not `[B, O]`.
@@ -274,19 +286,19 @@ pub fn predict_into<M: PassModel + ?Sized>(
     store: &ParamStore,
     tape: &mut Tape,
     x: &Tensor,
-    passes: usize,
-    p: f32,
+    mc: McDropout,
     rng: &mut dyn Rng,
     out: &mut Prediction,
 ) {
     let b = x.rows();
+    let passes = mc.passes;
     let mut g = tape.no_grad(store);
     let xv = g.input(x);
     let xt = tile_passes(&mut g, xv, passes);
-    let mut drop = if passes > 1 {
-        PassDropout::sample(p, rng)
-    } else {
-        PassDropout::off()
+    let mut drop = match (passes > 1, mc.sharing) {
+        (false, _) => PassDropout::off(),
+        (true, MaskSharing::PerSample) => PassDropout::sample(mc.p, rng),
+        (true, MaskSharing::PerPass) => PassDropout::per_pass(mc.p, b, rng),
     };
     let y = model.forward(&mut g, xt, &mut drop);
     let layout = PassLayout {
@@ -316,12 +328,11 @@ pub fn predict<M: PassModel + ?Sized>(
     store: &ParamStore,
     tape: &mut Tape,
     x: &Tensor,
-    passes: usize,
-    p: f32,
+    mc: McDropout,
     rng: &mut dyn Rng,
 ) -> Prediction {
     let mut out = Prediction::zeros(x.rows(), model.outputs());
-    predict_into(model, store, tape, x, passes, p, rng, &mut out);
+    predict_into(model, store, tape, x, mc, rng, &mut out);
     out
 }
 
@@ -475,8 +486,7 @@ impl Estimator {
             &self.store,
             &mut self.tape,
             x,
-            self.cfg.passes,
-            self.cfg.dropout,
+            self.cfg.mc(),
             rng,
             out,
         );

@@ -86,6 +86,6 @@ pub use estimator::{
     Estimator, EstimatorConfig, Method, PassModel, RegressionNet, TrainConfig, predict,
     predict_into,
 };
-pub use mc_dropout::{PassDropout, VariationalMasks, tile_passes};
+pub use mc_dropout::{MaskSharing, McDropout, PassDropout, VariationalMasks, tile_passes};
 pub use moments::{PassLayout, Prediction, Welford, combine, combine_into};
 pub use nll::{ClampKind, LogVarRange, gaussian_nll, split_head};

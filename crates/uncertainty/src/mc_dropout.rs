@@ -9,12 +9,16 @@
 //!
 //! - [`PassDropout::off`]: the deterministic pass (training without dropout, or a single pass);
 //! - [`PassDropout::sample`]: a fresh seeded mask per row and call (MC dropout over i.i.d. inputs,
-//!   and dropout during training);
+//!   and dropout during training; what PyTorch's `nn.Dropout` does to a batch);
+//! - [`PassDropout::per_pass`]: one mask per pass, shared by the `B` samples of that pass, so each pass
+//!   is one sub-network evaluated on the whole batch (a function-space sample: smooth curves over a
+//!   1-D grid; the per-sample marginals are the same as with [`PassDropout::sample`]);
 //! - [`PassDropout::variational`]: one mask per row (= per trajectory and pass) kept in
 //!   [`VariationalMasks`] and reused at every call until reset, so a recurrent network sees the same
 //!   sub-network along a trajectory (Gal & Ghahramani 2016, "variational" RNN dropout).
 
 use rand::Rng;
+use serde::{Deserialize, Serialize};
 use wary_nn::layers::fill_mask;
 use wary_nn::{Graph, Tensor, Var};
 
@@ -109,9 +113,43 @@ impl VariationalMasks {
     }
 }
 
+/// How the masks of the batched MC-dropout pass are shared (see the [module docs](self)).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MaskSharing {
+    /// A mask per sample and pass ([`PassDropout::sample`]).
+    #[default]
+    PerSample,
+    /// A mask per pass, shared by the samples of the batch ([`PassDropout::per_pass`]).
+    PerPass,
+}
+
+/// The MC-dropout part of a prediction: `passes` (D) passes with drop probability `p`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct McDropout {
+    /// Passes D per member (1 = the deterministic pass).
+    pub passes: usize,
+    /// Drop probability.
+    pub p: f32,
+    /// Mask sharing across the batch.
+    pub sharing: MaskSharing,
+}
+
+impl McDropout {
+    /// One deterministic pass.
+    pub fn off() -> Self {
+        Self {
+            passes: 1,
+            p: 0.0,
+            sharing: MaskSharing::PerSample,
+        }
+    }
+}
+
 enum Kind<'a> {
     Off,
     Sample(&'a mut dyn Rng),
+    PerPass(&'a mut dyn Rng, usize),
     Variational(&'a mut VariationalMasks, &'a mut dyn Rng),
 }
 
@@ -150,6 +188,25 @@ impl<'a> PassDropout<'a> {
         Self { p, kind }
     }
 
+    /// One fresh mask per block of `batch` consecutive rows (one pass of a `[K, D·B, ·]` activation laid
+    /// out pass-major), shared by the samples of that block.
+    ///
+    /// # Panics
+    /// If `p` is not in `[0, 1)` or `batch` is zero.
+    #[track_caller]
+    pub fn per_pass(p: f32, batch: usize, rng: &'a mut dyn Rng) -> Self {
+        assert!(
+            (0.0..1.0).contains(&p) && batch > 0,
+            "PassDropout::per_pass: p = {p} not in [0, 1) or batch = {batch} is zero"
+        );
+        let kind = if p == 0.0 {
+            Kind::Off
+        } else {
+            Kind::PerPass(rng, batch)
+        };
+        Self { p, kind }
+    }
+
     /// Per-trajectory masks kept in `masks` (sampled from `rng` where missing).
     pub fn variational(masks: &'a mut VariationalMasks, rng: &'a mut dyn Rng) -> Self {
         let p = masks.p;
@@ -175,7 +232,7 @@ impl<'a> PassDropout<'a> {
     /// 2-D view `[rows, width]`).
     ///
     /// # Panics
-    /// In variational mode, if the stored mask of `layer` does not have `h`'s shape (the batch changed
+    /// In per-pass mode, if the rows are not a multiple of the batch; in variational mode, if the stored mask of `layer` does not have `h`'s shape (the batch changed
     /// without a [`VariationalMasks::reset`]).
     #[track_caller]
     pub fn apply(&mut self, g: &mut Graph, layer: usize, h: Var) -> Var {
@@ -185,6 +242,24 @@ impl<'a> PassDropout<'a> {
             Kind::Sample(rng) => {
                 let shape = g.shape(h);
                 let mask = g.constant_with(shape, |m| fill_mask(m, p, &mut **rng));
+                g.mul(h, mask)
+            }
+            Kind::PerPass(rng, batch) => {
+                let shape = g.shape(h);
+                let (r, c, b) = (shape.rows(), shape.cols(), *batch);
+                assert!(
+                    r % b == 0,
+                    "PassDropout::apply: activation {shape:?} has {r} rows, not a multiple of the batch {b}"
+                );
+                let mask = g.constant_with(shape, |m| {
+                    for block in m.chunks_exact_mut(b * c) {
+                        let (first, rest) = block.split_at_mut(c);
+                        fill_mask(first, p, &mut **rng);
+                        for row in rest.chunks_exact_mut(c) {
+                            row.copy_from_slice(first);
+                        }
+                    }
+                });
                 g.mul(h, mask)
             }
             Kind::Variational(masks, rng) => {

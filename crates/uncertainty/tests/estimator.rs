@@ -319,3 +319,27 @@ fn wrong_input_width_panics_naming_the_shape() {
     let mut est = Estimator::new(small(EstimatorConfig::ensemble(2)), &mut rng(0)).unwrap();
     est.predict(&Tensor::zeros([4, 3]), &mut rng(1));
 }
+
+#[test]
+fn per_pass_masks_are_shared_by_the_samples_of_a_pass() {
+    let cfg = small(EstimatorConfig::ensemble_mc_dropout(2, 3, 0.5));
+    let est = Estimator::new(cfg, &mut rng(0)).unwrap();
+    let b = 4;
+    // four copies of the same input: within a pass they must agree, across passes they must not
+    let x = Tensor::from_vec([0.3f32, -0.7].repeat(b), [b, 2]);
+    let mut tape = Tape::new();
+    let mut r = rng(1);
+    let mut g = tape.no_grad(&est.store);
+    let xv = g.input(&x);
+    let xt = tile_passes(&mut g, xv, 3);
+    let mut drop = PassDropout::per_pass(0.5, b, &mut r);
+    let y = est.net.forward(&mut g, xt, &mut drop);
+    let v = g.value(y);
+    let row = |r: usize| &v[r * 6..(r + 1) * 6];
+    for pass in 0..6 {
+        for j in 1..b {
+            assert_eq!(row(pass * b), row(pass * b + j), "pass {pass} sample {j}");
+        }
+    }
+    assert_ne!(row(0), row(b), "passes 0 and 1 drew the same mask");
+}
