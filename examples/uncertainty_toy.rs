@@ -37,9 +37,15 @@ struct Args {
     /// Seeds averaged in the metrics table (the plot shows the first).
     #[arg(long, default_value_t = 3)]
     seeds: u64,
-    /// Scale every training length by this factor (e.g. 0.1 for a quick look).
-    #[arg(long, default_value_t = 1.0)]
-    train_scale: f64,
+    /// Adam steps on the cubic (full batch of 20 points).
+    #[arg(long, default_value_t = 3000)]
+    cubic_steps: usize,
+    /// Adam steps on the sine (minibatches of 100 of the 500 points).
+    #[arg(long, default_value_t = 6000)]
+    sine_steps: usize,
+    /// Only these problems (comma-separated: cubic,sine).
+    #[arg(long, value_delimiter = ',', default_value = "cubic,sine")]
+    problems: Vec<String>,
 }
 
 /// The four estimators of the issue, with display names. The D dropout passes share one mask per pass
@@ -66,13 +72,13 @@ fn estimators() -> Vec<(&'static str, &'static str, EstimatorConfig)> {
     list.into_iter().map(|(k, l, c)| (k, l, per_pass(c))).collect()
 }
 
-fn train_config(problem: Problem, scale: f64) -> TrainConfig {
+fn train_config(problem: Problem, args: &Args) -> TrainConfig {
     let (steps, batch_size) = match problem {
-        Problem::Cubic => (3000, 0),
-        Problem::Sine => (6000, 100),
+        Problem::Cubic => (args.cubic_steps, 0),
+        Problem::Sine => (args.sine_steps, 100),
     };
     TrainConfig {
-        steps: ((steps as f64 * scale).round() as usize).max(1),
+        steps: steps.max(1),
         batch_size,
         lr: 1e-3,
         ..TrainConfig::default()
@@ -154,6 +160,9 @@ fn main() -> Result<()> {
     );
     println!("|---|---|---|---|---|---|---|");
     for problem in [Problem::Cubic, Problem::Sine] {
+        if !args.problems.iter().any(|p| p == problem.name()) {
+            continue;
+        }
         let n_train = problem.default_train_size();
         let (n_test, n_grid) = (2000, 241);
         let grid = problem.grid(n_grid);
@@ -161,7 +170,7 @@ fn main() -> Result<()> {
         let mut data0 = None;
         let mut est_records = Vec::new();
         for (key, label, cfg) in estimators() {
-            let train = train_config(problem, args.train_scale);
+            let train = train_config(problem, &args);
             let mut runs = Vec::new();
             for s in 0..args.seeds {
                 let seed = args.run.seed + s;
@@ -237,11 +246,10 @@ fn main() -> Result<()> {
     let json = out.join("metrics.json");
     write_json(&json, &records)?;
     println!(
-        "uncertainty_toy: {} ({} seeds); wrote {}, {}, {}",
+        "uncertainty_toy: {} ({} seeds); wrote {} and {}",
         summary_bits.join("; "),
         args.seeds,
-        out.join("cubic.png").display(),
-        out.join("sine.png").display(),
+        args.problems.iter().map(|p| format!("{p}.png")).collect::<Vec<_>>().join(", "),
         json.display()
     );
     Ok(())
