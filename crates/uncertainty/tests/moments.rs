@@ -167,7 +167,7 @@ fn naive_formula_fails_on_a_large_mean_with_a_small_spread_where_ours_does_not()
     // y² ≈ 1e6 has an f32 spacing of 0.06, far above the variance 1e-4: the naive formula is garbage
     assert!(naive_err > 10.0, "naive relative error only {naive_err}");
     assert!(
-        naive.iter().any(|&x| x < 0.0) || naive.iter().any(|&x| x == 0.0),
+        naive.iter().any(|&x| x <= 0.0),
         "expected some negative or zero naive variances"
     );
 }
