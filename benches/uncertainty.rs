@@ -12,7 +12,9 @@ use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_m
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use wary_nn::{Activation, Init, Mlp, ParamStore, Tape, Tensor};
-use wary_uncertainty::{LogVarRange, PassDropout, PassLayout, Prediction, combine_into, tile_passes};
+use wary_uncertainty::{
+    LogVarRange, PassDropout, PassLayout, Prediction, combine_into, tile_passes,
+};
 
 fn bench_combine(c: &mut Criterion) {
     let mut group = c.benchmark_group("combine");

@@ -56,7 +56,11 @@ fn estimators() -> Vec<(&'static str, &'static str, EstimatorConfig)> {
         ..cfg
     };
     let list = vec![
-        ("heteroscedastic", "heteroscedastic", EstimatorConfig::heteroscedastic()),
+        (
+            "heteroscedastic",
+            "heteroscedastic",
+            EstimatorConfig::heteroscedastic(),
+        ),
         (
             "mc_dropout",
             "MC dropout (p 0.1, 50 passes)",
@@ -69,7 +73,9 @@ fn estimators() -> Vec<(&'static str, &'static str, EstimatorConfig)> {
             EstimatorConfig::ensemble_mc_dropout(5, 8, 0.1),
         ),
     ];
-    list.into_iter().map(|(k, l, c)| (k, l, per_pass(c))).collect()
+    list.into_iter()
+        .map(|(k, l, c)| (k, l, per_pass(c)))
+        .collect()
 }
 
 fn train_config(problem: Problem, args: &Args) -> TrainConfig {
@@ -175,7 +181,8 @@ fn main() -> Result<()> {
             for s in 0..args.seeds {
                 let seed = args.run.seed + s;
                 // independent streams for data, held-out data, init, training and prediction
-                let stream = |i: u64| ChaCha8Rng::seed_from_u64(seed.wrapping_mul(1000).wrapping_add(i));
+                let stream =
+                    |i: u64| ChaCha8Rng::seed_from_u64(seed.wrapping_mul(1000).wrapping_add(i));
                 let (x, y) = problem.sample(n_train, &mut stream(1));
                 let (tx, ty) = problem.sample(n_test, &mut stream(2));
                 let mut est = Estimator::new(cfg.clone(), &mut stream(3))?;
@@ -201,7 +208,13 @@ fn main() -> Result<()> {
                 });
             }
             let m = summarize(&runs);
-            let fmt_ratio = |v: f64| if v.is_finite() { format!("{v:.1}") } else { "—".into() };
+            let fmt_ratio = |v: f64| {
+                if v.is_finite() {
+                    format!("{v:.1}")
+                } else {
+                    "—".into()
+                }
+            };
             println!(
                 "| {}, {} | {:.2} | {:.3} | {:.2}/{:.2}/{:.2} | {:.3} | {} | {:.2} |",
                 problem.name(),
@@ -249,7 +262,11 @@ fn main() -> Result<()> {
         "uncertainty_toy: {} ({} seeds); wrote {} and {}",
         summary_bits.join("; "),
         args.seeds,
-        args.problems.iter().map(|p| format!("{p}.png")).collect::<Vec<_>>().join(", "),
+        args.problems
+            .iter()
+            .map(|p| format!("{p}.png"))
+            .collect::<Vec<_>>()
+            .join(", "),
         json.display()
     );
     Ok(())
@@ -263,7 +280,13 @@ const EPISTEMIC: RGBColor = RGBColor(255, 127, 14);
 const ALEATORIC_BAND: RGBColor = RGBColor(160, 198, 232);
 const EPISTEMIC_BAND: RGBColor = RGBColor(255, 196, 140);
 
-fn draw_problem(path: &Path, problem: Problem, x: &Tensor, y: &Tensor, panels: &[Panel]) -> Result<()> {
+fn draw_problem(
+    path: &Path,
+    problem: Problem,
+    x: &Tensor,
+    y: &Tensor,
+    panels: &[Panel],
+) -> Result<()> {
     let (w, h) = (1600u32, 1240u32);
     let root = BitMapBackend::new(path, (w, h)).into_drawing_area();
     root.fill(&WHITE)?;
@@ -319,13 +342,23 @@ fn draw_problem(path: &Path, problem: Problem, x: &Tensor, y: &Tensor, panels: &
             p
         };
         chart
-            .draw_series(std::iter::once(Polygon::new(poly(&tu, &tl), EPISTEMIC_BAND.filled())))?
+            .draw_series(std::iter::once(Polygon::new(
+                poly(&tu, &tl),
+                EPISTEMIC_BAND.filled(),
+            )))?
             .label("±2σ total: the orange rim is what the epistemic variance adds")
-            .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], EPISTEMIC_BAND.filled()));
+            .legend(|(x, y)| {
+                Rectangle::new([(x, y - 6), (x + 20, y + 6)], EPISTEMIC_BAND.filled())
+            });
         chart
-            .draw_series(std::iter::once(Polygon::new(poly(&au, &al), ALEATORIC_BAND.filled())))?
+            .draw_series(std::iter::once(Polygon::new(
+                poly(&au, &al),
+                ALEATORIC_BAND.filled(),
+            )))?
             .label("±2σ aleatoric")
-            .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], ALEATORIC_BAND.filled()));
+            .legend(|(x, y)| {
+                Rectangle::new([(x, y - 6), (x + 20, y + 6)], ALEATORIC_BAND.filled())
+            });
         chart
             .draw_series(LineSeries::new(
                 g.iter().map(|&x| (x, clampy(problem.true_mean(x)))),
@@ -385,14 +418,18 @@ fn draw_problem(path: &Path, problem: Problem, x: &Tensor, y: &Tensor, panels: &
                 ALEATORIC.stroke_width(2),
             ))?
             .label("aleatoric σ")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], ALEATORIC.stroke_width(2)));
+            .legend(|(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], ALEATORIC.stroke_width(2))
+            });
         chart
             .draw_series(LineSeries::new(
                 g.iter().zip(&epi).map(|(&x, &s)| (x, clamps(s))),
                 EPISTEMIC.stroke_width(2),
             ))?
             .label("epistemic σ")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], EPISTEMIC.stroke_width(2)));
+            .legend(|(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], EPISTEMIC.stroke_width(2))
+            });
         chart
             .configure_series_labels()
             .position(SeriesLabelPosition::UpperMiddle)
@@ -407,7 +444,11 @@ fn draw_problem(path: &Path, problem: Problem, x: &Tensor, y: &Tensor, panels: &
 
 /// Grey out where there is no training data: outside the training range (light) and the gap (darker).
 fn shade_regions<DB: DrawingBackend>(
-    chart: &mut ChartContext<'_, DB, Cartesian2d<plotters::coord::types::RangedCoordf32, plotters::coord::types::RangedCoordf32>>,
+    chart: &mut ChartContext<
+        '_,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf32, plotters::coord::types::RangedCoordf32>,
+    >,
     problem: Problem,
     lo: f32,
     hi: f32,
@@ -423,7 +464,10 @@ where
         Rectangle::new([(b, lo), (xhi, hi)], grey.mix(0.10).filled()),
     ];
     if let Some((g0, g1)) = problem.gap() {
-        rects.push(Rectangle::new([(g0, lo), (g1, hi)], grey.mix(0.22).filled()));
+        rects.push(Rectangle::new(
+            [(g0, lo), (g1, hi)],
+            grey.mix(0.22).filled(),
+        ));
     }
     chart.draw_series(rects)?;
     Ok(())

@@ -12,7 +12,11 @@ use wary_nn::{Graph, Tensor, Var};
 
 /// For each of `members` members, `n` indices drawn uniformly with replacement from `0..n` (a
 /// bootstrap resample of an `n`-point data set).
-pub fn bootstrap_indices(n: usize, members: usize, rng: &mut (impl Rng + ?Sized)) -> Vec<Vec<usize>> {
+pub fn bootstrap_indices(
+    n: usize,
+    members: usize,
+    rng: &mut (impl Rng + ?Sized),
+) -> Vec<Vec<usize>> {
     (0..members)
         .map(|_| (0..n).map(|_| rng.random_range(0..n)).collect())
         .collect()

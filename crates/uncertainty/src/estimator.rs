@@ -242,7 +242,10 @@ impl TrainConfig {
     /// [`Error::Config`] naming the first bad field.
     pub fn validate(&self) -> Result<()> {
         if !(self.lr.is_finite() && self.lr > 0.0) {
-            return Err(config_err("lr", format!("{} must be finite and > 0", self.lr)));
+            return Err(config_err(
+                "lr",
+                format!("{} must be finite and > 0", self.lr),
+            ));
         }
         if !(self.weight_decay.is_finite() && self.weight_decay >= 0.0) {
             return Err(config_err(
@@ -388,7 +391,9 @@ impl RegressionNet {
     /// If the shapes do not fit.
     #[track_caller]
     pub fn loss(&self, g: &mut Graph, x: Var, y: Var, dropout: &mut PassDropout<'_>) -> Var {
-        let out = self.mlp.forward_with(g, x, |g, i, h| dropout.apply(g, i, h));
+        let out = self
+            .mlp
+            .forward_with(g, x, |g, i, h| dropout.apply(g, i, h));
         let k = self.mlp.members();
         let l = match self.log_var {
             Some(range) => {
@@ -415,7 +420,8 @@ impl PassModel for RegressionNet {
     }
 
     fn forward(&self, g: &mut Graph, x: Var, dropout: &mut PassDropout<'_>) -> Var {
-        self.mlp.forward_with(g, x, |g, i, h| dropout.apply(g, i, h))
+        self.mlp
+            .forward_with(g, x, |g, i, h| dropout.apply(g, i, h))
     }
 }
 

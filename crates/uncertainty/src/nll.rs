@@ -78,7 +78,10 @@ impl LogVarRange {
         if self.min >= self.max {
             return Err(config_err(
                 "log_var.max",
-                format!("{} must be greater than log_var.min = {}", self.max, self.min),
+                format!(
+                    "{} must be greater than log_var.min = {}",
+                    self.max, self.min
+                ),
             ));
         }
         Ok(())

@@ -16,8 +16,16 @@ fn quantile_and_cdf_match_known_values_and_invert() {
         (0.75, 0.674_489_750_196_081_7),
         (0.001, -3.090_232_306_167_813_6),
     ] {
-        assert!((normal_quantile(p) - z).abs() < 1e-8, "Φ⁻¹({p}) = {}", normal_quantile(p));
-        assert!((normal_cdf(z) - p).abs() < 2e-7, "Φ({z}) = {}", normal_cdf(z));
+        assert!(
+            (normal_quantile(p) - z).abs() < 1e-8,
+            "Φ⁻¹({p}) = {}",
+            normal_quantile(p)
+        );
+        assert!(
+            (normal_cdf(z) - p).abs() < 2e-7,
+            "Φ({z}) = {}",
+            normal_cdf(z)
+        );
     }
     for i in 1..100 {
         let p = i as f64 / 100.0;

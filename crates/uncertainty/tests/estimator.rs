@@ -64,7 +64,10 @@ fn config_rejects_unknown_fields_and_names_bad_ones() {
 #[test]
 fn methods_follow_members_and_passes() {
     assert_eq!(EstimatorConfig::heteroscedastic().method(), Method::Single);
-    assert_eq!(EstimatorConfig::mc_dropout(0.1, 50).method(), Method::McDropout);
+    assert_eq!(
+        EstimatorConfig::mc_dropout(0.1, 50).method(),
+        Method::McDropout
+    );
     assert_eq!(EstimatorConfig::ensemble(5).method(), Method::Ensemble);
     let d = EstimatorConfig::default();
     assert_eq!(d.method(), Method::EnsembleMcDropout);
@@ -87,7 +90,11 @@ fn identical_members_give_zero_epistemic_variance() {
         *est.store.get_mut(id) = t;
     }
     let after = est.predict(&x, &mut rng(2));
-    assert!(after.epistemic.data().iter().all(|&e| e == 0.0), "{:?}", after.epistemic);
+    assert!(
+        after.epistemic.data().iter().all(|&e| e == 0.0),
+        "{:?}",
+        after.epistemic
+    );
     assert!(after.aleatoric.data().iter().all(|&a| a > 0.0));
     assert_eq!(after.total, after.aleatoric);
 }
@@ -100,7 +107,11 @@ fn p_zero_dropout_gives_zero_mc_variance_and_the_deterministic_pass() {
     let mc = est.predict(&x, &mut rng(2));
     // zero up to the rounding of the matrix kernels (rows of one product may be computed by different
     // micro-kernels); here it is exactly zero
-    assert!(mc.epistemic.data().iter().all(|&e| e <= 1e-12), "{:?}", mc.epistemic);
+    assert!(
+        mc.epistemic.data().iter().all(|&e| e <= 1e-12),
+        "{:?}",
+        mc.epistemic
+    );
     // the same weights with a single deterministic pass
     let mut det = Estimator::new(
         EstimatorConfig {
@@ -112,12 +123,28 @@ fn p_zero_dropout_gives_zero_mc_variance_and_the_deterministic_pass() {
     .unwrap();
     let d = det.predict(&x, &mut rng(2));
     // the same numbers up to f32 rounding: a [D·B] product and a [B] product may block differently
-    assert!(mc.mean.max_abs_diff(&d.mean) < 1e-5, "{:?} vs {:?}", mc.mean, d.mean);
+    assert!(
+        mc.mean.max_abs_diff(&d.mean) < 1e-5,
+        "{:?} vs {:?}",
+        mc.mean,
+        d.mean
+    );
     assert!(mc.aleatoric.max_abs_diff(&d.aleatoric) < 1e-5);
     // and with p > 0 the passes do differ
-    let mut drop = Estimator::new(EstimatorConfig { dropout: 0.2, ..cfg }, &mut rng(0)).unwrap();
+    let mut drop = Estimator::new(
+        EstimatorConfig {
+            dropout: 0.2,
+            ..cfg
+        },
+        &mut rng(0),
+    )
+    .unwrap();
     let p = drop.predict(&x, &mut rng(2));
-    assert!(p.epistemic.data().iter().all(|&e| e > 0.0), "{:?}", p.epistemic);
+    assert!(
+        p.epistemic.data().iter().all(|&e| e > 0.0),
+        "{:?}",
+        p.epistemic
+    );
 }
 
 #[test]
@@ -173,7 +200,10 @@ fn batched_mc_dropout_equals_d_separate_forwards_with_the_same_masks() {
                 let want = row(&y, kk * b + j);
                 let got = row(&batched, (kk * d + pass) * b + j);
                 for (a, w) in got.iter().zip(&want) {
-                    assert!((a - w).abs() < 1e-5, "member {kk} pass {pass} row {j}: {got:?} vs {want:?}");
+                    assert!(
+                        (a - w).abs() < 1e-5,
+                        "member {kk} pass {pass} row {j}: {got:?} vs {want:?}"
+                    );
                 }
             }
         }
@@ -263,7 +293,10 @@ fn one_ensemble_step_trains_each_member_as_if_alone() {
                 .train_step(&x, &y, std::slice::from_ref(&rows[m]), &train, &mut rng(4))
                 .unwrap();
         }
-        assert!((l - sum).abs() < 1e-4 * sum.abs().max(1.0), "ensemble loss {l} vs Σ members {sum}");
+        assert!(
+            (l - sum).abs() < 1e-4 * sum.abs().max(1.0),
+            "ensemble loss {l} vs Σ members {sum}"
+        );
     }
     for (m, s) in singles.iter().enumerate() {
         let sids: Vec<_> = s.store.ids().collect();

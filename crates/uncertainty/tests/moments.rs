@@ -33,7 +33,10 @@ fn naive_variance(values: &[f32], passes: usize) -> Vec<f32> {
         }
     }
     let m = passes as f32;
-    s.iter().zip(&s2).map(|(&a, &b)| b / m - (a / m) * (a / m)).collect()
+    s.iter()
+        .zip(&s2)
+        .map(|(&a, &b)| b / m - (a / m) * (a / m))
+        .collect()
 }
 
 #[test]
@@ -44,9 +47,19 @@ fn total_is_at_least_each_part_and_their_sum() {
         let v = random_passes(&mut rng, l);
         let p = combine(&v, l);
         for i in 0..p.total.numel() {
-            let (t, e, a) = (p.total.data()[i], p.epistemic.data()[i], p.aleatoric.data()[i]);
-            assert!(e >= 0.0 && a > 0.0, "case {case}: negative part e={e} a={a}");
-            assert!(t >= e && t >= a, "case {case}: total {t} < part (e={e}, a={a})");
+            let (t, e, a) = (
+                p.total.data()[i],
+                p.epistemic.data()[i],
+                p.aleatoric.data()[i],
+            );
+            assert!(
+                e >= 0.0 && a > 0.0,
+                "case {case}: negative part e={e} a={a}"
+            );
+            assert!(
+                t >= e && t >= a,
+                "case {case}: total {t} < part (e={e}, a={a})"
+            );
             assert_eq!(t, e + a);
         }
     }
@@ -83,7 +96,11 @@ fn variance_of_a_constant_is_zero() {
     let one: Vec<f32> = (0..6).map(|i| 1234.567 + 1000.0 * i as f32).collect();
     let v: Vec<f32> = (0..40).flat_map(|_| one.iter().copied()).collect();
     let p = combine(&v, l);
-    assert!(p.epistemic.data().iter().all(|&e| e == 0.0), "{:?}", p.epistemic.data());
+    assert!(
+        p.epistemic.data().iter().all(|&e| e == 0.0),
+        "{:?}",
+        p.epistemic.data()
+    );
     assert!(p.aleatoric.data().iter().all(|&a| a == 0.0));
     assert_eq!(p.mean.data(), &one[..]);
 }
@@ -111,7 +128,10 @@ fn permuting_the_passes_changes_nothing() {
             (&p.epistemic, &q.epistemic),
             (&p.aleatoric, &q.aleatoric),
         ] {
-            assert!(a.max_abs_diff(b) <= 1e-5, "permutation changed {a:?} -> {b:?}");
+            assert!(
+                a.max_abs_diff(b) <= 1e-5,
+                "permutation changed {a:?} -> {b:?}"
+            );
         }
     }
 }
@@ -131,7 +151,10 @@ fn welford_agrees_with_the_two_pass_reduction() {
     assert_eq!(w.count(), 40);
     let wv = w.variance();
     for (i, (&a, &b)) in wv.iter().zip(p.epistemic.data()).enumerate() {
-        assert!((a - b).abs() <= 1e-3 * b, "[{i}] Welford {a} vs two-pass {b}");
+        assert!(
+            (a - b).abs() <= 1e-3 * b,
+            "[{i}] Welford {a} vs two-pass {b}"
+        );
     }
     for (&a, &b) in w.mean().iter().zip(p.mean.data()) {
         assert!((a - b).abs() <= 1e-3);

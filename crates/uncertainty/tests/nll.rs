@@ -104,7 +104,12 @@ const GRAD_S_CLAMPED: [f32; 12] = [
     0.0,
 ];
 
-fn nll_and_grads(mean: &Tensor, s: &Tensor, y: &Tensor, range: LogVarRange) -> (f32, Vec<f32>, Vec<f32>) {
+fn nll_and_grads(
+    mean: &Tensor,
+    s: &Tensor,
+    y: &Tensor,
+    range: LogVarRange,
+) -> (f32, Vec<f32>, Vec<f32>) {
     let store = ParamStore::new();
     let mut tape = Tape::new();
     let mut grads = Grads::zeros_like(&store);
@@ -130,7 +135,10 @@ fn golden_matches_pytorch_gaussian_nll_loss() {
     let s = sin_tensor(12, 1.5, 1.3, [3, 4]);
     let y = cos_tensor(12, 3.0, 0.7, 0.5, [3, 4]);
     let (l, gm, gs) = nll_and_grads(&mean, &s, &y, LogVarRange::default());
-    assert!((l - LOSS).abs() <= 1e-5 * LOSS, "loss {l} vs PyTorch {LOSS}");
+    assert!(
+        (l - LOSS).abs() <= 1e-5 * LOSS,
+        "loss {l} vs PyTorch {LOSS}"
+    );
     assert_close("d/d mean", &gm, &GRAD_MEAN, 1e-4);
     assert_close("d/d s", &gs, &GRAD_S, 1e-4);
 }
@@ -150,7 +158,10 @@ fn golden_matches_pytorch_with_the_hard_clamp_binding() {
     // outside the range the gradient through s is exactly zero (the documented effect)
     for (i, (&sv, &g)) in s.data().iter().zip(&gs).enumerate() {
         if !(-10.0..=10.0).contains(&sv) {
-            assert_eq!(g, 0.0, "s[{i}] = {sv} outside the range still gets gradient {g}");
+            assert_eq!(
+                g, 0.0,
+                "s[{i}] = {sv} outside the range still gets gradient {g}"
+            );
         }
     }
 }
@@ -171,7 +182,10 @@ fn soft_clamp_keeps_a_gradient_outside_the_range_and_stays_inside_it() {
             assert!(g != 0.0, "soft clamp: s[{i}] = {sv} got no gradient");
         }
         let c = range.clamp_value(sv);
-        assert!((-10.0..=10.0).contains(&c), "soft clamp of {sv} = {c} left the range");
+        assert!(
+            (-10.0..=10.0).contains(&c),
+            "soft clamp of {sv} = {c} left the range"
+        );
     }
     // far inside the range the soft clamp is (nearly) the identity
     assert!((range.clamp_value(0.0) - 0.0).abs() < 1e-3);
@@ -246,5 +260,10 @@ fn range_validation_names_the_field() {
         min: f32::NAN,
         ..LogVarRange::default()
     };
-    assert!(bad.validate().unwrap_err().to_string().contains("log_var.min"));
+    assert!(
+        bad.validate()
+            .unwrap_err()
+            .to_string()
+            .contains("log_var.min")
+    );
 }

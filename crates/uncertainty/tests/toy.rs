@@ -40,7 +40,11 @@ fn cubic_ensemble_is_more_uncertain_outside_the_data() {
         },
     );
     eprintln!("{m:#?}");
-    assert!(m.epistemic_out_in >= 2.0, "epistemic std out/in {}", m.epistemic_out_in);
+    assert!(
+        m.epistemic_out_in >= 2.0,
+        "epistemic std out/in {}",
+        m.epistemic_out_in
+    );
 }
 
 #[test]
@@ -56,7 +60,11 @@ fn sine_ensemble_recovers_sigma_covers_and_knows_where_data_ends() {
         },
     );
     eprintln!("{m:#?}");
-    assert!(m.epistemic_out_in >= 2.0, "epistemic std out/in {}", m.epistemic_out_in);
+    assert!(
+        m.epistemic_out_in >= 2.0,
+        "epistemic std out/in {}",
+        m.epistemic_out_in
+    );
     assert!(
         m.aleatoric_rel_error <= 0.25,
         "aleatoric σ relative error {}",
