@@ -1,10 +1,24 @@
 //! # wary-rl
 //!
-//! Reinforcement learning that knows nothing of robots: the batched `VecEnv` trait, rollout storage, GAE,
-//! PPO with rsl_rl's defaults and semantics, behaviour cloning / DAgger for distillation, and a runner that
-//! logs, checkpoints and resumes exactly.
+//! Reinforcement learning that knows nothing of robots.
 //!
 //! Dependency arrows: `wary-rl -> wary-nn` only.
-//!
-//! ## Limitations
-//! - Filled in by the RL issue; this crate currently only fixes its place in the workspace.
+
+pub mod actor_critic;
+pub mod bc;
+pub mod config;
+pub mod env;
+pub mod envs;
+mod error;
+pub mod gae;
+pub mod log;
+pub mod normalizer;
+#[cfg(feature = "plot")]
+pub mod plot;
+pub mod ppo;
+pub mod rng;
+pub mod runner;
+pub mod storage;
+pub mod tensorboard;
+
+pub use error::{Error, Result};

@@ -1,0 +1,107 @@
+//! The training config: runner settings, PPO and the policy, as one TOML document.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::actor_critic::ActorCriticConfig;
+use crate::ppo::PpoConfig;
+use crate::{Error, Result};
+
+/// Runner settings. `Default` = rsl_rl's `OnPolicyRunner` / legged_gym's defaults.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RunnerConfig {
+    /// Steps collected per env per iteration `T`.
+    pub num_steps_per_env: usize,
+    /// Iterations of [`crate::runner::Runner::learn`] when no count is given.
+    pub max_iterations: usize,
+    /// Save a checkpoint every this many iterations (and after the last one).
+    pub save_interval: usize,
+    /// Keep only the newest this many checkpoints (0: keep all).
+    pub keep_checkpoints: usize,
+    /// Seed of every stream (env `i`: `(seed, ENV_BASE + i)`, actions, shuffling, initialisation).
+    pub seed: u64,
+    /// Running normalisation of the actor and critic observations.
+    pub empirical_normalization: bool,
+    /// Completed episodes averaged in the mean-return metric (rsl_rl: 100).
+    pub episode_window: usize,
+}
+
+impl Default for RunnerConfig {
+    fn default() -> Self {
+        Self {
+            num_steps_per_env: 24,
+            max_iterations: 1500,
+            save_interval: 50,
+            keep_checkpoints: 0,
+            seed: 0,
+            empirical_normalization: false,
+            episode_window: 100,
+        }
+    }
+}
+
+impl RunnerConfig {
+    /// Check every field; the error names the first bad one (`runner.<field>`).
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &str, reason: &str| {
+            Err(Error::Config {
+                field: format!("runner.{field}"),
+                reason: reason.into(),
+            })
+        };
+        if self.num_steps_per_env == 0 {
+            return bad("num_steps_per_env", "must be ≥ 1");
+        }
+        if self.save_interval == 0 {
+            return bad("save_interval", "must be ≥ 1");
+        }
+        if self.episode_window == 0 {
+            return bad("episode_window", "must be ≥ 1");
+        }
+        Ok(())
+    }
+}
+
+/// Everything a PPO run is configured by.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Runner settings.
+    pub runner: RunnerConfig,
+    /// PPO hyper-parameters.
+    pub ppo: PpoConfig,
+    /// Actor-critic sizes.
+    pub policy: ActorCriticConfig,
+}
+
+impl TrainConfig {
+    /// Check every section.
+    pub fn validate(&self) -> Result<()> {
+        self.runner.validate()?;
+        self.ppo.validate()?;
+        self.policy.validate()
+    }
+
+    /// Parse TOML (unknown fields are errors) and validate; `path` names the source in errors.
+    pub fn from_toml(text: &str, path: &Path) -> Result<Self> {
+        let cfg: Self = toml::from_str(text).map_err(|e| Error::ConfigParse {
+            path: path.into(),
+            reason: e.to_string(),
+        })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Read and validate a TOML file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(crate::error::io(path))?;
+        Self::from_toml(&text, path)
+    }
+
+    /// The config as TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_else(|e| format!("# cannot serialise config: {e}\n"))
+    }
+}
