@@ -30,9 +30,33 @@ impl Branch {
     fn new(store: &mut ParamStore, name: &str, out: usize, rng: &mut ChaCha8Rng) -> Self {
         let i = Init::TorchDefault;
         Self {
-            extero: Mlp::new(store, &format!("{name}.extero"), &[52, 80, 60], Activation::Elu, i, i, rng),
-            privileged: Mlp::new(store, &format!("{name}.priv"), &[PRIV, 64, 32], Activation::Elu, i, i, rng),
-            trunk: Mlp::new(store, &format!("{name}.trunk"), &[PROPRIO + 240 + 32, 256, 160, 128, out], Activation::Elu, i, i, rng),
+            extero: Mlp::new(
+                store,
+                &format!("{name}.extero"),
+                &[52, 80, 60],
+                Activation::Elu,
+                i,
+                i,
+                rng,
+            ),
+            privileged: Mlp::new(
+                store,
+                &format!("{name}.priv"),
+                &[PRIV, 64, 32],
+                Activation::Elu,
+                i,
+                i,
+                rng,
+            ),
+            trunk: Mlp::new(
+                store,
+                &format!("{name}.trunk"),
+                &[PROPRIO + 240 + 32, 256, 160, 128, out],
+                Activation::Elu,
+                i,
+                i,
+                rng,
+            ),
         }
     }
 
@@ -66,7 +90,12 @@ impl Teacher {
         let actor = Branch::new(&mut store, "actor", ACT, rng);
         let critic = Branch::new(&mut store, "critic", 1, rng);
         let log_std = store.add("log_std", Tensor::zeros([1, ACT]));
-        Self { store, actor, critic, log_std }
+        Self {
+            store,
+            actor,
+            critic,
+            log_std,
+        }
     }
 }
 
@@ -90,10 +119,17 @@ impl Policy for Teacher {
         let mean = self.actor.forward(g, obs);
         let ls = g.param(self.log_std);
         let log_std = g.clamp(ls, -5.0, 2.0);
-        ActorOut { mean, log_std, hidden: None }
+        ActorOut {
+            mean,
+            log_std,
+            hidden: None,
+        }
     }
     fn critic(&self, g: &mut Graph, obs: Var, _: Option<Memory<'_>>) -> CriticOut {
-        CriticOut { value: self.critic.forward(g, obs), hidden: None }
+        CriticOut {
+            value: self.critic.forward(g, obs),
+            hidden: None,
+        }
     }
 }
 
@@ -120,11 +156,19 @@ fn bench(c: &mut Criterion) {
     group.sample_size(20);
     for n in [4096usize] {
         let b = batch(n, &mut rng);
-        let cfg = PpoConfig { schedule: Schedule::Fixed, ..PpoConfig::default() };
+        let cfg = PpoConfig {
+            schedule: Schedule::Fixed,
+            ..PpoConfig::default()
+        };
         let mut ppo = Ppo::new(cfg, &teacher).expect("valid config");
         group.throughput(Throughput::Elements(n as u64));
         group.bench_with_input(BenchmarkId::new("teacher_ref", n), &b, |bench, b| {
-            bench.iter(|| black_box(ppo.step_minibatch(&mut teacher, black_box(b)).expect("finite")));
+            bench.iter(|| {
+                black_box(
+                    ppo.step_minibatch(&mut teacher, black_box(b))
+                        .expect("finite"),
+                )
+            });
         });
     }
     group.finish();

@@ -127,7 +127,11 @@ fn main() -> anyhow::Result<()> {
     runner.set_config_dump(cfg.to_toml());
     if args.resume {
         let r = runner.resume(&out).context("resume")?;
-        eprintln!("resumed from {} (iteration {})", r.path.display(), r.iteration);
+        eprintln!(
+            "resumed from {} (iteration {})",
+            r.path.display(),
+            r.iteration
+        );
     }
     runner.log_to(&out)?;
     let per_iter = (args.envs * args.horizon) as u64;
@@ -142,12 +146,25 @@ fn main() -> anyhow::Result<()> {
         runner.learn(next, |_| {})?;
         eval_env.seed(seed ^ 0xE7A1);
         eval_env.reset();
-        let rets = evaluate(&mut eval_env, &runner.policy, &runner.actor_norm, 20, true, &mut eval_rng);
+        let rets = evaluate(
+            &mut eval_env,
+            &runner.policy,
+            &runner.actor_norm,
+            20,
+            true,
+            &mut eval_rng,
+        );
         let mean = rets.iter().sum::<f64>() / rets.len() as f64;
         let step = runner.global_step();
         evals.push((step as f64, mean));
-        eval_csv.push_str(&format!("{step},{mean},{:.3}\n", start.elapsed().as_secs_f64()));
-        eprintln!("steps {step:>7}  eval mean return {mean:>9.2}  wall {:.1}s", start.elapsed().as_secs_f64());
+        eval_csv.push_str(&format!(
+            "{step},{mean},{:.3}\n",
+            start.elapsed().as_secs_f64()
+        ));
+        eprintln!(
+            "steps {step:>7}  eval mean return {mean:>9.2}  wall {:.1}s",
+            start.elapsed().as_secs_f64()
+        );
         if mean >= -200.0 && first_solved.is_none() {
             first_solved = Some(step);
         }
@@ -160,10 +177,25 @@ fn main() -> anyhow::Result<()> {
         .map(|h| (h.global_step, 10.0 * h.mean_return))
         .collect();
     let series = [
-        wary::plot::Series { label: "eval (20 deterministic episodes)", points: &evals, color: wary::plot::PALETTE[0] },
-        wary::plot::Series { label: "training episodes (unscaled)", points: &train, color: wary::plot::PALETTE[1] },
+        wary::plot::Series {
+            label: "eval (20 deterministic episodes)",
+            points: &evals,
+            color: wary::plot::PALETTE[0],
+        },
+        wary::plot::Series {
+            label: "training episodes (unscaled)",
+            points: &train,
+            color: wary::plot::PALETTE[1],
+        },
     ];
-    if let Err(e) = wary::plot::line_chart(&out.join("eval_curve.png"), "PPO on Pendulum-v1", "env steps", "mean return", &series, false) {
+    if let Err(e) = wary::plot::line_chart(
+        &out.join("eval_curve.png"),
+        "PPO on Pendulum-v1",
+        "env steps",
+        "mean return",
+        &series,
+        false,
+    ) {
         eprintln!("eval curve not drawn: {e}");
     }
     let (steps, final_ret) = evals.last().copied().unwrap_or((0.0, f64::NAN));

@@ -58,8 +58,7 @@ impl Shape {
 
     /// Product of all axes but the last: the number of rows of the 2-D view.
     pub fn rows(&self) -> usize {
-        let c = self.cols();
-        if c == 0 { 0 } else { self.numel() / c }
+        self.numel().checked_div(self.cols()).unwrap_or(0)
     }
 
     /// The same leading axes with the last one replaced by `cols`.

@@ -123,27 +123,42 @@ impl ActorCriticConfig {
             })
         };
         if self.actor_hidden.contains(&0) {
-            return bad("actor_hidden", format!("{:?} has a zero-width layer", self.actor_hidden));
+            return bad(
+                "actor_hidden",
+                format!("{:?} has a zero-width layer", self.actor_hidden),
+            );
         }
         if self.critic_hidden.contains(&0) {
-            return bad("critic_hidden", format!("{:?} has a zero-width layer", self.critic_hidden));
+            return bad(
+                "critic_hidden",
+                format!("{:?} has a zero-width layer", self.critic_hidden),
+            );
         }
         if !(self.init_noise_std.is_finite() && self.init_noise_std > 0.0) {
-            return bad("init_noise_std", format!("{} must be > 0", self.init_noise_std));
+            return bad(
+                "init_noise_std",
+                format!("{} must be > 0", self.init_noise_std),
+            );
         }
         if !(self.log_std_min.is_finite() && self.log_std_max.is_finite())
             || self.log_std_min >= self.log_std_max
         {
             return bad(
                 "log_std_min",
-                format!("[{}, {}] is not a range", self.log_std_min, self.log_std_max),
+                format!(
+                    "[{}, {}] is not a range",
+                    self.log_std_min, self.log_std_max
+                ),
             );
         }
         let l = self.init_noise_std.ln();
         if l < self.log_std_min || l > self.log_std_max {
             return bad(
                 "init_noise_std",
-                format!("ln {} = {l} lies outside [log_std_min, log_std_max]", self.init_noise_std),
+                format!(
+                    "ln {} = {l} lies outside [log_std_min, log_std_max]",
+                    self.init_noise_std
+                ),
             );
         }
         Ok(())
@@ -192,7 +207,11 @@ impl ActorCritic {
         let h = cfg.rnn_hidden;
         let memory_a = (h > 0).then(|| GruCell::new(&mut store, "memory_a", actor_dim, h, rng));
         let memory_c = (h > 0).then(|| GruCell::new(&mut store, "memory_c", critic_dim, h, rng));
-        let (ain, cin) = if h > 0 { (h, h) } else { (actor_dim, critic_dim) };
+        let (ain, cin) = if h > 0 {
+            (h, h)
+        } else {
+            (actor_dim, critic_dim)
+        };
         let dims = |inp: usize, hidden: &[usize], out: usize| {
             let mut d = vec![inp];
             d.extend_from_slice(hidden);
@@ -244,7 +263,12 @@ impl ActorCritic {
     }
 }
 
-fn run_memory(cell: &Option<GruCell>, g: &mut Graph, obs: Var, mem: Option<Memory<'_>>) -> (Var, Option<Var>) {
+fn run_memory(
+    cell: &Option<GruCell>,
+    g: &mut Graph,
+    obs: Var,
+    mem: Option<Memory<'_>>,
+) -> (Var, Option<Var>) {
     match (cell, mem) {
         (Some(cell), Some(m)) => {
             let (out, h) = cell.run_sequence(g, obs, m.h0, m.resets, m.steps);

@@ -3,7 +3,7 @@
 
 use rand::Rng;
 use serde::{Deserialize, Serialize};
-use wary_nn::{Adam, AdamConfig, Graph, Grads, Tape, Var, mse};
+use wary_nn::{Adam, AdamConfig, Grads, Graph, Tape, Var, mse};
 
 use crate::actor_critic::Policy;
 use crate::env::{ACTOR, Observations, VecEnv};
@@ -139,8 +139,18 @@ impl Bc {
     ) -> BcStats {
         let (da, na) = (student.actor_dim(), student.action_dim());
         let m = obs.len() / da;
-        assert_eq!(obs.len(), m * da, "Bc::update: {} observations for dim {da}", obs.len());
-        assert_eq!(teacher_actions.len(), m * na, "Bc::update: {} labels for {m} rows × {na}", teacher_actions.len());
+        assert_eq!(
+            obs.len(),
+            m * da,
+            "Bc::update: {} observations for dim {da}",
+            obs.len()
+        );
+        assert_eq!(
+            teacher_actions.len(),
+            m * na,
+            "Bc::update: {} labels for {m} rows × {na}",
+            teacher_actions.len()
+        );
         let mb = m / self.cfg.num_mini_batches;
         let mut st = BcStats::default();
         let (mut sa, mut se) = (0.0f64, 0.0f64);
@@ -161,7 +171,11 @@ impl Bc {
                     let y = g.input_slice(&self.act, [r, na]);
                     let out = student.actor(&mut g, x, None);
                     let la = mse(&mut g, out.mean, y);
-                    let batch = BcBatch { rows, obs: x, mean: out.mean };
+                    let batch = BcBatch {
+                        rows,
+                        obs: x,
+                        mean: out.mean,
+                    };
                     let ex = extra(&mut g, &batch);
                     let loss = match ex {
                         Some(e) => g.add(la, e),

@@ -53,7 +53,10 @@ impl Observations {
 
     /// `(name, dim)` of every group, in order.
     pub fn groups(&self) -> impl Iterator<Item = (&str, usize)> {
-        self.names.iter().map(String::as_str).zip(self.dims.iter().copied())
+        self.names
+            .iter()
+            .map(String::as_str)
+            .zip(self.dims.iter().copied())
     }
 
     fn index(&self, name: &str) -> Option<usize> {
@@ -73,7 +76,10 @@ impl Observations {
     pub fn get(&self, name: &str) -> &[f32] {
         match self.index(name) {
             Some(i) => &self.data[i],
-            None => panic!("Observations::get: no group `{name}` (have {:?})", self.names),
+            None => panic!(
+                "Observations::get: no group `{name}` (have {:?})",
+                self.names
+            ),
         }
     }
 
@@ -85,7 +91,10 @@ impl Observations {
     pub fn get_mut(&mut self, name: &str) -> &mut [f32] {
         match self.index(name) {
             Some(i) => &mut self.data[i],
-            None => panic!("Observations::get_mut: no group `{name}` (have {:?})", self.names),
+            None => panic!(
+                "Observations::get_mut: no group `{name}` (have {:?})",
+                self.names
+            ),
         }
     }
 
@@ -115,15 +124,23 @@ impl Observations {
         let (da, db) = (self.dims[ia], self.dims[ib]);
         let (lo, hi) = self.data.split_at_mut(ia.max(ib));
         let (first, second) = (&mut lo[ia.min(ib)], &mut hi[0]);
-        let (xa, xb) = if ia < ib { (first, second) } else { (second, first) };
-        (&mut xa[env * da..(env + 1) * da], &mut xb[env * db..(env + 1) * db])
+        let (xa, xb) = if ia < ib {
+            (first, second)
+        } else {
+            (second, first)
+        };
+        (
+            &mut xa[env * da..(env + 1) * da],
+            &mut xb[env * db..(env + 1) * db],
+        )
     }
 
     /// Whether every value of row `env` in every group is finite.
     pub fn row_is_finite(&self, env: usize) -> bool {
-        self.dims.iter().zip(&self.data).all(|(&d, v)| {
-            v[env * d..(env + 1) * d].iter().all(|x| x.is_finite())
-        })
+        self.dims
+            .iter()
+            .zip(&self.data)
+            .all(|(&d, v)| v[env * d..(env + 1) * d].iter().all(|x| x.is_finite()))
     }
 
     /// Copy row `env` of every group from `src` (same layout).

@@ -31,7 +31,7 @@ pub fn gae(
     let n = num_envs;
     let len = rewards.len();
     assert!(
-        n > 0 && len % n == 0,
+        n > 0 && len.is_multiple_of(n),
         "gae: {len} rewards for {n} envs is not T·N"
     );
     for (name, l) in [
@@ -44,7 +44,12 @@ pub fn gae(
     ] {
         assert_eq!(l, len, "gae: `{name}` has {l} entries, rewards {len}");
     }
-    assert_eq!(last_values.len(), n, "gae: last_values has {} entries for {n} envs", last_values.len());
+    assert_eq!(
+        last_values.len(),
+        n,
+        "gae: last_values has {} entries for {n} envs",
+        last_values.len()
+    );
     let steps = len / n;
     for i in 0..n {
         let mut next_adv = 0.0f32;

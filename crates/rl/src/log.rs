@@ -82,7 +82,10 @@ impl IterationLog {
     pub fn same_metrics(&self, other: &Self) -> bool {
         let (a, b) = (self.values(), other.values());
         let n = a.len() - 3;
-        a[..n].iter().zip(&b[..n]).all(|(x, y)| x.to_bits() == y.to_bits())
+        a[..n]
+            .iter()
+            .zip(&b[..n])
+            .all(|(x, y)| x.to_bits() == y.to_bits())
     }
 }
 
@@ -105,10 +108,13 @@ impl RunLog {
         if let Ok(text) = std::fs::read_to_string(&csv_path) {
             for (lineno, line) in text.lines().enumerate().skip(1) {
                 let vals: Option<Vec<f64>> = line.split(',').map(|x| x.parse().ok()).collect();
-                let log = vals.as_deref().and_then(IterationLog::from_values).ok_or_else(|| Error::Checkpoint {
-                    path: csv_path.clone(),
-                    reason: format!("line {} is not a metrics row", lineno + 1),
-                })?;
+                let log = vals
+                    .as_deref()
+                    .and_then(IterationLog::from_values)
+                    .ok_or_else(|| Error::Checkpoint {
+                        path: csv_path.clone(),
+                        reason: format!("line {} is not a metrics row", lineno + 1),
+                    })?;
                 if log.iteration as usize <= iteration {
                     history.push(log);
                 }
@@ -146,7 +152,9 @@ impl RunLog {
     /// Append one iteration to the CSV and the event file.
     pub fn write(&mut self, log: &IterationLog) -> Result<()> {
         let path = self.dir.join("metrics.csv");
-        self.csv.write_all(csv_row(log).as_bytes()).map_err(io(&path))?;
+        self.csv
+            .write_all(csv_row(log).as_bytes())
+            .map_err(io(&path))?;
         self.csv.flush().map_err(io(&path))?;
         let vals = log.values();
         let scalars: Vec<(&str, f32)> = IterationLog::TAGS

@@ -59,7 +59,11 @@ impl Normalizer {
     #[track_caller]
     pub fn update(&mut self, x: &[f32]) {
         let d = self.dim();
-        assert!(d > 0 && x.len() % d == 0, "Normalizer::update: {} values for dim {d}", x.len());
+        assert!(
+            d > 0 && x.len().is_multiple_of(d),
+            "Normalizer::update: {} values for dim {d}",
+            x.len()
+        );
         if !self.enabled || x.is_empty() {
             return;
         }
@@ -87,7 +91,11 @@ impl Normalizer {
             return;
         }
         let d = self.dim();
-        let scale: Vec<f64> = self.var.iter().map(|v| 1.0 / (v.sqrt() + self.eps)).collect();
+        let scale: Vec<f64> = self
+            .var
+            .iter()
+            .map(|v| 1.0 / (v.sqrt() + self.eps))
+            .collect();
         for row in x.chunks_exact_mut(d) {
             for j in 0..d {
                 row[j] = ((row[j] as f64 - self.mean[j]) * scale[j]) as f32;

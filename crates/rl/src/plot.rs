@@ -44,9 +44,11 @@ pub fn learning_curve(path: &Path, history: &[IterationLog]) -> Result<(), Strin
     if pts.is_empty() {
         return Err("no finished episode to plot".into());
     }
-    let (x1, mut y0, mut y1) = pts.iter().fold((1.0f64, f64::MAX, f64::MIN), |(x1, y0, y1), &(x, y)| {
-        (x1.max(x), y0.min(y), y1.max(y))
-    });
+    let (x1, mut y0, mut y1) = pts
+        .iter()
+        .fold((1.0f64, f64::MAX, f64::MIN), |(x1, y0, y1), &(x, y)| {
+            (x1.max(x), y0.min(y), y1.max(y))
+        });
     if y1 - y0 < 1e-9 {
         y0 -= 1.0;
         y1 += 1.0;

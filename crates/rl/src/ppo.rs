@@ -2,7 +2,7 @@
 
 use rand::Rng;
 use serde::{Deserialize, Serialize};
-use wary_nn::{Adam, AdamConfig, Graph, Grads, Tape, Var, gaussian_entropy, gaussian_log_prob};
+use wary_nn::{Adam, AdamConfig, Grads, Graph, Tape, Var, gaussian_entropy, gaussian_log_prob};
 
 use crate::actor_critic::{Memory, Policy};
 use crate::storage::{RolloutStorage, SequenceBatch, gather_rows};
@@ -122,7 +122,14 @@ impl PpoConfig {
             return bad("lr_factor", &self.lr_factor, "must be > 1");
         }
         if !pos(self.lr_min) || !pos(self.lr_max) || self.lr_min > self.lr_max {
-            return bad("lr_min", &self.lr_min, &format!("and lr_max {} must satisfy 0 < lr_min ≤ lr_max", self.lr_max));
+            return bad(
+                "lr_min",
+                &self.lr_min,
+                &format!(
+                    "and lr_max {} must satisfy 0 < lr_min ≤ lr_max",
+                    self.lr_max
+                ),
+            );
         }
         if !pos(self.max_grad_norm) {
             return bad("max_grad_norm", &self.max_grad_norm, "must be > 0");
@@ -213,7 +220,12 @@ pub struct LossTerms {
 /// # Panics
 /// If the batch does not fit the policy's sizes.
 #[track_caller]
-pub fn ppo_loss<P: Policy + ?Sized>(g: &mut Graph, policy: &P, cfg: &PpoConfig, batch: &Minibatch) -> LossTerms {
+pub fn ppo_loss<P: Policy + ?Sized>(
+    g: &mut Graph,
+    policy: &P,
+    cfg: &PpoConfig,
+    batch: &Minibatch,
+) -> LossTerms {
     let r = batch.len();
     let (da, dc, na) = (policy.actor_dim(), policy.critic_dim(), policy.action_dim());
     let ao = g.input_slice(&batch.actor_obs, [r, da]);
@@ -225,8 +237,16 @@ pub fn ppo_loss<P: Policy + ?Sized>(g: &mut Graph, policy: &P, cfg: &PpoConfig, 
             let ha = g.input_slice(&s.actor_h0, [b, h]);
             let hc = g.input_slice(&s.critic_h0, [b, h]);
             (
-                Some(Memory { h0: ha, resets: Some(&s.resets), steps: s.steps }),
-                Some(Memory { h0: hc, resets: Some(&s.resets), steps: s.steps }),
+                Some(Memory {
+                    h0: ha,
+                    resets: Some(&s.resets),
+                    steps: s.steps,
+                }),
+                Some(Memory {
+                    h0: hc,
+                    resets: Some(&s.resets),
+                    steps: s.steps,
+                }),
             )
         }
         None => (None, None),
@@ -245,7 +265,9 @@ pub fn ppo_loss<P: Policy + ?Sized>(g: &mut Graph, policy: &P, cfg: &PpoConfig, 
                 let l = if per_row { ls[i * na + j] } else { ls[j] };
                 let sigma = l.exp();
                 let (om, os) = (batch.old_mu[i * na + j], batch.old_sigma[i * na + j]);
-                s += (sigma / os + 1e-5).ln() + (os * os + (om - mu[i * na + j]).powi(2)) / (2.0 * sigma * sigma) - 0.5;
+                s += (sigma / os + 1e-5).ln()
+                    + (os * os + (om - mu[i * na + j]).powi(2)) / (2.0 * sigma * sigma)
+                    - 0.5;
             }
             total += s as f64;
         }
@@ -369,13 +391,22 @@ impl Ppo {
         let (terms, vals) = {
             let mut g = self.tape.graph(policy.params());
             let t = ppo_loss(&mut g, policy, &self.cfg, batch);
-            let vals = [g.scalar(t.surrogate), g.scalar(t.value), g.scalar(t.entropy), t.kl, g.scalar(t.loss)];
+            let vals = [
+                g.scalar(t.surrogate),
+                g.scalar(t.value),
+                g.scalar(t.entropy),
+                t.kl,
+                g.scalar(t.loss),
+            ];
             if self.cfg.schedule == Schedule::Adaptive && t.kl.is_finite() {
                 let lr = self.cfg.adapt_lr(self.optimizer.lr(), t.kl);
                 self.optimizer.set_lr(lr);
             }
             if !vals[4].is_finite() {
-                return Err(format!("non-finite loss {} (surrogate {}, value {}, entropy {})", vals[4], vals[0], vals[1], vals[2]));
+                return Err(format!(
+                    "non-finite loss {} (surrogate {}, value {}, entropy {})",
+                    vals[4], vals[0], vals[1], vals[2]
+                ));
             }
             g.backward(t.loss, &mut self.grads);
             (t, vals)
@@ -402,7 +433,9 @@ impl Ppo {
         let mut stats = UpdateStats::default();
         let mut sums = [0.0f64; 5];
         let mut batch = std::mem::take(&mut self.batch);
-        let mut run = |this: &mut Self, batch: &Minibatch, stats: &mut UpdateStats| match this.step_minibatch(policy, batch) {
+        let mut run = |this: &mut Self, batch: &Minibatch, stats: &mut UpdateStats| match this
+            .step_minibatch(policy, batch)
+        {
             Ok(v) => {
                 stats.applied += 1;
                 for (s, x) in sums.iter_mut().zip(v) {

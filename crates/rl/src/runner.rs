@@ -117,7 +117,11 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
             return Err(mismatch(CRITIC, dc, policy.critic_dim()));
         }
         if env.action_dim() != policy.action_dim() {
-            return Err(mismatch("action", Some(env.action_dim()), policy.action_dim()));
+            return Err(mismatch(
+                "action",
+                Some(env.action_dim()),
+                policy.action_dim(),
+            ));
         }
         let h = policy.hidden_dim();
         let storage = RolloutStorage::new(
@@ -209,7 +213,12 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
         &self.storage
     }
 
-    fn mem<'a>(g: &mut wary_nn::Graph, h: &[f32], resets: &'a [f32], hd: usize) -> Option<Memory<'a>> {
+    fn mem<'a>(
+        g: &mut wary_nn::Graph,
+        h: &[f32],
+        resets: &'a [f32],
+        hd: usize,
+    ) -> Option<Memory<'a>> {
         (hd > 0).then(|| {
             let b = resets.len();
             let h0 = g.input_slice(h, [b, hd]);
@@ -228,7 +237,11 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
     /// non-finite observations right after its quarantine reset.
     pub fn collect(&mut self) -> Result<()> {
         let n = self.env.num_envs();
-        let (da, dc, na) = (self.policy.actor_dim(), self.policy.critic_dim(), self.policy.action_dim());
+        let (da, dc, na) = (
+            self.policy.actor_dim(),
+            self.policy.critic_dim(),
+            self.policy.action_dim(),
+        );
         let hd = self.policy.hidden_dim();
         self.storage.clear();
         self.storage.actor_h0.copy_from_slice(&self.actor_h);
@@ -305,7 +318,8 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
             self.buf.final_obs.clear();
             for i in 0..n {
                 let k = rows.start + i;
-                let (mut r, mut term, mut trunc) = (res.rewards[i], res.terminated[i], res.truncated[i]);
+                let (mut r, mut term, mut trunc) =
+                    (res.rewards[i], res.terminated[i], res.truncated[i]);
                 let finite = r.is_finite()
                     && res.obs.row_is_finite(i)
                     && (!(term || trunc) || res.final_obs.row_is_finite(i));
@@ -322,7 +336,9 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
                 s.bootstrap[k] = 0.0;
                 if trunc {
                     self.buf.final_rows.push(i);
-                    self.buf.final_obs.extend_from_slice(res.final_obs.row(CRITIC, i));
+                    self.buf
+                        .final_obs
+                        .extend_from_slice(res.final_obs.row(CRITIC, i));
                 }
                 self.ep_return[i] += r as f64;
                 self.ep_len[i] += 1.0;
@@ -359,7 +375,9 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
         }
         // V(s_T) of the observation after the last step.
         self.buf.critic.clear();
-        self.buf.critic.extend_from_slice(self.env.observations().get(CRITIC));
+        self.buf
+            .critic
+            .extend_from_slice(self.env.observations().get(CRITIC));
         self.critic_norm.normalize(&mut self.buf.critic);
         let last = {
             let mut g = self.tape.no_grad(self.policy.params());
@@ -370,7 +388,10 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
         };
         if !last.iter().all(|v| v.is_finite()) {
             return Err(Error::NonFinite {
-                what: format!("value of the last observation at iteration {}", self.iteration),
+                what: format!(
+                    "value of the last observation at iteration {}",
+                    self.iteration
+                ),
             });
         }
         let cfg = &self.ppo.cfg;
@@ -386,7 +407,9 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
         self.critic_norm.normalize(&mut self.buf.final_obs);
         self.buf.final_h.clear();
         for &i in &self.buf.final_rows {
-            self.buf.final_h.extend_from_slice(&self.critic_h[i * hd..(i + 1) * hd]);
+            self.buf
+                .final_h
+                .extend_from_slice(&self.critic_h[i * hd..(i + 1) * hd]);
         }
         // The final observation continues the episode: no reset before it.
         self.buf.final_resets.clear();
@@ -417,7 +440,9 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
         let quarantined_before = self.nonfinite_envs;
         self.collect()?;
         let t1 = Instant::now();
-        let stats = self.ppo.update(&mut self.policy, &self.storage, &mut self.shuffle_rng);
+        let stats = self
+            .ppo
+            .update(&mut self.policy, &self.storage, &mut self.shuffle_rng);
         let t2 = Instant::now();
         self.skipped_updates += stats.skipped as u64;
         if let Some(reason) = &stats.skip_reason {
@@ -481,7 +506,7 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
             l.write(&log)?;
         }
         self.history.push(log);
-        if self.log.is_some() && self.iteration % self.cfg.save_interval == 0 {
+        if self.log.is_some() && self.iteration.is_multiple_of(self.cfg.save_interval) {
             self.save_to_run_dir()?;
         }
         Ok(self.history.last().expect("just pushed"))
@@ -494,7 +519,11 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
     ///
     /// # Errors
     /// As [`Runner::step_iteration`].
-    pub fn learn(&mut self, until: usize, mut on_iteration: impl FnMut(&IterationLog)) -> Result<()> {
+    pub fn learn(
+        &mut self,
+        until: usize,
+        mut on_iteration: impl FnMut(&IterationLog),
+    ) -> Result<()> {
         #[cfg(feature = "progress")]
         let bar = crate::log::progress_bar(self.iteration, until);
         while self.iteration < until {
@@ -506,12 +535,13 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
         #[cfg(feature = "progress")]
         bar.finish();
         if self.log.is_some() {
-            if self.iteration % self.cfg.save_interval != 0 {
+            if !self.iteration.is_multiple_of(self.cfg.save_interval) {
                 self.save_to_run_dir()?;
             }
             #[cfg(feature = "plot")]
             if let Some(l) = &self.log
-                && let Err(e) = crate::plot::learning_curve(&l.dir().join("learning_curve.png"), &self.history)
+                && let Err(e) =
+                    crate::plot::learning_curve(&l.dir().join("learning_curve.png"), &self.history)
             {
                 eprintln!("wary-rl: learning curve not drawn: {e}");
             }
@@ -539,7 +569,9 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
         c.set_meta("format", CHECKPOINT_FORMAT);
         c.set_meta("config", self.config_dump.clone());
         c.insert_params("policy", self.policy.params());
-        self.ppo.optimizer.save_into(&mut c, "optim", self.policy.params());
+        self.ppo
+            .optimizer
+            .save_into(&mut c, "optim", self.policy.params());
         self.actor_norm.save_into(&mut c, "norm.actor");
         self.critic_norm.save_into(&mut c, "norm.critic");
         let rng = |r: &ChaCha8Rng| serde_json::to_string(&RngState::of(r)).unwrap_or_default();
@@ -573,7 +605,13 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
     /// changes, except the env, which is restored last through [`VecEnv::load_state`].
     pub fn restore(&mut self, ckpt: &Checkpoint) -> Result<()> {
         if ckpt.meta("format") != Some(CHECKPOINT_FORMAT) {
-            return Err(bad_ckpt(ckpt, format!("not a {CHECKPOINT_FORMAT} checkpoint (format {:?})", ckpt.meta("format"))));
+            return Err(bad_ckpt(
+                ckpt,
+                format!(
+                    "not a {CHECKPOINT_FORMAT} checkpoint (format {:?})",
+                    ckpt.meta("format")
+                ),
+            ));
         }
         let mut store = self.policy.params().clone();
         ckpt.load_params("policy", &mut store)?;
@@ -582,7 +620,9 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
         let actor_norm = self.actor_norm.read_from(ckpt, "norm.actor")?;
         let critic_norm = self.critic_norm.read_from(ckpt, "norm.critic")?;
         let rng = |key: &str| -> Result<ChaCha8Rng> {
-            let raw = ckpt.meta(key).ok_or_else(|| bad_ckpt(ckpt, format!("metadata `{key}` is missing")))?;
+            let raw = ckpt
+                .meta(key)
+                .ok_or_else(|| bad_ckpt(ckpt, format!("metadata `{key}` is missing")))?;
             serde_json::from_str::<RngState>(raw)
                 .ok()
                 .and_then(|s| s.restore())
@@ -592,17 +632,26 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
         let n = self.env.num_envs();
         let hd = self.policy.hidden_dim();
         let f64s = |key: &str, len: Option<usize>| -> Result<Vec<f64>> {
-            let raw = ckpt.meta(key).ok_or_else(|| bad_ckpt(ckpt, format!("metadata `{key}` is missing")))?;
-            let v = hex_to_f64s(raw).ok_or_else(|| bad_ckpt(ckpt, format!("metadata `{key}` is malformed")))?;
+            let raw = ckpt
+                .meta(key)
+                .ok_or_else(|| bad_ckpt(ckpt, format!("metadata `{key}` is missing")))?;
+            let v = hex_to_f64s(raw)
+                .ok_or_else(|| bad_ckpt(ckpt, format!("metadata `{key}` is malformed")))?;
             if let Some(l) = len
                 && v.len() != l
             {
-                return Err(bad_ckpt(ckpt, format!("`{key}` has {} entries, expected {l}", v.len())));
+                return Err(bad_ckpt(
+                    ckpt,
+                    format!("`{key}` has {} entries, expected {l}", v.len()),
+                ));
             }
             Ok(v)
         };
         let f32s = |key: &str, len: usize| -> Result<Vec<f32>> {
-            Ok(f64s(key, Some(len))?.into_iter().map(|x| x as f32).collect())
+            Ok(f64s(key, Some(len))?
+                .into_iter()
+                .map(|x| x as f32)
+                .collect())
         };
         let ep_return = f64s("runner.ep_return", Some(n))?;
         let ep_len = f64s("runner.ep_len", Some(n))?;
@@ -649,7 +698,10 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
         let all = list_checkpoints(dir)?;
         let mut skipped: Vec<(PathBuf, String)> = Vec::new();
         for (_, path) in &all {
-            match Checkpoint::load(path).map_err(Error::from).and_then(|c| self.restore(&c)) {
+            match Checkpoint::load(path)
+                .map_err(Error::from)
+                .and_then(|c| self.restore(&c))
+            {
                 Ok(()) => {
                     for (p, why) in &skipped {
                         eprintln!("wary-rl: skipped checkpoint {}: {why}", p.display());
@@ -666,7 +718,10 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
         Err(Error::NoCheckpoint {
             dir: dir.into(),
             tried: all.len(),
-            last: skipped.last().map(|s| s.1.clone()).unwrap_or_else(|| "none found".into()),
+            last: skipped
+                .last()
+                .map(|s| s.1.clone())
+                .unwrap_or_else(|| "none found".into()),
         })
     }
 }
@@ -682,7 +737,12 @@ pub fn list_checkpoints(dir: &Path) -> Result<Vec<(usize, PathBuf)>> {
     let rd = match std::fs::read_dir(dir) {
         Ok(rd) => rd,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(out),
-        Err(e) => return Err(Error::Io { path: dir.into(), source: e }),
+        Err(e) => {
+            return Err(Error::Io {
+                path: dir.into(),
+                source: e,
+            });
+        }
     };
     for entry in rd {
         let entry = entry.map_err(crate::error::io(dir))?;
@@ -696,7 +756,7 @@ pub fn list_checkpoints(dir: &Path) -> Result<Vec<(usize, PathBuf)>> {
             out.push((it, entry.path()));
         }
     }
-    out.sort_by(|a, b| b.0.cmp(&a.0));
+    out.sort_by_key(|c| std::cmp::Reverse(c.0));
     Ok(out)
 }
 

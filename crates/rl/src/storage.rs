@@ -127,7 +127,11 @@ impl RolloutStorage {
     /// If the storage is full.
     #[track_caller]
     pub fn current_rows(&self) -> std::ops::Range<usize> {
-        assert!(self.step < self.num_steps, "RolloutStorage: rollout already full ({} steps)", self.num_steps);
+        assert!(
+            self.step < self.num_steps,
+            "RolloutStorage: rollout already full ({} steps)",
+            self.num_steps
+        );
         self.step * self.num_envs..(self.step + 1) * self.num_envs
     }
 
@@ -138,7 +142,13 @@ impl RolloutStorage {
 
     /// GAE and returns (see [`gae`]); then advantages normalised over the whole rollout if
     /// `normalize` (rsl_rl's default).
-    pub fn compute_returns(&mut self, last_values: &[f32], gamma: f32, lambda: f32, normalize: bool) {
+    pub fn compute_returns(
+        &mut self,
+        last_values: &[f32],
+        gamma: f32,
+        lambda: f32,
+        normalize: bool,
+    ) {
         gae(
             self.num_envs,
             gamma,
@@ -203,7 +213,9 @@ impl RolloutStorage {
                     }
                 }
                 let gather = |src: &[f32]| -> Vec<f32> {
-                    envs.iter().flat_map(|&e| src[e * h..(e + 1) * h].iter().copied()).collect()
+                    envs.iter()
+                        .flat_map(|&e| src[e * h..(e + 1) * h].iter().copied())
+                        .collect()
                 };
                 SequenceBatch {
                     actor_h0: gather(&self.actor_h0),

@@ -14,13 +14,13 @@ use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use crate::error::io;
 use crate::Result;
+use crate::error::io;
 
 /// CRC32C masked as TFRecord does.
 pub fn masked_crc32c(data: &[u8]) -> u32 {
     let c = crc32c::crc32c(data);
-    ((c >> 15) | (c << 17)).wrapping_add(0xa282_ead8)
+    c.rotate_right(15).wrapping_add(0xa282_ead8)
 }
 
 /// Frame `data` as one TFRecord.
@@ -53,7 +53,12 @@ fn bytes_field(field: u32, b: &[u8], out: &mut Vec<u8>) {
 }
 
 /// An `Event` proto with `wall_time`, `step` and either a `file_version` or scalar summary values.
-pub fn encode_event(wall_time: f64, step: i64, file_version: Option<&str>, scalars: &[(&str, f32)]) -> Vec<u8> {
+pub fn encode_event(
+    wall_time: f64,
+    step: i64,
+    file_version: Option<&str>,
+    scalars: &[(&str, f32)],
+) -> Vec<u8> {
     let mut out = Vec::new();
     key(1, 1, &mut out);
     out.extend_from_slice(&wall_time.to_le_bytes());
@@ -103,7 +108,12 @@ impl EventWriter {
         };
         let file = File::create(&path).map_err(io(&path))?;
         let mut w = Self { file, path };
-        let rec = tfrecord(&encode_event(now.as_secs_f64(), 0, Some("brain.Event:2"), &[]));
+        let rec = tfrecord(&encode_event(
+            now.as_secs_f64(),
+            0,
+            Some("brain.Event:2"),
+            &[],
+        ));
         w.file.write_all(&rec).map_err(io(&w.path))?;
         Ok(w)
     }

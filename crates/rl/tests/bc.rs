@@ -21,10 +21,21 @@ fn teacher(obs: &wary_rl::env::Observations, labels: &mut [f32]) {
 #[test]
 fn dagger_bc_imitates_the_teacher_and_optimises_the_extra_loss() {
     let mut env = Batched::new(8, 0, |_| PointMass::new());
-    let pc = ActorCriticConfig { actor_hidden: vec![32], critic_hidden: vec![8], ..ActorCriticConfig::default() };
+    let pc = ActorCriticConfig {
+        actor_hidden: vec![32],
+        critic_hidden: vec![8],
+        ..ActorCriticConfig::default()
+    };
     let mut student = ActorCritic::new(8, 8, 2, &pc, &mut stream(0, streams::INIT)).unwrap();
     let mut norm = Normalizer::new(8, false);
-    let mut bc = Bc::new(BcConfig { learning_rate: 3e-3, ..BcConfig::default() }, &student).unwrap();
+    let mut bc = Bc::new(
+        BcConfig {
+            learning_rate: 3e-3,
+            ..BcConfig::default()
+        },
+        &student,
+    )
+    .unwrap();
     let mut rng = stream(0, streams::SHUFFLE);
     let ls = student.log_std_param();
     let mut calls = 0usize;

@@ -16,16 +16,52 @@ use wary_rl::envs::{Batched, Env, Pendulum, PointMass};
 /// ```
 #[test]
 fn pendulum_matches_gymnasium_trajectory() {
-    let golden: &[(usize, [f32; 3], f64)] = &[
-        (0, [-0.7935654520988464, 0.6084848642349243, -0.2511458992958069], -6.299),
-        (1, [-0.8038190603256226, 0.5948739051818848, 0.34082356095314026], -6.194495924362434),
-        (2, [-0.8336474895477295, 0.5522968769073486, 1.0398370027542114], -6.28689724491263),
-        (50, [-0.8154448866844177, -0.5788347125053406, -2.058070659637451], -6.0697826239607),
-        (150, [-0.732250452041626, -0.6810354590415955, -1.4170022010803223], -5.426006071656136),
-        (198, [-0.8736376762390137, 0.4865770637989044, 0.05077199637889862], -6.925589541789809),
-        (199, [-0.8764380216598511, 0.48151472210884094, 0.11570478230714798], -6.939186266166536),
+    // Gymnasium's f32 observations, printed as f64.
+    let golden: &[(usize, [f64; 3], f64)] = &[
+        (
+            0,
+            [-0.7935654520988464, 0.6084848642349243, -0.2511458992958069],
+            -6.299,
+        ),
+        (
+            1,
+            [-0.8038190603256226, 0.5948739051818848, 0.34082356095314026],
+            -6.194495924362434,
+        ),
+        (
+            2,
+            [-0.8336474895477295, 0.5522968769073486, 1.0398370027542114],
+            -6.28689724491263,
+        ),
+        (
+            50,
+            [-0.8154448866844177, -0.5788347125053406, -2.058070659637451],
+            -6.0697826239607,
+        ),
+        (
+            150,
+            [-0.732250452041626, -0.6810354590415955, -1.4170022010803223],
+            -5.426006071656136,
+        ),
+        (
+            198,
+            [-0.8736376762390137, 0.4865770637989044, 0.05077199637889862],
+            -6.925589541789809,
+        ),
+        (
+            199,
+            [
+                -0.8764380216598511,
+                0.48151472210884094,
+                0.11570478230714798,
+            ],
+            -6.939186266166536,
+        ),
     ];
-    let mut p = Pendulum { theta: 2.5, theta_dot: -0.7 };
+    let mut p = Pendulum {
+        theta: 2.5,
+        theta_dot: -0.7,
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let (mut o, mut c) = ([0.0f32; 3], [0.0f32; 3]);
     let mut k = 0;
@@ -41,9 +77,17 @@ fn pendulum_matches_gymnasium_trajectory() {
         if k < golden.len() && golden[k].0 == t {
             let (_, go, gr) = golden[k];
             for j in 0..3 {
-                assert!((o[j] - go[j]).abs() <= 2e-6, "t={t} obs[{j}] {} vs gymnasium {}", o[j], go[j]);
+                assert!(
+                    (o[j] as f64 - go[j]).abs() <= 2e-6,
+                    "t={t} obs[{j}] {} vs gymnasium {}",
+                    o[j],
+                    go[j]
+                );
             }
-            assert!((r64 - gr).abs() <= 1e-9 * gr.abs().max(1.0), "t={t} reward {r64} vs gymnasium {gr}");
+            assert!(
+                (r64 - gr).abs() <= 1e-9 * gr.abs().max(1.0),
+                "t={t} reward {r64} vs gymnasium {gr}"
+            );
             k += 1;
         }
     }
@@ -90,7 +134,11 @@ fn batched_is_reproducible_from_its_seed_and_streams_differ_per_env() {
 fn point_mass_terminates_on_goal_and_on_disc_and_truncates() {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     // Straight into the disc.
-    let mut p = PointMass { pos: [-0.5, 0.0], vel: [0.0; 2], goal: [1.0, 0.0] };
+    let mut p = PointMass {
+        pos: [-0.5, 0.0],
+        vel: [0.0; 2],
+        goal: [1.0, 0.0],
+    };
     let mut ended = None;
     for t in 0..100 {
         let (r, term) = p.step(&[1.0, 0.0], &mut rng);
@@ -102,7 +150,11 @@ fn point_mass_terminates_on_goal_and_on_disc_and_truncates() {
     let (_, r) = ended.expect("never entered the disc");
     assert!(r < -0.5, "disc penalty missing: {r}");
     // Next to the goal.
-    let mut p = PointMass { pos: [0.95, 0.5], vel: [0.0; 2], goal: [1.0, 0.5] };
+    let mut p = PointMass {
+        pos: [0.95, 0.5],
+        vel: [0.0; 2],
+        goal: [1.0, 0.5],
+    };
     let (r, term) = p.step(&[0.0, 0.0], &mut rng);
     assert!(term && r > 0.5, "goal bonus missing: {r}");
     // Standing still is truncated at the time limit.

@@ -23,11 +23,32 @@ fn gae_matches_hand_computation_with_terminated_and_truncated() {
     let bootstrap = [0.0, 3.0, 0.0, 0.0, 0.0, 0.0];
     let last = [2.0, -1.0];
     let (mut adv, mut ret) = ([0.0f32; 6], [0.0f32; 6]);
-    gae(2, 0.9, 0.8, &rewards, &values, &terminated, &truncated, &bootstrap, &last, &mut adv, &mut ret);
+    gae(
+        2,
+        0.9,
+        0.8,
+        &rewards,
+        &values,
+        &terminated,
+        &truncated,
+        &bootstrap,
+        &last,
+        &mut adv,
+        &mut ret,
+    );
     let want_adv = [2.12, 3.0, 1.0, -1.22, 3.3, -0.5];
     for k in 0..6 {
-        assert!((adv[k] - want_adv[k]).abs() < 1e-5, "A[{k}] = {} want {}", adv[k], want_adv[k]);
-        assert!((ret[k] - (want_adv[k] + values[k])).abs() < 1e-5, "R[{k}] = {}", ret[k]);
+        assert!(
+            (adv[k] - want_adv[k]).abs() < 1e-5,
+            "A[{k}] = {} want {}",
+            adv[k],
+            want_adv[k]
+        );
+        assert!(
+            (ret[k] - (want_adv[k] + values[k])).abs() < 1e-5,
+            "R[{k}] = {}",
+            ret[k]
+        );
     }
 }
 
@@ -35,10 +56,40 @@ fn gae_matches_hand_computation_with_terminated_and_truncated() {
 fn truncation_without_bootstrap_value_differs_from_termination_only_by_the_bootstrap() {
     let (r, v) = ([1.0f32], [0.25f32]);
     let (mut a1, mut r1, mut a2, mut r2) = ([0.0f32], [0.0f32], [0.0f32], [0.0f32]);
-    gae(1, 0.99, 0.95, &r, &v, &[true], &[false], &[5.0], &[7.0], &mut a1, &mut r1);
-    gae(1, 0.99, 0.95, &r, &v, &[false], &[true], &[5.0], &[7.0], &mut a2, &mut r2);
-    assert!((a1[0] - 0.75).abs() < 1e-6, "terminated must ignore both bootstrap and V(s_T)");
-    assert!((a2[0] - (0.75 + 0.99 * 5.0)).abs() < 1e-5, "truncated must use V(s_final), not V(s_T)");
+    gae(
+        1,
+        0.99,
+        0.95,
+        &r,
+        &v,
+        &[true],
+        &[false],
+        &[5.0],
+        &[7.0],
+        &mut a1,
+        &mut r1,
+    );
+    gae(
+        1,
+        0.99,
+        0.95,
+        &r,
+        &v,
+        &[false],
+        &[true],
+        &[5.0],
+        &[7.0],
+        &mut a2,
+        &mut r2,
+    );
+    assert!(
+        (a1[0] - 0.75).abs() < 1e-6,
+        "terminated must ignore both bootstrap and V(s_T)"
+    );
+    assert!(
+        (a2[0] - (0.75 + 0.99 * 5.0)).abs() < 1e-5,
+        "truncated must use V(s_final), not V(s_T)"
+    );
 }
 
 #[test]

@@ -77,5 +77,8 @@ fn ppo_with_rsl_rl_defaults_clears_the_toy_threshold() {
         }
     }
     assert!(first < -6.0, "the untrained policy should be poor: {first}");
-    assert!(last > -2.0, "PPO did not clear −2 within 60 iterations: {last} (start {first})");
+    assert!(
+        last > -2.0,
+        "PPO did not clear −2 within 60 iterations: {last} (start {first})"
+    );
 }

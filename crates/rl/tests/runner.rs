@@ -105,11 +105,18 @@ fn kill_and_resume(rnn: usize) {
     assert_eq!(resumed.iteration, 4);
     assert!(resumed.skipped.is_empty());
     c.log_to(&dir_b).unwrap();
-    assert_eq!(c.history().len(), 4, "metrics.csv must be cut back to the checkpoint");
+    assert_eq!(
+        c.history().len(),
+        4,
+        "metrics.csv must be cut back to the checkpoint"
+    );
     c.learn(n, |_| {}).unwrap();
     assert_eq!(c.iteration(), n);
     assert_eq!(c.global_step(), a.global_step());
-    assert_eq!(c.ppo.learning_rate().to_bits(), a.ppo.learning_rate().to_bits());
+    assert_eq!(
+        c.ppo.learning_rate().to_bits(),
+        a.ppo.learning_rate().to_bits()
+    );
     assert_eq!(c.ppo.optimizer.steps(), a.ppo.optimizer.steps());
     let (sa, sc) = (adam_state(&a), adam_state(&c));
     assert_eq!(sa.len(), sc.len());
@@ -154,7 +161,10 @@ fn truncated_checkpoint_errors_and_resume_falls_back() {
     let bytes = std::fs::read(newest).unwrap();
     std::fs::write(newest, &bytes[..bytes.len() / 2]).unwrap();
     let err = wary_nn::Checkpoint::load(newest).unwrap_err().to_string();
-    assert!(err.contains("model_000004"), "error must name the file: {err}");
+    assert!(
+        err.contains("model_000004"),
+        "error must name the file: {err}"
+    );
     let mut b = pendulum_runner(1, 0);
     let r = b.resume(&dir).unwrap();
     assert_eq!(r.iteration, 2);
@@ -164,7 +174,10 @@ fn truncated_checkpoint_errors_and_resume_falls_back() {
     let older = &cks[1].1;
     std::fs::write(older, b"garbage").unwrap();
     let mut c = pendulum_runner(1, 0);
-    assert!(matches!(c.resume(&dir), Err(wary_rl::Error::NoCheckpoint { tried: 2, .. })));
+    assert!(matches!(
+        c.resume(&dir),
+        Err(wary_rl::Error::NoCheckpoint { tried: 2, .. })
+    ));
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -193,7 +206,17 @@ fn eval_loading_never_changes_the_file() {
     assert_eq!(std::fs::read(&path).unwrap(), before);
     assert_eq!(std::fs::metadata(&path).unwrap().modified().unwrap(), mtime);
     // A mismatched policy is an error, and the file is still untouched.
-    let mut wrong = ActorCritic::new(3, 3, 1, &ActorCriticConfig { actor_hidden: vec![7], ..pc }, &mut stream(0, 3)).unwrap();
+    let mut wrong = ActorCritic::new(
+        3,
+        3,
+        1,
+        &ActorCriticConfig {
+            actor_hidden: vec![7],
+            ..pc
+        },
+        &mut stream(0, 3),
+    )
+    .unwrap();
     assert!(load_for_eval(&path, &mut wrong, &mut Normalizer::new(3, true)).is_err());
     assert_eq!(std::fs::read(&path).unwrap(), before);
     let _ = std::fs::remove_dir_all(&dir);
@@ -223,7 +246,11 @@ impl Env for Faulty {
     fn step(&mut self, a: &[f32], rng: &mut ChaCha8Rng) -> (f32, bool) {
         self.steps += 1;
         let (r, t) = self.inner.step(a, rng);
-        if self.index == 1 && self.steps == 5 { (f32::NAN, t) } else { (r, t) }
+        if self.index == 1 && self.steps == 5 {
+            (f32::NAN, t)
+        } else {
+            (r, t)
+        }
     }
     fn observe(&self, a: &mut [f32], c: &mut [f32]) {
         self.inner.observe(a, c);
@@ -241,10 +268,20 @@ impl Env for Faulty {
 
 #[test]
 fn nonfinite_reward_quarantines_the_env_and_is_counted() {
-    let env = Batched::new(4, 0, |index| Faulty { index, ..Faulty::default() });
-    let pc = ActorCriticConfig { actor_hidden: vec![8], critic_hidden: vec![8], ..ActorCriticConfig::default() };
+    let env = Batched::new(4, 0, |index| Faulty {
+        index,
+        ..Faulty::default()
+    });
+    let pc = ActorCriticConfig {
+        actor_hidden: vec![8],
+        critic_hidden: vec![8],
+        ..ActorCriticConfig::default()
+    };
     let policy = ActorCritic::new(3, 3, 1, &pc, &mut stream(0, streams::INIT)).unwrap();
-    let rc = RunnerConfig { num_steps_per_env: 8, ..RunnerConfig::default() };
+    let rc = RunnerConfig {
+        num_steps_per_env: 8,
+        ..RunnerConfig::default()
+    };
     let mut r = Runner::new(env, policy, rc, PpoConfig::default()).unwrap();
     let log = r.step_iteration().unwrap().clone();
     assert_eq!(r.nonfinite_envs(), 1);
@@ -278,16 +315,43 @@ fn nonfinite_gradients_skip_the_update_and_leave_the_weights() {
 fn configs_reject_unknown_fields_and_name_bad_ones() {
     use wary_rl::config::TrainConfig;
     let p = std::path::Path::new("x.toml");
-    assert!(TrainConfig::from_toml("[ppo]\nclip_parm = 0.1\n", p).unwrap_err().to_string().contains("clip_parm"));
-    let e = TrainConfig::from_toml("[ppo]\nclip_param = -1.0\n", p).unwrap_err().to_string();
+    assert!(
+        TrainConfig::from_toml("[ppo]\nclip_parm = 0.1\n", p)
+            .unwrap_err()
+            .to_string()
+            .contains("clip_parm")
+    );
+    let e = TrainConfig::from_toml("[ppo]\nclip_param = -1.0\n", p)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("ppo.clip_param"), "{e}");
-    let e = TrainConfig::from_toml("[runner]\nnum_steps_per_env = 0\n", p).unwrap_err().to_string();
+    let e = TrainConfig::from_toml("[runner]\nnum_steps_per_env = 0\n", p)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("runner.num_steps_per_env"), "{e}");
     let d = TrainConfig::default();
     assert_eq!(TrainConfig::from_toml(&d.to_toml(), p).unwrap(), d);
     let c = PpoConfig::default();
-    assert_eq!((c.clip_param, c.value_loss_coef, c.entropy_coef, c.gamma, c.lam), (0.2, 1.0, 0.01, 0.99, 0.95));
-    assert_eq!((c.num_learning_epochs, c.num_mini_batches, c.learning_rate, c.desired_kl, c.max_grad_norm), (5, 4, 1e-3, 0.01, 1.0));
+    assert_eq!(
+        (
+            c.clip_param,
+            c.value_loss_coef,
+            c.entropy_coef,
+            c.gamma,
+            c.lam
+        ),
+        (0.2, 1.0, 0.01, 0.99, 0.95)
+    );
+    assert_eq!(
+        (
+            c.num_learning_epochs,
+            c.num_mini_batches,
+            c.learning_rate,
+            c.desired_kl,
+            c.max_grad_norm
+        ),
+        (5, 4, 1e-3, 0.01, 1.0)
+    );
 }
 
 #[test]
@@ -295,7 +359,10 @@ fn same_seed_same_run() {
     let mut a = pendulum_runner(9, 0);
     let mut b = pendulum_runner(9, 0);
     for _ in 0..2 {
-        let (x, y) = (a.step_iteration().unwrap().clone(), b.step_iteration().unwrap().clone());
+        let (x, y) = (
+            a.step_iteration().unwrap().clone(),
+            b.step_iteration().unwrap().clone(),
+        );
         assert!(x.same_metrics(&y));
     }
     assert_eq!(a.env.observations(), b.env.observations());

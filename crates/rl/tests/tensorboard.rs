@@ -8,7 +8,10 @@ fn crc32c_check_value_and_mask() {
     // CRC-32C check value (RFC 3720 / iSCSI): crc32c("123456789") = 0xE3069283.
     assert_eq!(crc32c::crc32c(b"123456789"), 0xE306_9283);
     let c = 0xE306_9283u32;
-    assert_eq!(masked_crc32c(b"123456789"), ((c >> 15) | (c << 17)).wrapping_add(0xa282_ead8));
+    // masked = ((c >> 15) | (c << 17)) + 0xa282ead8, written out as in TensorFlow's crc32c.h.
+    #[allow(clippy::manual_rotate)] // spelled as the spec writes it
+    let masked = ((c >> 15) | (c << 17)).wrapping_add(0xa282_ead8);
+    assert_eq!(masked_crc32c(b"123456789"), masked);
 }
 
 #[test]
@@ -18,7 +21,10 @@ fn first_record_header_matches_tensorflow_files() {
     let ev = encode_event(1.5e9, 0, Some("brain.Event:2"), &[]);
     assert_eq!(ev.len(), 24);
     let rec = tfrecord(&ev);
-    assert_eq!(&rec[..12], &[0x18, 0, 0, 0, 0, 0, 0, 0, 0xa3, 0x7f, 0x4b, 0x22]);
+    assert_eq!(
+        &rec[..12],
+        &[0x18, 0, 0, 0, 0, 0, 0, 0, 0xa3, 0x7f, 0x4b, 0x22]
+    );
 }
 
 fn varint(b: &[u8], i: &mut usize) -> u64 {
@@ -38,7 +44,8 @@ fn varint(b: &[u8], i: &mut usize) -> u64 {
 fn written_file_parses_back() {
     let dir = std::env::temp_dir().join(format!("wary-tb-{}", std::process::id()));
     let mut w = EventWriter::create(&dir).unwrap();
-    w.scalars(42, &[("Train/mean_reward", -1.25), ("Loss/kl", 0.5)]).unwrap();
+    w.scalars(42, &[("Train/mean_reward", -1.25), ("Loss/kl", 0.5)])
+        .unwrap();
     let bytes = std::fs::read(w.path()).unwrap();
     let mut recs = Vec::new();
     let mut i = 0;
@@ -81,6 +88,12 @@ fn written_file_parses_back() {
         let val = f32::from_le_bytes(v[m + 1..m + 5].try_into().unwrap());
         values.push((tag, val));
     }
-    assert_eq!(values, vec![("Train/mean_reward".to_string(), -1.25), ("Loss/kl".to_string(), 0.5)]);
+    assert_eq!(
+        values,
+        vec![
+            ("Train/mean_reward".to_string(), -1.25),
+            ("Loss/kl".to_string(), 0.5)
+        ]
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

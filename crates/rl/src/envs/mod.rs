@@ -63,7 +63,8 @@ impl<E: Env> Batched<E> {
         let envs: Vec<E> = (0..num_envs).map(make).collect();
         let (da, dc) = (envs[0].actor_dim(), envs[0].critic_dim());
         assert!(
-            envs.iter().all(|e| e.actor_dim() == da && e.critic_dim() == dc),
+            envs.iter()
+                .all(|e| e.actor_dim() == da && e.critic_dim() == dc),
             "Batched::new: envs have different observation sizes"
         );
         let groups = [(ACTOR, da), (CRITIC, dc)];

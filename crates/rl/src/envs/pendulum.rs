@@ -57,8 +57,7 @@ impl Pendulum {
         let u_cost = (0.001f32 * (u * u)) as f64;
         let torque = ((3.0 / (Self::M * Self::L.powi(2))) as f32 * u) as f64;
         let costs = Self::angle_normalize(th).powi(2) + 0.1 * thdot.powi(2) + u_cost;
-        let newthdot =
-            thdot + (3.0 * Self::G / (2.0 * Self::L) * th.sin() + torque) * Self::DT;
+        let newthdot = thdot + (3.0 * Self::G / (2.0 * Self::L) * th.sin() + torque) * Self::DT;
         let newthdot = newthdot.clamp(-Self::MAX_SPEED, Self::MAX_SPEED);
         self.theta = th + newthdot * Self::DT;
         self.theta_dot = newthdot;
