@@ -1,9 +1,12 @@
 //! PPO on Gymnasium's `Pendulum-v1` (`wary_rl::envs::Pendulum`), with a Pendulum config of its own.
 //!
 //! The rsl_rl locomotion defaults do not solve Pendulum (γ 0.99 with 5 epochs stays near −900 after
-//! 200k steps); this config follows the rl-zoo Pendulum settings where they matter (γ 0.9, λ 0.95,
-//! 10 epochs, small minibatches, lr 1e-3, clip 0.2) without gSDE, plus observation normalisation and
-//! a 0.1 reward scale for training (evaluation returns are the unscaled Pendulum returns).
+//! 200k steps); this config is closer to the rl-zoo Pendulum settings (λ 0.95, 10 epochs, minibatches
+//! of 64, lr 1e-3 decayed linearly to 0, clip 0.2, no entropy bonus, [64, 64] tanh nets with
+//! orthogonal init) without gSDE, with γ 0.98 (γ 0.9 without gSDE was measured worse), no value-loss
+//! clipping (rsl_rl's clipped value loss slowed the critic down enough to stall at ≈ −1200 for 40k
+//! steps), observation normalisation and a 0.1 reward scale for training (evaluation returns are the
+//! unscaled Pendulum returns).
 //!
 //! Trains for at most `--steps` env steps (default 100k), evaluating 20 deterministic episodes every
 //! `--eval-every` iterations, and writes `config.toml`, `metrics.csv`, `eval.csv`, TensorBoard events,
@@ -46,14 +49,44 @@ struct Args {
     /// Steps per env per iteration.
     #[arg(long, default_value_t = 128)]
     horizon: usize,
+    /// Discount γ.
+    #[arg(long, default_value_t = 0.98)]
+    gamma: f32,
+    /// PPO epochs per iteration.
+    #[arg(long, default_value_t = 10)]
+    epochs: usize,
+    /// Minibatches per epoch.
+    #[arg(long, default_value_t = 16)]
+    minibatches: usize,
+    /// Adam learning rate.
+    #[arg(long, default_value_t = 1e-3)]
+    lr: f32,
+    /// Initial policy standard deviation.
+    #[arg(long, default_value_t = 1.0)]
+    init_std: f32,
+    /// Reward scale used for training.
+    #[arg(long, default_value_t = 0.1)]
+    reward_scale: f32,
+    /// Adaptive-KL learning-rate schedule (rsl_rl) instead of a fixed one.
+    #[arg(long)]
+    adaptive: bool,
+    /// Target KL of the adaptive schedule.
+    #[arg(long, default_value_t = 0.01)]
+    desired_kl: f32,
+    /// Keep the learning rate fixed instead of decaying it linearly to 0 over the step budget.
+    #[arg(long)]
+    fixed_lr: bool,
+    /// rsl_rl's clipped value loss (off for Pendulum: it slows the critic down).
+    #[arg(long)]
+    value_clip: bool,
     /// Resume from the newest checkpoint in `--out`.
     #[arg(long)]
     resume: bool,
 }
 
-/// Pendulum with its reward scaled by 0.1 for training (value targets of order 1).
+/// Pendulum with its reward scaled (0.1 by default) for training (value targets of order 1).
 #[derive(Clone, Debug, Default)]
-struct Scaled(Pendulum);
+struct Scaled(Pendulum, f32);
 
 impl Env for Scaled {
     fn actor_dim(&self) -> usize {
@@ -70,7 +103,7 @@ impl Env for Scaled {
     }
     fn step(&mut self, a: &[f32], rng: &mut ChaCha8Rng) -> (f32, bool) {
         let (r, t) = self.0.step(a, rng);
-        (0.1 * r, t)
+        (self.1 * r, t)
     }
     fn observe(&self, a: &mut [f32], c: &mut [f32]) {
         self.0.observe(a, c)
@@ -83,24 +116,30 @@ impl Env for Scaled {
     }
 }
 
-fn config(seed: u64, horizon: usize) -> TrainConfig {
+fn config(seed: u64, a: &Args) -> TrainConfig {
     TrainConfig {
         runner: RunnerConfig {
-            num_steps_per_env: horizon,
+            num_steps_per_env: a.horizon,
             save_interval: 25,
             seed,
             empirical_normalization: true,
             ..RunnerConfig::default()
         },
         ppo: PpoConfig {
-            gamma: 0.9,
+            gamma: a.gamma,
             lam: 0.95,
-            num_learning_epochs: 10,
-            num_mini_batches: 16,
-            learning_rate: 1e-3,
-            schedule: Schedule::Fixed,
+            num_learning_epochs: a.epochs,
+            num_mini_batches: a.minibatches,
+            learning_rate: a.lr,
+            schedule: if a.adaptive {
+                Schedule::Adaptive
+            } else {
+                Schedule::Fixed
+            },
+            desired_kl: a.desired_kl,
             entropy_coef: 0.0,
             max_grad_norm: 0.5,
+            use_clipped_value_loss: a.value_clip,
             ..PpoConfig::default()
         },
         policy: ActorCriticConfig {
@@ -108,7 +147,7 @@ fn config(seed: u64, horizon: usize) -> TrainConfig {
             critic_hidden: vec![64, 64],
             activation: Activation::Tanh,
             init: InitScheme::Orthogonal,
-            init_noise_std: 1.0,
+            init_noise_std: a.init_std,
             ..ActorCriticConfig::default()
         },
     }
@@ -119,9 +158,11 @@ fn main() -> anyhow::Result<()> {
     let out = args.run.out_dir("ppo_pendulum")?;
     let seed = args.run.seed;
     let start = Instant::now();
-    let cfg = config(seed, args.horizon);
+    let cfg = config(seed, &args);
     cfg.validate()?;
-    let env = Batched::new(args.envs, seed, |_| Scaled::default());
+    let env = Batched::new(args.envs, seed, |_| {
+        Scaled(Pendulum::new(), args.reward_scale)
+    });
     let policy = ActorCritic::new(3, 3, 1, &cfg.policy, &mut stream(seed, streams::INIT))?;
     let mut runner = Runner::new(env, policy, cfg.runner.clone(), cfg.ppo.clone())?;
     runner.set_config_dump(cfg.to_toml());
@@ -141,40 +182,43 @@ fn main() -> anyhow::Result<()> {
     let mut evals: Vec<(f64, f64)> = Vec::new();
     let mut eval_csv = String::from("global_step,mean_return,wall_s\n");
     let mut first_solved: Option<u64> = None;
-    while runner.iteration() < iterations {
-        let next = (runner.iteration() + args.eval_every).min(iterations);
-        runner.learn(next, |_| {})?;
+    let (lr0, anneal, eval_every) = (args.lr, !args.fixed_lr, args.eval_every);
+    runner.learn(iterations, |it| {
+        if anneal {
+            // Linear learning-rate decay to 0 over the step budget (SB3-style), set per iteration.
+            let frac = 1.0 - it.log.global_step / (iterations as f64 * per_iter as f64);
+            it.ppo.optimizer.set_lr(lr0 * frac.max(0.0) as f32);
+        }
+        let i = it.log.iteration as usize;
+        if i % eval_every != 0 && i != iterations {
+            return;
+        }
         eval_env.seed(seed ^ 0xE7A1);
         eval_env.reset();
         let rets = evaluate(
             &mut eval_env,
-            &runner.policy,
-            &runner.actor_norm,
+            it.policy,
+            it.actor_norm,
             20,
             true,
             &mut eval_rng,
         );
         let mean = rets.iter().sum::<f64>() / rets.len() as f64;
-        let step = runner.global_step();
-        evals.push((step as f64, mean));
-        eval_csv.push_str(&format!(
-            "{step},{mean},{:.3}\n",
-            start.elapsed().as_secs_f64()
-        ));
-        eprintln!(
-            "steps {step:>7}  eval mean return {mean:>9.2}  wall {:.1}s",
-            start.elapsed().as_secs_f64()
-        );
+        let step = it.log.global_step;
+        evals.push((step, mean));
+        let wall = start.elapsed().as_secs_f64();
+        eval_csv.push_str(&format!("{step},{mean},{wall:.3}\n"));
+        eprintln!("steps {step:>7}  eval mean return {mean:>9.2}  wall {wall:.1}s");
         if mean >= -200.0 && first_solved.is_none() {
-            first_solved = Some(step);
+            first_solved = Some(step as u64);
         }
-    }
+    })?;
     std::fs::write(out.join("eval.csv"), &eval_csv)?;
     let train: Vec<(f64, f64)> = runner
         .history()
         .iter()
         .filter(|h| h.mean_return.is_finite())
-        .map(|h| (h.global_step, 10.0 * h.mean_return))
+        .map(|h| (h.global_step, h.mean_return / args.reward_scale as f64))
         .collect();
     let series = [
         wary::plot::Series {

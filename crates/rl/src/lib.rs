@@ -24,7 +24,7 @@
 //! let mut runner = Runner::new(env, policy, rc, PpoConfig::default())?;
 //! let dir = std::env::temp_dir().join("wary-rl-doc-quickstart");
 //! runner.log_to(&dir)?; // config.toml, metrics.csv, TensorBoard events, checkpoints
-//! runner.learn(2, |log| println!("it {} return {:.1}", log.iteration, log.mean_return))?;
+//! runner.learn(2, |it| println!("it {} return {:.1}", it.log.iteration, it.log.mean_return))?;
 //! assert_eq!(runner.global_step(), 2 * 4 * 16);
 //! // Later, or after a crash: continue exactly where the last checkpoint left off.
 //! let env = Batched::new(4, seed, |_| Pendulum::new());

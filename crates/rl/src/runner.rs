@@ -22,6 +22,18 @@ use crate::{Error, Result};
 /// The checkpoint format tag stored under `format`.
 pub const CHECKPOINT_FORMAT: &str = "wary-rl-run/1";
 
+/// What the per-iteration hook of [`Runner::learn`] sees.
+pub struct IterationCtx<'a, P> {
+    /// The iteration's metrics.
+    pub log: &'a IterationLog,
+    /// The algorithm: its learning rate may be changed here (it is checkpointed with the optimizer).
+    pub ppo: &'a mut Ppo,
+    /// The policy being trained.
+    pub policy: &'a P,
+    /// The actor observation normaliser.
+    pub actor_norm: &'a Normalizer,
+}
+
 /// What [`Runner::resume`] did.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Resumed {
@@ -513,24 +525,26 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
     }
 
     /// Run iterations until [`Runner::iteration`] reaches `until` (a resumed run continues from where
-    /// it stopped), checkpointing at the end; `on_iteration` sees every iteration's metrics (the
-    /// progress bar with the `progress` feature is driven from here too). Writes the learning curve
-    /// with the `plot` feature.
+    /// it stopped), checkpointing at the end. After every iteration `on_iteration` gets an
+    /// [`IterationCtx`]: the metrics, the PPO algorithm (e.g. to schedule its learning rate) and the
+    /// policy with its normaliser (e.g. to evaluate). The progress bar of the `progress` feature is
+    /// driven from here; the `plot` feature draws `learning_curve.png` at the end.
     ///
     /// # Errors
     /// As [`Runner::step_iteration`].
-    pub fn learn(
-        &mut self,
-        until: usize,
-        mut on_iteration: impl FnMut(&IterationLog),
-    ) -> Result<()> {
+    pub fn learn(&mut self, until: usize, mut on_iteration: impl FnMut(IterationCtx<'_, P>)) -> Result<()> {
         #[cfg(feature = "progress")]
         let bar = crate::log::progress_bar(self.iteration, until);
         while self.iteration < until {
-            let log = self.step_iteration()?;
+            let log = self.step_iteration()?.clone();
             #[cfg(feature = "progress")]
-            crate::log::progress_update(&bar, log);
-            on_iteration(log);
+            crate::log::progress_update(&bar, &log);
+            on_iteration(IterationCtx {
+                log: &log,
+                ppo: &mut self.ppo,
+                policy: &self.policy,
+                actor_norm: &self.actor_norm,
+            });
         }
         #[cfg(feature = "progress")]
         bar.finish();
