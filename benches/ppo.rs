@@ -154,7 +154,8 @@ fn bench(c: &mut Criterion) {
     let mut teacher = Teacher::new(&mut rng);
     let mut group = c.benchmark_group("ppo_minibatch_update");
     group.sample_size(20);
-    for n in [4096usize] {
+    let n = 4096usize;
+    {
         let b = batch(n, &mut rng);
         let cfg = PpoConfig {
             schedule: Schedule::Fixed,

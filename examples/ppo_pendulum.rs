@@ -190,7 +190,7 @@ fn main() -> anyhow::Result<()> {
             it.ppo.optimizer.set_lr(lr0 * frac.max(0.0) as f32);
         }
         let i = it.log.iteration as usize;
-        if i % eval_every != 0 && i != iterations {
+        if !i.is_multiple_of(eval_every) && i != iterations {
             return;
         }
         eval_env.seed(seed ^ 0xE7A1);

@@ -23,6 +23,7 @@
 //! d = torch.distributions.Normal(mean, log_std.exp())
 //! print(d.log_prob(a).sum(-1).tolist(), d.entropy().sum(-1).tolist())
 //! ```
+#![allow(clippy::excessive_precision)] // goldens are PyTorch's values printed at full precision
 
 use approx::assert_relative_eq;
 use rand::SeedableRng;

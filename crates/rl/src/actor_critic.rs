@@ -93,8 +93,8 @@ pub struct ActorCriticConfig {
     pub log_std_max: f32,
     /// Weight initialisation.
     pub init: InitScheme,
-    /// GRU hidden size before the actor and critic MLPs (0: feed-forward, rsl_rl's `ActorCritic`;
-    /// > 0: rsl_rl's `ActorCriticRecurrent` with a GRU).
+    /// GRU hidden size before the actor and critic MLPs: 0 for feed-forward (rsl_rl's
+    /// `ActorCritic`), otherwise rsl_rl's `ActorCriticRecurrent` with a GRU.
     pub rnn_hidden: usize,
 }
 

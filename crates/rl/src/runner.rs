@@ -532,7 +532,11 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
     ///
     /// # Errors
     /// As [`Runner::step_iteration`].
-    pub fn learn(&mut self, until: usize, mut on_iteration: impl FnMut(IterationCtx<'_, P>)) -> Result<()> {
+    pub fn learn(
+        &mut self,
+        until: usize,
+        mut on_iteration: impl FnMut(IterationCtx<'_, P>),
+    ) -> Result<()> {
         #[cfg(feature = "progress")]
         let bar = crate::log::progress_bar(self.iteration, until);
         while self.iteration < until {
