@@ -1,10 +1,18 @@
 //! # wary-sim
 //!
 //! The simulated world: procedural terrain with non-traversable obstacles, region-wise observation
-//! noise, height scans, and (later) the ANYmal-D locomotion task on rapier.
+//! noise, height scans, and the ANYmal-D locomotion task on rapier.
 //!
 //! Dependency arrows: none to the other wary crates. `wary-sim` speaks plain `&[f32]` slices and its own
 //! structs, so it is usable without our nn, and the nn/rl crates are usable without rapier.
 //!
 //! ## Limitations
-//! - Filled in by the sim issues; this crate currently only fixes its place in the workspace.
+//! - Filled in by the sim issues.
+
+pub mod error;
+pub mod gait;
+pub mod robot;
+pub mod urdf;
+pub mod world;
+
+pub use error::SimError;

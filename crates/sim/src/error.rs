@@ -1,0 +1,146 @@
+//! The crate's error type: everything the outside world can break (URDF files, configs).
+
+use std::path::PathBuf;
+
+/// Errors returned by `wary-sim`. Every variant names the file, link, joint or field at fault.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// A file could not be read.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The URDF text is not well-formed XML or does not follow the URDF schema.
+    #[error("{file}: malformed URDF: {message}")]
+    UrdfXml {
+        /// The file (or `"<string>"`).
+        file: String,
+        /// The parser's message.
+        message: String,
+    },
+    /// Two links share a name.
+    #[error("{file}: link `{link}` is defined twice")]
+    DuplicateLink {
+        /// The file.
+        file: String,
+        /// The link name.
+        link: String,
+    },
+    /// A joint names a link that does not exist.
+    #[error("{file}: joint `{joint}` names unknown link `{link}`")]
+    UnknownLink {
+        /// The file.
+        file: String,
+        /// The joint.
+        joint: String,
+        /// The missing link.
+        link: String,
+    },
+    /// The link tree has more than one root.
+    #[error("{file}: the URDF has {} roots ({}), expected one", .roots.len(), .roots.join(", "))]
+    MultipleRoots {
+        /// The file.
+        file: String,
+        /// The names of the parentless links.
+        roots: Vec<String>,
+    },
+    /// A link has two parent joints, or the joints form a cycle.
+    #[error("{file}: the joints form a cycle or give link `{link}` two parents")]
+    Cycle {
+        /// The file.
+        file: String,
+        /// A link on the cycle (or with two parents).
+        link: String,
+    },
+    /// A revolute joint has no `<limit>` (or an all-zero one).
+    #[error("{file}: revolute joint `{joint}` has no <limit lower upper effort velocity>")]
+    RevoluteWithoutLimits {
+        /// The file.
+        file: String,
+        /// The joint.
+        joint: String,
+    },
+    /// A joint type the simulator does not support (prismatic, floating, planar, spherical).
+    #[error("{file}: joint `{joint}` has unsupported type {kind}")]
+    UnsupportedJoint {
+        /// The file.
+        file: String,
+        /// The joint.
+        joint: String,
+        /// The joint type as written.
+        kind: String,
+    },
+    /// A joint axis of zero length or with non-finite components.
+    #[error("{file}: joint `{joint}` has an invalid axis {axis:?}")]
+    InvalidAxis {
+        /// The file.
+        file: String,
+        /// The joint.
+        joint: String,
+        /// The axis as written.
+        axis: [f64; 3],
+    },
+    /// A link (or a rigid group of links after collapsing fixed joints) with mass ≤ 0.
+    #[error("{file}: link `{link}` has non-positive mass {mass}")]
+    NonPositiveMass {
+        /// The file.
+        file: String,
+        /// The link (for a collapsed group, its root link).
+        link: String,
+        /// The mass found.
+        mass: f64,
+    },
+    /// An inertia tensor that is not finite, not positive semi-definite or violates the triangle
+    /// inequality.
+    #[error("{file}: link `{link}` has an invalid inertia: {reason}")]
+    InvalidInertia {
+        /// The file.
+        file: String,
+        /// The link.
+        link: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A non-finite number in an origin, size or limit.
+    #[error("{file}: non-finite value in {field} of `{element}`")]
+    NonFinite {
+        /// The file.
+        file: String,
+        /// The link or joint.
+        element: String,
+        /// Which field.
+        field: &'static str,
+    },
+    /// The robot lacks a joint or link the quadruped model needs.
+    #[error("{file}: the quadruped model needs a {kind} named `{name}`")]
+    MissingElement {
+        /// The file.
+        file: String,
+        /// `"joint"` or `"link"`.
+        kind: &'static str,
+        /// The name looked for.
+        name: String,
+    },
+    /// The legs are not ANYmal-like (HAA about x, HFE and KFE about y at q = 0), so the analytic leg
+    /// inverse kinematics does not apply.
+    #[error("{file}: leg {leg} is not ANYmal-like: {reason}")]
+    LegGeometry {
+        /// The file.
+        file: String,
+        /// The leg (LF, RF, LH, RH).
+        leg: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A configuration field out of range.
+    #[error("invalid config field `{field}`: {reason}")]
+    Config {
+        /// The field (dotted path).
+        field: String,
+        /// What is wrong.
+        reason: String,
+    },
+}

@@ -1,0 +1,453 @@
+//! One rapier world holding one robot on a (shared) ground shape, stepped with explicit PD torques.
+//!
+//! Each env owns a [`RobotWorld`]; the ground shape is reference-counted and shared by all worlds. Rapier
+//! types stay inside: [`RobotWorld::rapier`] is the escape hatch.
+
+use std::sync::Arc;
+
+use glam::{Quat, Vec3};
+use rapier3d::prelude::{
+    CoefficientCombineRule, ColliderBuilder, ColliderHandle, InteractionGroups,
+    InteractionTestMode, MassProperties, PhysicsWorld, RigidBodyHandle, SharedShape,
+};
+
+use crate::robot::{
+    GROUND_GROUP, NUM_JOINTS, NUM_LEGS, Part, ROBOT_GROUP, RobotConfig, RobotModel, pd_torque,
+};
+
+/// Physics settings.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PhysicsConfig {
+    /// Physics time step (s).
+    pub dt: f32,
+    /// Physics steps per policy step.
+    pub decimation: usize,
+    /// Rapier solver iterations (8 keeps impulse joints from creeping at dt 0.005; RAPIER.md).
+    pub solver_iterations: usize,
+}
+
+impl Default for PhysicsConfig {
+    fn default() -> Self {
+        PhysicsConfig {
+            dt: 0.005,
+            decimation: 4,
+            solver_iterations: 8,
+        }
+    }
+}
+
+impl PhysicsConfig {
+    /// Check ranges; the error names the field.
+    pub fn validate(&self) -> Result<(), crate::SimError> {
+        let bad = |field: &str, reason: &str| {
+            Err(crate::SimError::Config {
+                field: format!("physics.{field}"),
+                reason: reason.into(),
+            })
+        };
+        if !(self.dt > 0.0 && self.dt <= 0.05) {
+            return bad("dt", "must be in (0, 0.05]");
+        }
+        if self.decimation == 0 {
+            return bad("decimation", "must be >= 1");
+        }
+        if self.solver_iterations == 0 {
+            return bad("solver_iterations", "must be >= 1");
+        }
+        Ok(())
+    }
+}
+
+/// The ground: a shape shared (by reference count) between worlds, and its pose.
+#[derive(Clone)]
+pub struct Ground {
+    shape: SharedShape,
+    translation: Vec3,
+    rotation: Quat,
+}
+
+impl std::fmt::Debug for Ground {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Ground")
+            .field("translation", &self.translation)
+            .finish()
+    }
+}
+
+impl Ground {
+    /// A flat slab with its top at z = 0, `half_size` metres each way from the origin.
+    pub fn flat(half_size: f32) -> Ground {
+        Ground {
+            shape: SharedShape::cuboid(half_size, half_size, 0.5),
+            translation: Vec3::new(0.0, 0.0, -0.5),
+            rotation: Quat::IDENTITY,
+        }
+    }
+
+    /// A heightfield over a regular grid: `heights[iy * nx + ix]` is the height at
+    /// `(x0 + ix * cell, y0 + iy * cell)`.
+    ///
+    /// parry's heightfield lies in its local x-z plane; it is rotated by `Rz(90°) Rx(90°)` so that
+    /// its rows run along world +x and its columns along world +y, which makes the row-major world grid
+    /// exactly parry's column-major `Array2` (no copy reordering). Each cell `(ix, iy)` is split by
+    /// the diagonal from `(ix + 1, iy)` to `(ix, iy + 1)`.
+    ///
+    /// # Panics
+    /// If `heights.len() != nx * ny`, `nx < 2`, `ny < 2` or `cell <= 0`.
+    #[track_caller]
+    pub fn heightfield(
+        nx: usize,
+        ny: usize,
+        cell: f32,
+        origin: [f32; 2],
+        heights: &[f32],
+    ) -> Ground {
+        assert!(
+            nx >= 2 && ny >= 2 && cell > 0.0,
+            "Ground::heightfield: grid {nx}x{ny}, cell {cell}"
+        );
+        assert_eq!(
+            heights.len(),
+            nx * ny,
+            "Ground::heightfield: {} heights for a {nx}x{ny} grid",
+            heights.len()
+        );
+        let array = rapier3d::parry::utils::Array2::new(nx, ny, heights.to_vec());
+        let sx = (nx - 1) as f32 * cell;
+        let sy = (ny - 1) as f32 * cell;
+        let shape = SharedShape::heightfield(array, Vec3::new(sy, 1.0, sx));
+        let rotation = Quat::from_rotation_z(std::f32::consts::FRAC_PI_2)
+            * Quat::from_rotation_x(std::f32::consts::FRAC_PI_2);
+        Ground {
+            shape,
+            translation: Vec3::new(origin[0] + 0.5 * sx, origin[1] + 0.5 * sy, 0.0),
+            rotation,
+        }
+    }
+
+    /// Height of the ground under `(x, y)` by a downward ray (`None` off the ground).
+    pub fn height_at(&self, x: f32, y: f32) -> Option<f32> {
+        use rapier3d::parry::query::Ray;
+        let pose = rapier3d::math::Pose::from_parts(self.translation, self.rotation);
+        let ray = Ray::new(Vec3::new(x, y, 1.0e3), Vec3::NEG_Z);
+        self.shape
+            .cast_ray(&pose, &ray, 2.0e3, true)
+            .map(|toi| 1.0e3 - toi)
+    }
+}
+
+/// Kinematic state of the robot, world frame unless noted.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RobotState {
+    /// Base position.
+    pub base_pos: Vec3,
+    /// Base orientation (base to world).
+    pub base_rot: Quat,
+    /// Base linear velocity (world).
+    pub base_linvel: Vec3,
+    /// Base angular velocity (world).
+    pub base_angvel: Vec3,
+    /// Joint positions, joint-table order.
+    pub q: [f32; NUM_JOINTS],
+    /// Joint velocities.
+    pub qd: [f32; NUM_JOINTS],
+    /// Foot-sphere centres (world).
+    pub feet: [Vec3; NUM_LEGS],
+}
+
+/// Ground contacts, world frame.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Contacts {
+    /// Foot in contact.
+    pub foot: [bool; NUM_LEGS],
+    /// Contact force on each shank body (foot included), N.
+    pub foot_force: [Vec3; NUM_LEGS],
+    /// Contact normal at each foot (zero without contact).
+    pub foot_normal: [Vec3; NUM_LEGS],
+    /// Thigh touches the ground.
+    pub thigh: [bool; NUM_LEGS],
+    /// Shank (other than the foot sphere) touches the ground.
+    pub shank: [bool; NUM_LEGS],
+    /// Base or hip touches the ground.
+    pub base: bool,
+}
+
+const FOOT_TAG: u128 = 1 << 8;
+
+fn part_tag(part: Part, foot: bool) -> u128 {
+    match part {
+        Part::Base => 1,
+        Part::Thigh(l) => 2 + l as u128,
+        Part::Shank(l) => 6 + l as u128 + if foot { FOOT_TAG } else { 0 },
+    }
+}
+
+/// One robot in its own rapier world.
+pub struct RobotWorld {
+    world: PhysicsWorld,
+    ground: ColliderHandle,
+    bodies: Vec<RigidBodyHandle>,
+    colliders: Vec<ColliderHandle>,
+    model: Arc<RobotModel>,
+    base_mass: MassProperties,
+    /// Torques applied in the last physics step (joint-table order).
+    pub torques: [f32; NUM_JOINTS],
+    /// Motor strength multiplier per joint (domain randomisation, 1 = nominal).
+    pub strength: [f32; NUM_JOINTS],
+    /// External force on the base (world, N), applied every step until changed.
+    pub external_force: Vec3,
+    /// External torque on the base (world, N·m), applied every step until changed.
+    pub external_torque: Vec3,
+}
+
+impl std::fmt::Debug for RobotWorld {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RobotWorld")
+            .field("model", &self.model)
+            .finish()
+    }
+}
+
+impl RobotWorld {
+    /// A world with the ground and the robot standing in `robot.default_pose` at `base_pos`.
+    pub fn new(
+        model: Arc<RobotModel>,
+        ground: &Ground,
+        physics: &PhysicsConfig,
+        robot: &RobotConfig,
+        base_pos: Vec3,
+    ) -> RobotWorld {
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vec3::new(0.0, 0.0, -9.81);
+        world.integration_parameters.dt = physics.dt;
+        world.integration_parameters.num_solver_iterations = physics.solver_iterations;
+        world.integration_parameters.max_ccd_substeps = 0;
+        let ground_collider = ColliderBuilder::new(ground.shape.clone())
+            .position(rapier3d::math::Pose::from_parts(
+                ground.translation,
+                ground.rotation,
+            ))
+            .friction(robot.friction)
+            .friction_combine_rule(CoefficientCombineRule::Min)
+            .collision_groups(InteractionGroups::new(
+                GROUND_GROUP,
+                ROBOT_GROUP,
+                InteractionTestMode::And,
+            ))
+            .build();
+        let ground = world.insert_collider(ground_collider, None);
+        let mut template = model.template.clone();
+        // Tag colliders with their part; the foot is the sphere nearest the foot centre.
+        for (b, link) in template.links.iter_mut().enumerate() {
+            let part = model.parts[b];
+            for co in &mut link.colliders {
+                let c = &mut co.collider;
+                let foot = match part {
+                    Part::Shank(l) => {
+                        let (fb, centre, _) = model.feet[l];
+                        fb == b
+                            && c.shape().as_ball().is_some()
+                            && (c
+                                .position_wrt_parent()
+                                .map(|p| p.translation)
+                                .unwrap_or(Vec3::ZERO)
+                                - centre.as_vec3())
+                            .length()
+                                < 1e-4
+                    }
+                    _ => false,
+                };
+                c.user_data = part_tag(part, foot);
+                c.set_friction(robot.friction);
+                c.set_friction_combine_rule(CoefficientCombineRule::Min);
+            }
+        }
+        let handles = template.insert_using_impulse_joints(
+            &mut world.bodies,
+            &mut world.colliders,
+            &mut world.impulse_joints,
+        );
+        let bodies: Vec<RigidBodyHandle> = handles.links.iter().map(|l| l.body).collect();
+        let colliders = handles
+            .links
+            .iter()
+            .flat_map(|l| l.colliders.iter().map(|c| c.handle))
+            .collect();
+        let base_mass = world.bodies[bodies[0]].mass_properties().local_mprops;
+        let mut rw = RobotWorld {
+            world,
+            ground,
+            bodies,
+            colliders,
+            model,
+            base_mass,
+            torques: [0.0; NUM_JOINTS],
+            strength: [1.0; NUM_JOINTS],
+            external_force: Vec3::ZERO,
+            external_torque: Vec3::ZERO,
+        };
+        rw.reset(base_pos, Quat::IDENTITY, &robot.default_pose);
+        rw
+    }
+
+    /// The model this world was built from.
+    pub fn model(&self) -> &Arc<RobotModel> {
+        &self.model
+    }
+
+    /// Teleport the robot: base pose, joint positions `q` (joint-table order), all velocities zero,
+    /// external wrench and torques cleared.
+    pub fn reset(&mut self, base_pos: Vec3, base_rot: Quat, q: &[f32; NUM_JOINTS]) {
+        let poses = self.model.body_poses(q);
+        for (b, h) in self.bodies.iter().enumerate() {
+            let p = &poses[b];
+            let rot = (base_rot * p.rot.as_quat()).normalize();
+            let pos = base_pos + base_rot * p.pos.as_vec3();
+            let body = &mut self.world.bodies[*h];
+            body.set_enabled(true);
+            body.set_position(rapier3d::math::Pose::from_parts(pos, rot), true);
+            body.set_linvel(Vec3::ZERO, true);
+            body.set_angvel(Vec3::ZERO, true);
+            body.reset_forces(true);
+            body.reset_torques(true);
+        }
+        self.torques = [0.0; NUM_JOINTS];
+        self.external_force = Vec3::ZERO;
+        self.external_torque = Vec3::ZERO;
+    }
+
+    /// Set the friction coefficient of the ground and of every robot collider (combined by `min`).
+    pub fn set_friction(&mut self, mu: f32) {
+        self.world.colliders[self.ground].set_friction(mu);
+        for &c in &self.colliders {
+            self.world.colliders[c].set_friction(mu);
+        }
+    }
+
+    /// Add `mass` kg to the base (at its centre of mass; inertia scaled by the same ratio).
+    pub fn set_added_base_mass(&mut self, mass: f32) {
+        let m0 = self.base_mass.mass();
+        let ratio = ((m0 + mass) / m0).max(0.05);
+        let mut props = self.base_mass;
+        props.local_com = self.base_mass.local_com;
+        props.set_mass(m0 * ratio, true);
+        self.world.bodies[self.bodies[0]].set_additional_mass_properties(props, true);
+    }
+
+    /// Joint positions and velocities, joint-table order. Impulse joints have no angle accessor: the
+    /// angle is the twist of the child's rotation relative to the parent's joint frame about the axis.
+    pub fn joint_state(&self, q: &mut [f32; NUM_JOINTS], qd: &mut [f32; NUM_JOINTS]) {
+        for (k, j) in self.model.joints.iter().enumerate() {
+            let p = &self.world.bodies[self.bodies[j.parent]];
+            let c = &self.world.bodies[self.bodies[j.child]];
+            let frame = *p.rotation() * j.rot;
+            let rel = frame.inverse() * *c.rotation();
+            let twist = Vec3::new(rel.x, rel.y, rel.z).dot(j.axis);
+            let mut a = 2.0 * twist.atan2(rel.w);
+            if a > std::f32::consts::PI {
+                a -= std::f32::consts::TAU;
+            } else if a < -std::f32::consts::PI {
+                a += std::f32::consts::TAU;
+            }
+            q[k] = a;
+            qd[k] = (c.angvel() - p.angvel()).dot(frame * j.axis);
+        }
+    }
+
+    /// Full kinematic state.
+    pub fn state(&self, out: &mut RobotState) {
+        let base = &self.world.bodies[self.bodies[0]];
+        out.base_pos = base.translation();
+        out.base_rot = *base.rotation();
+        out.base_linvel = base.linvel();
+        out.base_angvel = base.angvel();
+        self.joint_state(&mut out.q, &mut out.qd);
+        for leg in 0..NUM_LEGS {
+            let (b, c, _) = self.model.feet[leg];
+            let body = &self.world.bodies[self.bodies[b]];
+            out.feet[leg] = body.position().transform_point(c.as_vec3());
+        }
+    }
+
+    /// One physics step: PD torques towards `targets` (joint-table order), the external wrench, then
+    /// `rapier`'s step. Returns `false` if the state became non-finite (rapier quarantined a body, or a
+    /// joint reading is NaN); the caller should reset.
+    pub fn step(&mut self, targets: &[f32; NUM_JOINTS], robot: &RobotConfig) -> bool {
+        let mut q = [0.0; NUM_JOINTS];
+        let mut qd = [0.0; NUM_JOINTS];
+        self.joint_state(&mut q, &mut qd);
+        for h in &self.bodies {
+            let b = &mut self.world.bodies[*h];
+            b.reset_torques(false);
+            b.reset_forces(false);
+        }
+        for (k, j) in self.model.joints.iter().enumerate() {
+            let tau = pd_torque(robot, self.strength[k], targets[k], q[k], qd[k]);
+            self.torques[k] = tau;
+            let axis = *self.world.bodies[self.bodies[j.parent]].rotation() * j.rot * j.axis;
+            self.world.bodies[self.bodies[j.child]].add_torque(tau * axis, false);
+            self.world.bodies[self.bodies[j.parent]].add_torque(-tau * axis, false);
+        }
+        let base = &mut self.world.bodies[self.bodies[0]];
+        base.add_force(self.external_force, false);
+        base.add_torque(self.external_torque, false);
+        self.world.step();
+        let ok = self.world.quarantine().bodies().is_empty()
+            && q.iter().chain(qd.iter()).all(|v| v.is_finite())
+            && self.world.bodies[self.bodies[0]].translation().is_finite();
+        ok
+    }
+
+    /// Ground contacts after the last step.
+    pub fn contacts(&self, out: &mut Contacts) {
+        *out = Contacts::default();
+        let inv_dt = 1.0 / self.world.integration_parameters.dt;
+        for pair in self.world.narrow_phase.contact_pairs_with(self.ground) {
+            if !pair.has_any_active_contact() {
+                continue;
+            }
+            let (other, sign) = if pair.collider1 == self.ground {
+                (pair.collider2, 1.0)
+            } else {
+                (pair.collider1, -1.0)
+            };
+            let Some(co) = self.world.colliders.get(other) else {
+                continue;
+            };
+            let tag = co.user_data;
+            let leg = ((tag & 0xff) as usize).saturating_sub(6);
+            match tag & 0xff {
+                1 => out.base = true,
+                2..=5 => out.thigh[(tag & 0xff) as usize - 2] = true,
+                6..=9 if tag & FOOT_TAG != 0 => {
+                    out.foot[leg] = true;
+                    out.foot_force[leg] += sign * pair.total_impulse() * inv_dt;
+                    if let Some(m) = pair.manifolds().first() {
+                        out.foot_normal[leg] = sign * m.data.normal;
+                    }
+                }
+                6..=9 => {
+                    out.shank[leg] = true;
+                    out.foot_force[leg] += sign * pair.total_impulse() * inv_dt;
+                }
+                _ => {}
+            }
+        }
+    }
+
+    /// Escape hatch: the underlying rapier world.
+    pub fn rapier(&self) -> &PhysicsWorld {
+        &self.world
+    }
+
+    /// Escape hatch, mutable.
+    pub fn rapier_mut(&mut self) -> &mut PhysicsWorld {
+        &mut self.world
+    }
+
+    /// Rapier handles of the robot's bodies, in model body order (escape hatch).
+    pub fn body_handles(&self) -> &[RigidBodyHandle] {
+        &self.bodies
+    }
+}
