@@ -8,7 +8,8 @@
   wary_sim::urdf) and the inspection payload (mount, pan, tilt: 5.49 kg) removed: total 51.54 kg.
   Link frames are parallel to the base at q = 0, so offsets read in base axes: thigh 0.285 m.
   Collisions are primitives only and a reduced set: base box; per thigh its box and the knee-end
-  cylinder; per shank the shank tube and the foot sphere (r 0.031455 m). Regenerate the body with
+  cylinder; per shank the shank tube (shortened by 6 cm at its lower end so that it does not
+  touch flat ground in stance) and the foot sphere (r 0.031455 m). Regenerate the body with
   the ignored test write_collapsed_anymal_d in crates/sim/tests/fixtures.rs.
 -->
 <robot name="anymal_d">
@@ -52,8 +53,8 @@
       <inertia ixx="0.016664971" ixy="0.000054325" ixz="0.003549035" iyy="0.018910892" iyz="0.000062296" izz="0.002531208"/>
     </inertial>
     <collision>
-      <origin xyz="0.1 0.005358847 -0.164216803" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.0175" length="0.39572"/></geometry>
+      <origin xyz="0.1 0.005358847 -0.134216803" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0175" length="0.33572"/></geometry>
     </collision>
     <collision>
       <origin xyz="0.1 0.014108847 -0.362076803" rpy="0 0 0"/>
@@ -89,8 +90,8 @@
       <inertia ixx="0.016664971" ixy="-0.000054325" ixz="0.003549035" iyy="0.018910892" iyz="-0.000062296" izz="0.002531208"/>
     </inertial>
     <collision>
-      <origin xyz="0.1 -0.005358847 -0.164216803" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.0175" length="0.39572"/></geometry>
+      <origin xyz="0.1 -0.005358847 -0.134216803" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0175" length="0.33572"/></geometry>
     </collision>
     <collision>
       <origin xyz="0.1 -0.014108847 -0.362076803" rpy="0 0 0"/>
@@ -126,8 +127,8 @@
       <inertia ixx="0.016664971" ixy="-0.000054325" ixz="-0.003549035" iyy="0.018910892" iyz="0.000062296" izz="0.002531208"/>
     </inertial>
     <collision>
-      <origin xyz="-0.1 0.005358847 -0.164216803" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.0175" length="0.39572"/></geometry>
+      <origin xyz="-0.1 0.005358847 -0.134216803" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0175" length="0.33572"/></geometry>
     </collision>
     <collision>
       <origin xyz="-0.1 0.014108847 -0.362076803" rpy="0 0 0"/>
@@ -163,8 +164,8 @@
       <inertia ixx="0.016664971" ixy="0.000054325" ixz="-0.003549035" iyy="0.018910892" iyz="-0.000062296" izz="0.002531208"/>
     </inertial>
     <collision>
-      <origin xyz="-0.1 -0.005358847 -0.164216803" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.0175" length="0.39572"/></geometry>
+      <origin xyz="-0.1 -0.005358847 -0.134216803" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0175" length="0.33572"/></geometry>
     </collision>
     <collision>
       <origin xyz="-0.1 -0.014108847 -0.362076803" rpy="0 0 0"/>

@@ -16,3 +16,5 @@ pub mod urdf;
 pub mod world;
 
 pub use error::SimError;
+/// The math types of the public API (`Vec3`, `Quat`, `DVec3`), re-exported so users need not pin glam.
+pub use glam;

@@ -140,6 +140,8 @@ pub struct JointFrame {
     pub child: usize,
     /// Rotation of the joint frame in the parent body frame.
     pub rot: glam::Quat,
+    /// Position of the joint (and of the child body frame) in the parent body frame.
+    pub pos: Vec3,
     /// Unit axis in the joint frame.
     pub axis: Vec3,
     /// Position limits.
@@ -236,6 +238,7 @@ impl RobotModel {
                 parent: j.parent,
                 child: j.child,
                 rot: j.origin.rot.as_quat(),
+                pos: j.origin.pos.as_vec3(),
                 axis: j.axis.as_vec3(),
                 limits: [j.lower.max(-1e6) as f32, j.upper.min(1e6) as f32],
             }

@@ -23,8 +23,12 @@ pub struct PhysicsConfig {
     pub dt: f32,
     /// Physics steps per policy step.
     pub decimation: usize,
-    /// Rapier solver iterations (8 keeps impulse joints from creeping at dt 0.005; RAPIER.md).
+    /// Rapier solver iterations (substeps of its soft-constraint solver).
     pub solver_iterations: usize,
+    /// Rapier internal PGS iterations per solver iteration.
+    pub pgs_iterations: usize,
+    /// Warm-start joint impulses from the previous step (rapier's default is off).
+    pub warmstart_joints: bool,
 }
 
 impl Default for PhysicsConfig {
@@ -33,6 +37,8 @@ impl Default for PhysicsConfig {
             dt: 0.005,
             decimation: 4,
             solver_iterations: 8,
+            pgs_iterations: 1,
+            warmstart_joints: false,
         }
     }
 }
@@ -175,6 +181,9 @@ pub struct Contacts {
 
 const FOOT_TAG: u128 = 1 << 8;
 
+/// A collider counts as touching the ground when its contact force exceeds this (N), as legged_gym.
+pub const CONTACT_FORCE: f32 = 1.0;
+
 fn part_tag(part: Part, foot: bool) -> u128 {
     match part {
         Part::Base => 1,
@@ -223,6 +232,8 @@ impl RobotWorld {
         world.integration_parameters.dt = physics.dt;
         world.integration_parameters.num_solver_iterations = physics.solver_iterations;
         world.integration_parameters.max_ccd_substeps = 0;
+        world.integration_parameters.num_internal_pgs_iterations = physics.pgs_iterations;
+        world.integration_parameters.warmstart_joints = physics.warmstart_joints;
         let ground_collider = ColliderBuilder::new(ground.shape.clone())
             .position(rapier3d::math::Pose::from_parts(
                 ground.translation,
@@ -248,13 +259,7 @@ impl RobotWorld {
                         let (fb, centre, _) = model.feet[l];
                         fb == b
                             && c.shape().as_ball().is_some()
-                            && (c
-                                .position_wrt_parent()
-                                .map(|p| p.translation)
-                                .unwrap_or(Vec3::ZERO)
-                                - centre.as_vec3())
-                            .length()
-                                < 1e-4
+                            && (c.position().translation - centre.as_vec3()).length() < 1e-4
                     }
                     _ => false,
                 };
@@ -355,6 +360,19 @@ impl RobotWorld {
         }
     }
 
+    /// Largest joint constraint violation: the distance between each joint's anchor on the parent and
+    /// on the child body (m). Impulse joints satisfy it only approximately; it measures solver creep.
+    pub fn joint_error(&self) -> f32 {
+        let mut worst = 0.0f32;
+        for j in &self.model.joints {
+            let p = &self.world.bodies[self.bodies[j.parent]];
+            let c = &self.world.bodies[self.bodies[j.child]];
+            let anchor = p.position().transform_point(j.pos);
+            worst = worst.max((anchor - c.translation()).length());
+        }
+        worst
+    }
+
     /// Full kinematic state.
     pub fn state(&self, out: &mut RobotState) {
         let base = &self.world.bodies[self.bodies[0]];
@@ -399,7 +417,7 @@ impl RobotWorld {
         ok
     }
 
-    /// Ground contacts after the last step.
+    /// Ground contacts after the last physics step (a contact counts above [`CONTACT_FORCE`]).
     pub fn contacts(&self, out: &mut Contacts) {
         *out = Contacts::default();
         let inv_dt = 1.0 / self.world.integration_parameters.dt;
@@ -416,20 +434,24 @@ impl RobotWorld {
                 continue;
             };
             let tag = co.user_data;
+            let force = sign * pair.total_impulse() * inv_dt;
+            if force.length() < CONTACT_FORCE {
+                continue;
+            }
             let leg = ((tag & 0xff) as usize).saturating_sub(6);
             match tag & 0xff {
                 1 => out.base = true,
                 2..=5 => out.thigh[(tag & 0xff) as usize - 2] = true,
                 6..=9 if tag & FOOT_TAG != 0 => {
                     out.foot[leg] = true;
-                    out.foot_force[leg] += sign * pair.total_impulse() * inv_dt;
+                    out.foot_force[leg] += force;
                     if let Some(m) = pair.manifolds().first() {
                         out.foot_normal[leg] = sign * m.data.normal;
                     }
                 }
                 6..=9 => {
                     out.shank[leg] = true;
-                    out.foot_force[leg] += sign * pair.total_impulse() * inv_dt;
+                    out.foot_force[leg] += force;
                 }
                 _ => {}
             }
@@ -449,5 +471,78 @@ impl RobotWorld {
     /// Rapier handles of the robot's bodies, in model body order (escape hatch).
     pub fn body_handles(&self) -> &[RigidBodyHandle] {
         &self.bodies
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Standing on flat ground for 2 s with the default pose as target: the robot holds its height, the
+    /// joints do not creep, all four feet carry the weight (contact forces sum to m·g).
+    #[test]
+    fn stands_on_flat_ground() {
+        let model = RobotModel::anymal_d();
+        let robot = RobotConfig::default();
+        let physics = PhysicsConfig::default();
+        let mut w = RobotWorld::new(
+            model.clone(),
+            &Ground::flat(5.0),
+            &physics,
+            &robot,
+            Vec3::new(0.0, 0.0, 0.6),
+        );
+        let mut st = RobotState::default();
+        let mut ct = Contacts::default();
+        for _ in 0..400 {
+            assert!(w.step(&robot.default_pose, &robot));
+        }
+        w.state(&mut st);
+        w.contacts(&mut ct);
+        assert!(
+            st.base_pos.z > 0.5 && st.base_pos.z < 0.6,
+            "{:?}",
+            st.base_pos
+        );
+        assert!(ct.foot.iter().all(|&c| c), "{ct:?}");
+        assert!(!ct.base && !ct.thigh.iter().any(|&c| c));
+        let fz: f32 = ct.foot_force.iter().map(|f| f.z).sum();
+        let mg = model.urdf.total_mass() as f32 * 9.81;
+        assert!((fz - mg).abs() < 0.1 * mg, "sum fz {fz} vs m g {mg}");
+        assert!(
+            ct.foot_normal.iter().all(|n| (n.z - 1.0).abs() < 1e-3),
+            "{ct:?}"
+        );
+        assert!(w.joint_error() < 2e-3, "{}", w.joint_error());
+        // Joint angles read back from the bodies are near the targets (steady-state error under load).
+        for k in 0..NUM_JOINTS {
+            assert!(
+                (st.q[k] - robot.default_pose[k]).abs() < 0.3,
+                "joint {k}: {:?}",
+                st.q
+            );
+        }
+    }
+
+    /// The heightfield's rows run along +x and columns along +y: a ramp in x reads back in x.
+    #[test]
+    fn heightfield_layout_matches_the_world_grid() {
+        let (nx, ny, cell) = (11, 6, 0.5);
+        let heights: Vec<f32> = (0..ny)
+            .flat_map(|_iy| (0..nx).map(|ix| 0.1 * ix as f32))
+            .collect();
+        let g = Ground::heightfield(nx, ny, cell, [-1.0, 2.0], &heights);
+        for (x, y) in [(-1.0, 2.0), (0.25, 3.1), (3.9, 4.4)] {
+            let h = g.height_at(x, y).unwrap();
+            let expect = 0.1 * (x + 1.0) / cell;
+            assert!((h - expect).abs() < 1e-4, "({x}, {y}): {h} vs {expect}");
+        }
+        let heights: Vec<f32> = (0..ny)
+            .flat_map(|iy| (0..nx).map(move |_| 0.2 * iy as f32))
+            .collect();
+        let g = Ground::heightfield(nx, ny, cell, [-1.0, 2.0], &heights);
+        let h = g.height_at(1.0, 3.25).unwrap();
+        assert!((h - 0.2 * 2.5).abs() < 1e-4, "{h}");
+        assert!(g.height_at(-2.0, 0.0).is_none());
     }
 }
