@@ -1,18 +1,40 @@
-//! The crate's error type: everything the outside world can break (URDF files, configs).
+//! The one error type of `wary-sim`: what user input (configs, URDF files) can break.
+//!
+//! Caller bugs (buffer sizes that do not match, indices out of range) are not errors but panics with a
+//! message naming the sizes; see the `# Panics` sections of the functions concerned.
 
 use std::path::PathBuf;
 
-/// Errors returned by `wary-sim`. Every variant names the file, link, joint or field at fault.
+/// Everything in `wary-sim` that can fail on user input.
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
-    /// A file could not be read.
+    /// A config value is out of its valid range; `field` is its dotted path (`terrain.resolution`).
+    #[error("invalid config: `{field}` {reason}")]
+    InvalidConfig {
+        /// Dotted path of the offending field, e.g. `noise.presets.noisy.outlier_prob`.
+        field: String,
+        /// What is wrong with it, including the value.
+        reason: String,
+    },
+    /// A TOML text could not be parsed (syntax, wrong type, or an unknown field; toml names it).
+    #[error("cannot parse {origin}: {source}")]
+    Toml {
+        /// The file path, or `<string>` for in-memory text.
+        origin: String,
+        /// The parser's error, which names the line and the field.
+        #[source]
+        source: toml::de::Error,
+    },
+    /// A config file could not be read.
     #[error("cannot read {path}: {source}")]
     Io {
-        /// The file.
+        /// The file that could not be read.
         path: PathBuf,
-        /// The I/O error.
+        /// The underlying I/O error.
+        #[source]
         source: std::io::Error,
     },
+    // --- URDF loading (crate::urdf, crate::robot) ---
     /// The URDF text is not well-formed XML or does not follow the URDF schema.
     #[error("{file}: malformed URDF: {message}")]
     UrdfXml {
@@ -135,12 +157,22 @@ pub enum SimError {
         /// What is wrong.
         reason: String,
     },
-    /// A configuration field out of range.
-    #[error("invalid config field `{field}`: {reason}")]
-    Config {
-        /// The field (dotted path).
-        field: String,
-        /// What is wrong.
-        reason: String,
-    },
+}
+
+impl SimError {
+    /// An [`SimError::InvalidConfig`] for `field` with the given reason.
+    pub fn invalid(field: impl Into<String>, reason: impl Into<String>) -> Self {
+        SimError::InvalidConfig {
+            field: field.into(),
+            reason: reason.into(),
+        }
+    }
+
+    /// The offending field's dotted path, if this is a validation error.
+    pub fn field(&self) -> Option<&str> {
+        match self {
+            SimError::InvalidConfig { field, .. } => Some(field),
+            _ => None,
+        }
+    }
 }

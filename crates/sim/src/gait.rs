@@ -75,7 +75,7 @@ impl GaitConfig {
     /// Check ranges; the error names the field.
     pub fn validate(&self) -> Result<(), crate::SimError> {
         let bad = |field: &str, reason: &str| {
-            Err(crate::SimError::Config {
+            Err(crate::SimError::InvalidConfig {
                 field: format!("gait.{field}"),
                 reason: reason.into(),
             })

@@ -5,13 +5,14 @@
 //!
 //! Dependency arrows: none to the other wary crates. `wary-sim` speaks plain `&[f32]` slices and its own
 //! structs, so it is usable without our nn, and the nn/rl crates are usable without rapier.
-//!
-//! ## Limitations
-//! - Filled in by the sim issues.
 
-pub mod error;
+pub mod config;
+mod error;
 pub mod gait;
+pub mod noise;
 pub mod robot;
+pub mod scan;
+pub mod terrain;
 pub mod urdf;
 pub mod world;
 

@@ -77,7 +77,7 @@ impl RobotConfig {
     /// Check ranges; the error names the field.
     pub fn validate(&self) -> Result<(), SimError> {
         let bad = |field: &str, reason: &str| {
-            Err(SimError::Config {
+            Err(SimError::InvalidConfig {
                 field: format!("robot.{field}"),
                 reason: reason.into(),
             })

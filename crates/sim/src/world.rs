@@ -47,7 +47,7 @@ impl PhysicsConfig {
     /// Check ranges; the error names the field.
     pub fn validate(&self) -> Result<(), crate::SimError> {
         let bad = |field: &str, reason: &str| {
-            Err(crate::SimError::Config {
+            Err(crate::SimError::InvalidConfig {
                 field: format!("physics.{field}"),
                 reason: reason.into(),
             })
