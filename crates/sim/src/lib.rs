@@ -12,6 +12,7 @@ pub mod gait;
 pub mod noise;
 pub mod robot;
 pub mod scan;
+pub mod task;
 pub mod terrain;
 pub mod urdf;
 pub mod world;

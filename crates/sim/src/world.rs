@@ -132,6 +132,20 @@ impl Ground {
         }
     }
 
+    /// The physics surface of a terrain [`HeightGrid`](crate::terrain::HeightGrid) (its
+    /// [`parry_layout`](crate::terrain::HeightGrid::parry_layout)); one copy of the heights, shared by
+    /// every world that clones this `Ground`.
+    pub fn from_grid(grid: &crate::terrain::HeightGrid) -> Ground {
+        let l = grid.parry_layout();
+        let array = rapier3d::parry::utils::Array2::new(l.nrows, l.ncols, grid.heights().to_vec());
+        let [x, y, z, w] = l.rotation_xyzw;
+        Ground {
+            shape: SharedShape::heightfield(array, Vec3::from(l.scale)),
+            translation: Vec3::from(l.translation),
+            rotation: Quat::from_xyzw(x, y, z, w),
+        }
+    }
+
     /// Height of the ground under `(x, y)` by a downward ray (`None` off the ground).
     pub fn height_at(&self, x: f32, y: f32) -> Option<f32> {
         use rapier3d::parry::query::Ray;
@@ -199,7 +213,6 @@ pub struct RobotWorld {
     bodies: Vec<RigidBodyHandle>,
     colliders: Vec<ColliderHandle>,
     model: Arc<RobotModel>,
-    base_mass: MassProperties,
     /// Torques applied in the last physics step (joint-table order).
     pub torques: [f32; NUM_JOINTS],
     /// Motor strength multiplier per joint (domain randomisation, 1 = nominal).
@@ -279,14 +292,12 @@ impl RobotWorld {
             .iter()
             .flat_map(|l| l.colliders.iter().map(|c| c.handle))
             .collect();
-        let base_mass = world.bodies[bodies[0]].mass_properties().local_mprops;
         let mut rw = RobotWorld {
             world,
             ground,
             bodies,
             colliders,
             model,
-            base_mass,
             torques: [0.0; NUM_JOINTS],
             strength: [1.0; NUM_JOINTS],
             external_force: Vec3::ZERO,
@@ -330,13 +341,14 @@ impl RobotWorld {
         }
     }
 
-    /// Add `mass` kg to the base (at its centre of mass; inertia scaled by the same ratio).
+    /// Add `mass` kg to the base (at its centre of mass; inertia scaled by the same ratio). Replaces any
+    /// previous added mass; the total is kept above 5% of the nominal base mass.
     pub fn set_added_base_mass(&mut self, mass: f32) {
-        let m0 = self.base_mass.mass();
-        let ratio = ((m0 + mass) / m0).max(0.05);
-        let mut props = self.base_mass;
-        props.local_com = self.base_mass.local_com;
-        props.set_mass(m0 * ratio, true);
+        let body = &self.model.urdf.bodies[0];
+        let m0 = body.mass as f32;
+        let m = (m0 + mass).max(0.05 * m0);
+        let inertia = body.inertia.as_mat3() * (m / m0);
+        let props = MassProperties::with_inertia_matrix(body.com.as_vec3(), m, inertia);
         self.world.bodies[self.bodies[0]].set_additional_mass_properties(props, true);
     }
 
@@ -522,6 +534,34 @@ mod tests {
                 st.q
             );
         }
+    }
+
+    /// Added base mass changes the total mass the feet carry (and keeps the base dynamic).
+    #[test]
+    fn added_base_mass_is_carried_by_the_feet() {
+        let model = RobotModel::anymal_d();
+        let robot = RobotConfig::default();
+        let mut w = RobotWorld::new(
+            model.clone(),
+            &Ground::flat(5.0),
+            &PhysicsConfig::default(),
+            &robot,
+            Vec3::new(0.0, 0.0, 0.6),
+        );
+        w.set_added_base_mass(5.0);
+        w.reset(
+            Vec3::new(0.0, 0.0, 0.6),
+            Quat::IDENTITY,
+            &robot.default_pose,
+        );
+        for _ in 0..400 {
+            w.step(&robot.default_pose, &robot);
+        }
+        let mut ct = Contacts::default();
+        w.contacts(&mut ct);
+        let fz: f32 = ct.foot_force.iter().map(|f| f.z).sum();
+        let mg = (model.urdf.total_mass() as f32 + 5.0) * 9.81;
+        assert!((fz - mg).abs() < 0.1 * mg, "sum fz {fz} vs (m + 5) g {mg}");
     }
 
     /// The heightfield's rows run along +x and columns along +y: a ramp in x reads back in x.

@@ -1,0 +1,1020 @@
+//! The locomotion task: N ANYmal-D robots on one shared terrain, stepped in parallel.
+//!
+//! - One rapier world per env (measured against all robots in one world: see `benches/sim.rs` and the
+//!   crate docs), all sharing the terrain heightfield through a reference-counted shape.
+//! - Envs are stepped with rayon; each env has its own `ChaCha8Rng` stream from `(seed, index)` and its
+//!   own [`NoiseField`], so results are bit-identical for any rayon pool size.
+//! - Observations are written into caller buffers ([`Observations`]) with the layouts of [`obs`].
+//! - [`LocomotionTask::step`] applies actions for one policy step (decimation × physics steps), computes
+//!   rewards ([`reward`]), terminations and time-outs, resets finished envs (with the terrain curriculum,
+//!   command and domain randomisation) and leaves the post-reset state to observe.
+
+pub mod obs;
+pub mod reward;
+
+use std::sync::Arc;
+
+use glam::{DVec3, Quat, Vec2, Vec3};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::SimError;
+use crate::config::Validate;
+use crate::gait::{ActionMode, Ftg, GaitConfig, action_to_targets};
+use crate::noise::{Background, NoiseField, RegionNoiseConfig};
+use crate::robot::{NUM_JOINTS, NUM_LEGS, RobotConfig, RobotModel};
+use crate::scan::{ScanInput, ScanOutput, ScanPattern, Scanner};
+use crate::terrain::{TerrainConfig, TerrainMap, next_level};
+use crate::world::{Contacts, Ground, PhysicsConfig, RobotState, RobotWorld};
+
+use obs::{HEIGHTS_DIM, PRIVILEGED, PRIVILEGED_DIM, PROPRIO, PROPRIO_DIM, Writer};
+use reward::{RewardTerms, RewardWeights};
+
+/// Velocity commands.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CommandConfig {
+    /// Resample the command every this many seconds within an episode (legged_gym: 10 s).
+    pub resample_seconds: f32,
+    /// Range of the forward velocity command (m/s).
+    pub lin_vel_x: [f32; 2],
+    /// Range of the lateral velocity command (m/s).
+    pub lin_vel_y: [f32; 2],
+    /// Range of the yaw-rate command (rad/s).
+    pub ang_vel_yaw: [f32; 2],
+    /// Probability that a resampled command is a heading command (yaw rate from the heading error).
+    pub heading_probability: f32,
+    /// Gain from heading error to yaw rate (legged_gym: 0.5), clipped to `ang_vel_yaw`.
+    pub heading_gain: f32,
+    /// Commands with `|v_xy|` below this are zeroed (stand still).
+    pub zero_below: f32,
+}
+
+impl Default for CommandConfig {
+    fn default() -> Self {
+        CommandConfig {
+            resample_seconds: 10.0,
+            lin_vel_x: [-1.0, 1.0],
+            lin_vel_y: [-1.0, 1.0],
+            ang_vel_yaw: [-1.0, 1.0],
+            heading_probability: 0.5,
+            heading_gain: 0.5,
+            zero_below: 0.2,
+        }
+    }
+}
+
+/// Domain randomisation, drawn per env at every reset.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RandomizationConfig {
+    /// Friction coefficient range (uniform).
+    pub friction: [f32; 2],
+    /// Mass added to the base (kg, uniform).
+    pub added_mass: [f32; 2],
+    /// Mean time between pushes (s); each interval is uniform in [0.5, 1.5] × this. 0 disables.
+    pub push_interval: f32,
+    /// Largest velocity change of a push (m/s, horizontal).
+    pub push_velocity: f32,
+    /// Duration over which a push's force acts (s).
+    pub push_duration: f32,
+    /// Motor strength multiplier range per joint (uniform).
+    pub motor_strength: [f32; 2],
+    /// Spread of the initial joint positions: q_default × U[1 − s, 1 + s].
+    pub joint_pos_spread: f32,
+}
+
+impl Default for RandomizationConfig {
+    fn default() -> Self {
+        RandomizationConfig {
+            friction: [0.5, 1.25],
+            added_mass: [-5.0, 5.0],
+            push_interval: 15.0,
+            push_velocity: 1.0,
+            push_duration: 0.1,
+            motor_strength: [0.9, 1.1],
+            joint_pos_spread: 0.2,
+        }
+    }
+}
+
+/// Termination conditions.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TerminationConfig {
+    /// Episode length (s); reaching it is a truncation (time-out), not a termination.
+    pub episode_seconds: f32,
+    /// Terminate when |roll| or |pitch| exceeds this (rad).
+    pub max_roll_pitch: f32,
+    /// Terminate when the base is over a non-traversable cell and has dropped this far (m) below its
+    /// standing height above the episode's spawn ground (it fell into a pit or gap).
+    pub fall_depth: f32,
+    /// Terminate on base (or hip) contact with the ground.
+    pub base_contact: bool,
+}
+
+impl Default for TerminationConfig {
+    fn default() -> Self {
+        TerminationConfig {
+            episode_seconds: 20.0,
+            max_roll_pitch: 1.0,
+            fall_depth: 0.4,
+            base_contact: true,
+        }
+    }
+}
+
+/// Everything the task needs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TaskConfig {
+    /// Number of envs.
+    pub num_envs: usize,
+    /// Robot actuators and initial pose.
+    pub robot: RobotConfig,
+    /// Physics stepping.
+    pub physics: PhysicsConfig,
+    /// Action space and FTG.
+    pub gait: GaitConfig,
+    /// Terrain map.
+    pub terrain: TerrainConfig,
+    /// Use the terrain curriculum (else envs spawn on uniformly random tiles).
+    pub curriculum: bool,
+    /// Highest level an env starts at (legged_gym: 5).
+    pub max_init_level: usize,
+    /// Observation noise of the noisy height scan.
+    pub noise: RegionNoiseConfig,
+    /// Commands.
+    pub commands: CommandConfig,
+    /// Reward weights.
+    pub rewards: RewardWeights,
+    /// Terminations.
+    pub termination: TerminationConfig,
+    /// Domain randomisation.
+    pub randomization: RandomizationConfig,
+}
+
+impl Default for TaskConfig {
+    fn default() -> Self {
+        TaskConfig {
+            num_envs: 64,
+            robot: RobotConfig::default(),
+            physics: PhysicsConfig::default(),
+            gait: GaitConfig::default(),
+            terrain: TerrainConfig::default(),
+            curriculum: true,
+            max_init_level: 5,
+            noise: RegionNoiseConfig::default(),
+            commands: CommandConfig::default(),
+            rewards: RewardWeights::default(),
+            termination: TerminationConfig::default(),
+            randomization: RandomizationConfig::default(),
+        }
+    }
+}
+
+fn range_ok(field: &str, r: [f32; 2]) -> Result<(), SimError> {
+    if r[0].is_finite() && r[1].is_finite() && r[0] <= r[1] {
+        Ok(())
+    } else {
+        Err(SimError::invalid(
+            field,
+            format!("must be a finite range [lo, hi] with lo <= hi, got {r:?}"),
+        ))
+    }
+}
+
+impl Validate for TaskConfig {
+    fn validate(&self) -> Result<(), SimError> {
+        if self.num_envs == 0 {
+            return Err(SimError::invalid("num_envs", "must be >= 1"));
+        }
+        self.robot.validate()?;
+        self.physics.validate()?;
+        self.gait.validate()?;
+        self.terrain.validate()?;
+        self.noise.validate()?;
+        self.rewards.validate()?;
+        let c = &self.commands;
+        if !(c.resample_seconds > 0.0) {
+            return Err(SimError::invalid(
+                "commands.resample_seconds",
+                "must be > 0",
+            ));
+        }
+        range_ok("commands.lin_vel_x", c.lin_vel_x)?;
+        range_ok("commands.lin_vel_y", c.lin_vel_y)?;
+        range_ok("commands.ang_vel_yaw", c.ang_vel_yaw)?;
+        if !(0.0..=1.0).contains(&c.heading_probability) {
+            return Err(SimError::invalid(
+                "commands.heading_probability",
+                "must be in [0, 1]",
+            ));
+        }
+        let r = &self.randomization;
+        range_ok("randomization.friction", r.friction)?;
+        if r.friction[0] < 0.0 {
+            return Err(SimError::invalid("randomization.friction", "must be >= 0"));
+        }
+        range_ok("randomization.added_mass", r.added_mass)?;
+        range_ok("randomization.motor_strength", r.motor_strength)?;
+        if !(r.push_interval >= 0.0 && r.push_velocity >= 0.0 && r.push_duration > 0.0) {
+            return Err(SimError::invalid(
+                "randomization.push_*",
+                "intervals and speeds must be >= 0, duration > 0",
+            ));
+        }
+        let t = &self.termination;
+        if !(t.episode_seconds > 0.0) {
+            return Err(SimError::invalid(
+                "termination.episode_seconds",
+                "must be > 0",
+            ));
+        }
+        if !(t.max_roll_pitch > 0.0 && t.fall_depth > 0.0) {
+            return Err(SimError::invalid(
+                "termination.max_roll_pitch",
+                "limits must be > 0",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The observation buffers a caller provides, each `[num_envs, dim]` row-major.
+pub struct Observations<'a> {
+    /// Proprio o_p: `[n, 133]` ([`obs::PROPRIO`]).
+    pub proprio: &'a mut [f32],
+    /// True heights h*: `[n, 208]` (terrain minus foot height; LF, RF, LH, RH × 52 ring points).
+    pub heights_true: &'a mut [f32],
+    /// Noisy heights h~: `[n, 208]`.
+    pub heights_noisy: &'a mut [f32],
+    /// Missing mask of the noisy heights (1 = missing): `[n, 208]`.
+    pub heights_missing: &'a mut [f32],
+    /// Privileged state s: `[n, 50]` ([`obs::PRIVILEGED`]).
+    pub privileged: &'a mut [f32],
+}
+
+/// Per-step outputs, each `[num_envs]`.
+pub struct StepOutputs<'a> {
+    /// Reward of the step.
+    pub reward: &'a mut [f32],
+    /// The episode ended by a termination (fall, contact, tilt); the env was reset.
+    pub terminated: &'a mut [bool],
+    /// The episode ended by the time-out (or a non-finite state); the env was reset.
+    pub truncated: &'a mut [bool],
+}
+
+/// Why an env's episode ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct DoneFlags {
+    /// Base contact.
+    pub base_contact: bool,
+    /// Roll or pitch over the limit.
+    pub tilt: bool,
+    /// Fell into a non-traversable cell.
+    pub fall: bool,
+    /// Time-out (truncation).
+    pub timeout: bool,
+    /// Non-finite physics state (the env was reset; counted in [`TaskStats::non_finite_resets`]).
+    pub non_finite: bool,
+}
+
+impl DoneFlags {
+    /// A termination (not a time-out).
+    pub fn terminated(&self) -> bool {
+        self.base_contact || self.tilt || self.fall
+    }
+    /// A truncation.
+    pub fn truncated(&self) -> bool {
+        !self.terminated() && (self.timeout || self.non_finite)
+    }
+}
+
+/// Counters over the task's lifetime.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct TaskStats {
+    /// Policy steps taken (per env).
+    pub steps: u64,
+    /// Episodes ended by termination.
+    pub terminations: u64,
+    /// Episodes ended by time-out.
+    pub timeouts: u64,
+    /// Envs reset because their physics state became non-finite.
+    pub non_finite_resets: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum CommandKind {
+    Velocity,
+    Heading(f32),
+    Goal(Vec2),
+}
+
+struct Env {
+    world: RobotWorld,
+    rng: ChaCha8Rng,
+    ftg: Ftg,
+    state: RobotState,
+    contacts: Contacts,
+    /// Command (v_x, v_y, yaw rate), base frame.
+    command: [f32; 3],
+    kind: CommandKind,
+    goal_speed: f32,
+    time: f32,
+    next_resample: f32,
+    next_push: f32,
+    push_until: f32,
+    level: usize,
+    column: usize,
+    spawn: Vec3,
+    spawn_ground: f32,
+    friction: f32,
+    targets: [f32; NUM_JOINTS],
+    actions: [[f32; 16]; 2],
+    pos_err_hist: [[f32; NUM_JOINTS]; 2],
+    vel_hist: [[f32; NUM_JOINTS]; 2],
+    last_qd: [f32; NUM_JOINTS],
+    air_time: [f32; NUM_LEGS],
+    last_contact: [bool; NUM_LEGS],
+    done: DoneFlags,
+    reward: f32,
+    terms: RewardTerms,
+}
+
+/// Borrow the read-only parts of the task (disjoint from `envs`, `noise`, `stats`).
+macro_rules! ctx {
+    ($s:expr) => {
+        Ctx {
+            cfg: &$s.cfg,
+            model: &$s.model,
+            terrain: &$s.terrain,
+            nominal_feet: &$s.nominal_feet,
+        }
+    };
+}
+
+/// N robots on one shared terrain. See the module docs.
+pub struct LocomotionTask {
+    cfg: TaskConfig,
+    model: Arc<RobotModel>,
+    terrain: TerrainMap,
+    ground: Ground,
+    scanner: Scanner,
+    nominal_feet: [DVec3; NUM_LEGS],
+    envs: Vec<Env>,
+    noise: Vec<NoiseField>,
+    anchors: Vec<[f32; 3]>,
+    yaw: Vec<f32>,
+    stats: TaskStats,
+}
+
+impl std::fmt::Debug for LocomotionTask {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LocomotionTask")
+            .field("num_envs", &self.envs.len())
+            .field("stats", &self.stats)
+            .finish()
+    }
+}
+
+fn uniform(rng: &mut ChaCha8Rng, r: [f32; 2]) -> f32 {
+    if r[1] > r[0] {
+        rng.random_range(r[0]..r[1])
+    } else {
+        r[0]
+    }
+}
+
+fn yaw_of(q: Quat) -> f32 {
+    let fwd = q * Vec3::X;
+    fwd.y.atan2(fwd.x)
+}
+
+fn wrap_pi(a: f32) -> f32 {
+    let mut a = a % std::f32::consts::TAU;
+    if a > std::f32::consts::PI {
+        a -= std::f32::consts::TAU;
+    } else if a < -std::f32::consts::PI {
+        a += std::f32::consts::TAU;
+    }
+    a
+}
+
+impl LocomotionTask {
+    /// Build the task: generate the terrain for `seed`, build one world per env, reset every env.
+    pub fn new(cfg: TaskConfig, seed: u64) -> Result<LocomotionTask, SimError> {
+        cfg.validate()?;
+        let model = RobotModel::anymal_d();
+        let terrain = TerrainMap::generate(&cfg.terrain, seed)?;
+        Self::with_parts(cfg, model, terrain, seed)
+    }
+
+    /// Build the task on a given robot model and terrain map.
+    pub fn with_parts(
+        cfg: TaskConfig,
+        model: Arc<RobotModel>,
+        terrain: TerrainMap,
+        seed: u64,
+    ) -> Result<LocomotionTask, SimError> {
+        cfg.validate()?;
+        let ground = Ground::from_grid(terrain.grid());
+        let nominal_feet = model.foot_positions_fk(&cfg.robot.default_pose);
+        let n = cfg.num_envs;
+        let envs: Vec<Env> = (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_0f_7a5c);
+                rng.set_stream(i as u64);
+                let world = RobotWorld::new(
+                    model.clone(),
+                    &ground,
+                    &cfg.physics,
+                    &cfg.robot,
+                    Vec3::new(0.0, 0.0, 1.0),
+                );
+                let level = if cfg.curriculum {
+                    rng.random_range(0..=cfg.max_init_level.min(terrain.levels() - 1))
+                } else {
+                    rng.random_range(0..terrain.levels())
+                };
+                let column = i % terrain.columns();
+                Env {
+                    world,
+                    rng,
+                    ftg: Ftg::new(&cfg.gait),
+                    state: RobotState::default(),
+                    contacts: Contacts::default(),
+                    command: [0.0; 3],
+                    kind: CommandKind::Velocity,
+                    goal_speed: 0.0,
+                    time: 0.0,
+                    next_resample: 0.0,
+                    next_push: 0.0,
+                    push_until: 0.0,
+                    level,
+                    column,
+                    spawn: Vec3::ZERO,
+                    spawn_ground: 0.0,
+                    friction: 1.0,
+                    targets: cfg.robot.default_pose,
+                    actions: [[0.0; 16]; 2],
+                    pos_err_hist: [[0.0; NUM_JOINTS]; 2],
+                    vel_hist: [[0.0; NUM_JOINTS]; 2],
+                    last_qd: [0.0; NUM_JOINTS],
+                    air_time: [0.0; NUM_LEGS],
+                    last_contact: [false; NUM_LEGS],
+                    done: DoneFlags::default(),
+                    reward: 0.0,
+                    terms: RewardTerms::default(),
+                }
+            })
+            .collect();
+        let noise = (0..n)
+            .map(|i| NoiseField::new(Background::Regions(cfg.noise), seed, i as u64))
+            .collect();
+        let mut task = LocomotionTask {
+            scanner: Scanner::new(ScanPattern::foot_rings()),
+            anchors: vec![[0.0; 3]; n * NUM_LEGS],
+            yaw: vec![0.0; n],
+            cfg,
+            model,
+            terrain,
+            ground,
+            nominal_feet,
+            envs,
+            noise,
+            stats: TaskStats::default(),
+        };
+        task.reset_all();
+        Ok(task)
+    }
+
+    /// Number of envs.
+    pub fn num_envs(&self) -> usize {
+        self.envs.len()
+    }
+
+    /// Action dimension (16 or 12).
+    pub fn action_dim(&self) -> usize {
+        self.cfg.gait.mode.dim()
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &TaskConfig {
+        &self.cfg
+    }
+
+    /// The terrain map.
+    pub fn terrain(&self) -> &TerrainMap {
+        &self.terrain
+    }
+
+    /// The physics ground every env's world shares.
+    pub fn ground(&self) -> &Ground {
+        &self.ground
+    }
+
+    /// Lifetime counters.
+    pub fn stats(&self) -> TaskStats {
+        self.stats
+    }
+
+    /// Policy step length (s).
+    pub fn policy_dt(&self) -> f32 {
+        self.cfg.physics.dt * self.cfg.physics.decimation as f32
+    }
+
+    /// Kinematic state of env `i`.
+    pub fn state(&self, i: usize) -> &RobotState {
+        &self.envs[i].state
+    }
+
+    /// Ground contacts of env `i` after the last step.
+    pub fn contacts(&self, i: usize) -> &Contacts {
+        &self.envs[i].contacts
+    }
+
+    /// Why env `i`'s last episode ended (all false if it did not end at the last step).
+    pub fn done_flags(&self, i: usize) -> DoneFlags {
+        self.envs[i].done
+    }
+
+    /// Current command of env `i`: (v_x, v_y, yaw rate) in its base frame.
+    pub fn command(&self, i: usize) -> [f32; 3] {
+        self.envs[i].command
+    }
+
+    /// Current terrain level of env `i`.
+    pub fn level(&self, i: usize) -> usize {
+        self.envs[i].level
+    }
+
+    /// Mean terrain level over envs.
+    pub fn mean_level(&self) -> f32 {
+        self.envs.iter().map(|e| e.level as f32).sum::<f32>() / self.envs.len() as f32
+    }
+
+    /// Reward terms of env `i` at the last step (unweighted), for logging.
+    pub fn reward_terms(&self, i: usize) -> RewardTerms {
+        self.envs[i].terms
+    }
+
+    /// Escape hatch: env `i`'s physics world.
+    pub fn world(&self, i: usize) -> &RobotWorld {
+        &self.envs[i].world
+    }
+
+    /// Escape hatch, mutable (e.g. to inject a state in tests).
+    pub fn world_mut(&mut self, i: usize) -> &mut RobotWorld {
+        &mut self.envs[i].world
+    }
+
+    /// Give env `i` a fixed velocity command until its next reset (no resampling).
+    pub fn set_command(&mut self, i: usize, command: [f32; 3]) {
+        let e = &mut self.envs[i];
+        e.command = command;
+        e.kind = CommandKind::Velocity;
+        e.next_resample = f32::INFINITY;
+    }
+
+    /// Goal-directed heading mode for env `i`: walk at `speed` towards the world point `goal`, turning
+    /// to face it, until its next reset.
+    pub fn set_goal(&mut self, i: usize, goal: Vec2, speed: f32) {
+        let e = &mut self.envs[i];
+        e.kind = CommandKind::Goal(goal);
+        e.goal_speed = speed;
+        e.next_resample = f32::INFINITY;
+    }
+
+    /// The noise field of env `i` (e.g. to add the fixed evaluation regions).
+    pub fn noise_field_mut(&mut self, i: usize) -> &mut NoiseField {
+        &mut self.noise[i]
+    }
+
+    /// Reset every env (new episode for all).
+    pub fn reset_all(&mut self) {
+        let ctx = ctx!(self);
+        self.envs.par_iter_mut().for_each(|e| ctx.reset(e, false));
+        for f in &mut self.noise {
+            f.reset_episode();
+        }
+    }
+
+    /// One policy step for every env. `actions: [num_envs, action_dim]`. Finished envs are reset; the
+    /// outputs say which, and observations taken afterwards show the new episode.
+    ///
+    /// # Panics
+    /// If a buffer length does not match `num_envs` (× `action_dim`).
+    #[track_caller]
+    pub fn step(&mut self, actions: &[f32], out: StepOutputs<'_>) {
+        let n = self.envs.len();
+        let a = self.action_dim();
+        assert_eq!(
+            actions.len(),
+            n * a,
+            "step: actions must be [{n}, {a}], got {} values",
+            actions.len()
+        );
+        assert!(
+            out.reward.len() == n && out.terminated.len() == n && out.truncated.len() == n,
+            "step: reward/terminated/truncated must have {n} entries, got {}/{}/{}",
+            out.reward.len(),
+            out.terminated.len(),
+            out.truncated.len()
+        );
+        let ctx = ctx!(self);
+        self.envs
+            .par_iter_mut()
+            .zip(actions.par_chunks(a))
+            .for_each(|(e, act)| ctx.step(e, act));
+        let dt = ctx.policy_dt();
+        for (i, e) in self.envs.iter().enumerate() {
+            out.reward[i] = e.reward;
+            out.terminated[i] = e.done.terminated();
+            out.truncated[i] = e.done.truncated();
+            if e.done.terminated() {
+                self.stats.terminations += 1;
+            } else if e.done.timeout {
+                self.stats.timeouts += 1;
+            }
+            if e.done.non_finite {
+                self.stats.non_finite_resets += 1;
+            }
+            if e.done.terminated() || e.done.truncated() {
+                self.noise[i].reset_episode();
+            } else {
+                self.noise[i].advance(dt);
+            }
+        }
+        self.stats.steps += 1;
+    }
+
+    /// Write all observations of the current state.
+    ///
+    /// # Panics
+    /// If a buffer is not `[num_envs, dim]`.
+    #[track_caller]
+    pub fn observe(&mut self, o: Observations<'_>) {
+        let n = self.envs.len();
+        for (name, len, dim) in [
+            ("proprio", o.proprio.len(), PROPRIO_DIM),
+            ("heights_true", o.heights_true.len(), HEIGHTS_DIM),
+            ("heights_noisy", o.heights_noisy.len(), HEIGHTS_DIM),
+            ("heights_missing", o.heights_missing.len(), HEIGHTS_DIM),
+            ("privileged", o.privileged.len(), PRIVILEGED_DIM),
+        ] {
+            assert_eq!(
+                len,
+                n * dim,
+                "observe: `{name}` must be [{n}, {dim}], got {len} values"
+            );
+        }
+        let ctx = ctx!(self);
+        self.envs
+            .par_iter()
+            .zip(o.proprio.par_chunks_mut(PROPRIO_DIM))
+            .zip(o.privileged.par_chunks_mut(PRIVILEGED_DIM))
+            .for_each(|((e, p), s)| {
+                ctx.proprio(e, p);
+                ctx.privileged(e, s);
+            });
+        for (i, e) in self.envs.iter().enumerate() {
+            for leg in 0..NUM_LEGS {
+                let f = e.state.feet[leg];
+                self.anchors[i * NUM_LEGS + leg] = [f.x, f.y, f.z];
+            }
+            self.yaw[i] = yaw_of(e.state.base_rot);
+        }
+        self.scanner.scan_par(
+            self.terrain.grid(),
+            ScanInput {
+                anchors: &self.anchors,
+                yaw: &self.yaw,
+            },
+            &mut self.noise,
+            ScanOutput {
+                truth: o.heights_true,
+                noisy: o.heights_noisy,
+                missing: o.heights_missing,
+            },
+        );
+    }
+}
+
+/// The read-only context an env step needs (shared across rayon workers).
+struct Ctx<'a> {
+    cfg: &'a TaskConfig,
+    model: &'a RobotModel,
+    terrain: &'a TerrainMap,
+    nominal_feet: &'a [DVec3; NUM_LEGS],
+}
+
+impl Ctx<'_> {
+    fn policy_dt(&self) -> f32 {
+        self.cfg.physics.dt * self.cfg.physics.decimation as f32
+    }
+
+    /// New episode: curriculum level, spawn, randomisation, command.
+    fn reset(&self, e: &mut Env, curriculum_update: bool) {
+        let cfg = self.cfg;
+        let tile = cfg.terrain.tile_size;
+        if curriculum_update && cfg.curriculum {
+            let walked = Vec2::new(
+                e.state.base_pos.x - e.spawn.x,
+                e.state.base_pos.y - e.spawn.y,
+            )
+            .length();
+            let commanded =
+                Vec2::new(e.command[0], e.command[1]).length() * cfg.termination.episode_seconds;
+            e.level = next_level(
+                e.level,
+                self.terrain.levels(),
+                walked,
+                commanded,
+                tile,
+                &mut e.rng,
+            );
+        } else if curriculum_update {
+            e.level = e.rng.random_range(0..self.terrain.levels());
+        }
+        let centre = self.terrain.tile_centre(e.level, e.column);
+        let xy = centre + Vec2::new(e.rng.random_range(-1.0..1.0), e.rng.random_range(-1.0..1.0));
+        let ground = self.terrain.grid().height(xy.x, xy.y);
+        let yaw = e
+            .rng
+            .random_range(-std::f32::consts::PI..std::f32::consts::PI);
+        let r = &cfg.randomization;
+        let mut q = cfg.robot.default_pose;
+        for v in &mut q {
+            *v *= 1.0 + r.joint_pos_spread * e.rng.random_range(-1.0f32..1.0);
+        }
+        e.spawn = Vec3::new(xy.x, xy.y, ground + cfg.robot.base_height);
+        e.spawn_ground = ground;
+        e.world.reset(e.spawn, Quat::from_rotation_z(yaw), &q);
+        e.friction = uniform(&mut e.rng, r.friction);
+        e.world.set_friction(e.friction);
+        e.world
+            .set_added_base_mass(uniform(&mut e.rng, r.added_mass));
+        for k in 0..NUM_JOINTS {
+            e.world.strength[k] = uniform(&mut e.rng, r.motor_strength);
+        }
+        e.ftg = Ftg::new(&cfg.gait);
+        e.time = 0.0;
+        e.actions = [[0.0; 16]; 2];
+        e.pos_err_hist = [[0.0; NUM_JOINTS]; 2];
+        e.vel_hist = [[0.0; NUM_JOINTS]; 2];
+        e.last_qd = [0.0; NUM_JOINTS];
+        e.air_time = [0.0; NUM_LEGS];
+        e.last_contact = [false; NUM_LEGS];
+        e.targets = q;
+        e.next_push = if r.push_interval > 0.0 {
+            r.push_interval * e.rng.random_range(0.5..1.5)
+        } else {
+            f32::INFINITY
+        };
+        e.push_until = 0.0;
+        self.resample_command(e);
+        e.world.state(&mut e.state);
+        e.contacts = Contacts::default();
+    }
+
+    fn resample_command(&self, e: &mut Env) {
+        let c = &self.cfg.commands;
+        e.command[0] = uniform(&mut e.rng, c.lin_vel_x);
+        e.command[1] = uniform(&mut e.rng, c.lin_vel_y);
+        e.command[2] = uniform(&mut e.rng, c.ang_vel_yaw);
+        e.kind = if e.rng.random::<f32>() < c.heading_probability {
+            CommandKind::Heading(
+                e.rng
+                    .random_range(-std::f32::consts::PI..std::f32::consts::PI),
+            )
+        } else {
+            CommandKind::Velocity
+        };
+        if Vec2::new(e.command[0], e.command[1]).length() < c.zero_below {
+            e.command[0] = 0.0;
+            e.command[1] = 0.0;
+        }
+        e.next_resample = e.time + c.resample_seconds;
+    }
+
+    fn update_command(&self, e: &mut Env) {
+        let c = &self.cfg.commands;
+        if e.time >= e.next_resample {
+            self.resample_command(e);
+        }
+        let yaw = yaw_of(e.state.base_rot);
+        match e.kind {
+            CommandKind::Velocity => {}
+            CommandKind::Heading(h) => {
+                e.command[2] =
+                    (c.heading_gain * wrap_pi(h - yaw)).clamp(c.ang_vel_yaw[0], c.ang_vel_yaw[1]);
+            }
+            CommandKind::Goal(g) => {
+                let d = g - Vec2::new(e.state.base_pos.x, e.state.base_pos.y);
+                let heading = d.y.atan2(d.x);
+                let err = wrap_pi(heading - yaw);
+                let speed = if d.length() < 0.25 { 0.0 } else { e.goal_speed };
+                // Walk towards the goal in the base frame, turning to face it.
+                e.command[0] = speed * err.cos().max(0.0);
+                e.command[1] = speed * err.sin() * err.cos().max(0.0);
+                e.command[2] = (c.heading_gain * err).clamp(c.ang_vel_yaw[0], c.ang_vel_yaw[1]);
+            }
+        }
+    }
+
+    fn step(&self, e: &mut Env, action: &[f32]) {
+        let cfg = self.cfg;
+        let dt = self.policy_dt();
+        e.done = DoneFlags::default();
+        // Actions to joint targets (non-finite actions are treated as zero).
+        let mut act = [0.0f32; 16];
+        for (a, v) in act.iter_mut().zip(action) {
+            *a = if v.is_finite() { *v } else { 0.0 };
+        }
+        action_to_targets(
+            self.model,
+            &cfg.gait,
+            &cfg.robot.default_pose,
+            self.nominal_feet,
+            &mut e.ftg,
+            dt,
+            &act[..cfg.gait.mode.dim()],
+            &mut e.targets,
+        );
+        // Pushes: a horizontal force over `push_duration` giving a velocity change up to push_velocity.
+        let r = &cfg.randomization;
+        if e.time >= e.next_push {
+            let mass = self.model.urdf.total_mass() as f32;
+            let dv = Vec2::new(e.rng.random_range(-1.0..1.0), e.rng.random_range(-1.0..1.0))
+                * r.push_velocity;
+            e.world.external_force = Vec3::new(dv.x, dv.y, 0.0) * mass / r.push_duration;
+            e.push_until = e.time + r.push_duration;
+            e.next_push = e.time + r.push_interval * e.rng.random_range(0.5..1.5);
+        } else if e.time >= e.push_until {
+            e.world.external_force = Vec3::ZERO;
+        }
+        let mut ok = true;
+        for _ in 0..cfg.physics.decimation {
+            ok &= e.world.step(&e.targets, &cfg.robot);
+            if !ok {
+                break;
+            }
+        }
+        e.time += dt;
+        let prev_qd = e.state.qd;
+        e.world.state(&mut e.state);
+        e.world.contacts(&mut e.contacts);
+        let st = &e.state;
+        let finite = ok
+            && st.base_pos.is_finite()
+            && st.base_linvel.is_finite()
+            && st.base_angvel.is_finite()
+            && st.q.iter().chain(st.qd.iter()).all(|v| v.is_finite());
+        if !finite {
+            e.done.non_finite = true;
+            e.reward = 0.0;
+            e.terms = RewardTerms::default();
+            self.reset(e, false);
+            return;
+        }
+        self.update_command(e);
+
+        // Rewards.
+        let inv = e.state.base_rot.inverse();
+        let v = inv * e.state.base_linvel;
+        let w = inv * e.state.base_angvel;
+        let g = inv * Vec3::NEG_Z;
+        let rw = &cfg.rewards;
+        let mut t = RewardTerms::default();
+        let dv = Vec2::new(e.command[0] - v.x, e.command[1] - v.y);
+        t.tracking_lin_vel = (-dv.length_squared() / rw.tracking_sigma).exp();
+        t.tracking_ang_vel = (-(e.command[2] - w.z).powi(2) / rw.tracking_sigma).exp();
+        t.lin_vel_z = v.z * v.z;
+        t.ang_vel_xy = w.x * w.x + w.y * w.y;
+        t.orientation = g.x * g.x + g.y * g.y;
+        t.torques = e.world.torques.iter().map(|x| x * x).sum();
+        t.dof_acc = (0..NUM_JOINTS)
+            .map(|k| ((e.state.qd[k] - prev_qd[k]) / dt).powi(2))
+            .sum();
+        t.action_rate = (0..16).map(|k| (act[k] - e.actions[0][k]).powi(2)).sum();
+        let moving = Vec2::new(e.command[0], e.command[1]).length() > 0.1;
+        for leg in 0..NUM_LEGS {
+            let contact = e.contacts.foot[leg];
+            let first = contact && !e.last_contact[leg] && e.air_time[leg] > 0.0;
+            e.air_time[leg] += dt;
+            if first && moving {
+                t.feet_air_time += e.air_time[leg] - 0.5;
+            }
+            if contact {
+                e.air_time[leg] = 0.0;
+            }
+            e.last_contact[leg] = contact;
+        }
+        t.collision = e
+            .contacts
+            .thigh
+            .iter()
+            .chain(e.contacts.shank.iter())
+            .filter(|&&c| c)
+            .count() as f32;
+        let mut reward = t.total(rw, dt);
+
+        // Terminations.
+        let tc = &cfg.termination;
+        let (roll, pitch) = {
+            let (_, p, r) = e.state.base_rot.to_euler(glam::EulerRot::ZYX);
+            (r, p)
+        };
+        e.done.base_contact = tc.base_contact && e.contacts.base;
+        e.done.tilt = roll.abs() > tc.max_roll_pitch || pitch.abs() > tc.max_roll_pitch;
+        let (bx, by) = (e.state.base_pos.x, e.state.base_pos.y);
+        e.done.fall = !self.terrain.grid().is_traversable(bx, by)
+            && e.state.base_pos.z < e.spawn_ground + cfg.robot.base_height - tc.fall_depth;
+        e.done.timeout = e.time >= tc.episode_seconds - 1e-4;
+        if e.done.terminated() {
+            reward += rw.termination;
+        }
+        e.reward = reward;
+        e.terms = t;
+
+        // Histories.
+        e.actions[1] = e.actions[0];
+        e.actions[0] = act;
+        e.pos_err_hist[1] = e.pos_err_hist[0];
+        e.vel_hist[1] = e.vel_hist[0];
+        for k in 0..NUM_JOINTS {
+            e.pos_err_hist[0][k] = e.targets[k] - e.state.q[k];
+            e.vel_hist[0][k] = e.state.qd[k];
+        }
+        e.last_qd = e.state.qd;
+        if e.done.terminated() || e.done.truncated() {
+            self.reset(e, true);
+        }
+    }
+
+    fn proprio(&self, e: &Env, out: &mut [f32]) {
+        let inv = e.state.base_rot.inverse();
+        let v = inv * e.state.base_linvel;
+        let w = inv * e.state.base_angvel;
+        let g = inv * Vec3::NEG_Z;
+        let mut wr = Writer::new(out, &PROPRIO);
+        wr.put(
+            "command",
+            [e.command[0] * 2.0, e.command[1] * 2.0, e.command[2] * 0.25],
+        );
+        wr.put("gravity", g.to_array());
+        wr.put("base_lin_vel", v.to_array());
+        wr.put("base_ang_vel", w.to_array());
+        let d = &self.cfg.robot.default_pose;
+        wr.put("joint_pos", (0..NUM_JOINTS).map(|k| e.state.q[k] - d[k]));
+        wr.put("joint_vel", e.state.qd);
+        wr.put(
+            "joint_pos_err_hist",
+            e.pos_err_hist.iter().flatten().copied(),
+        );
+        wr.put("joint_vel_hist", e.vel_hist.iter().flatten().copied());
+        wr.put("prev_actions", e.actions.iter().flatten().copied());
+        wr.put(
+            "leg_phase",
+            e.ftg
+                .phase
+                .iter()
+                .map(|p| p.sin())
+                .chain(e.ftg.phase.iter().map(|p| p.cos())),
+        );
+        let freq = if self.cfg.gait.mode == ActionMode::Ftg {
+            e.ftg.frequency
+        } else {
+            [0.0; 4]
+        };
+        wr.put("leg_freq", freq);
+        wr.put("padding", []);
+        wr.finish();
+    }
+
+    fn privileged(&self, e: &Env, out: &mut [f32]) {
+        let c = &e.contacts;
+        let b = |x: bool| if x { 1.0 } else { 0.0 };
+        let mut wr = Writer::new(out, &PRIVILEGED);
+        wr.put("foot_contact", c.foot.map(b));
+        wr.put("foot_force", c.foot_force.iter().flat_map(|f| f.to_array()));
+        wr.put(
+            "foot_normal",
+            c.foot_normal.iter().flat_map(|f| f.to_array()),
+        );
+        wr.put("friction", [e.friction; 4]);
+        wr.put(
+            "thigh_shank_contact",
+            c.thigh.map(b).into_iter().chain(c.shank.map(b)),
+        );
+        let f = e.world.external_force * 0.01;
+        let t = e.world.external_torque * 0.1;
+        wr.put("external_wrench", [f.x, f.y, f.z, t.x, t.y, t.z]);
+        wr.put("feet_air_time", e.air_time);
+        wr.finish();
+    }
+}

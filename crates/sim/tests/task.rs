@@ -1,0 +1,232 @@
+//! The locomotion task's contracts: observation shapes and finiteness, bitwise determinism for any rayon
+//! pool size, time-out as truncation, terminations, and a non-finite env reset without stopping the batch.
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use wary_sim::glam::{Quat, Vec3};
+use wary_sim::task::obs::{HEIGHTS_DIM, PRIVILEGED_DIM, PROPRIO_DIM};
+use wary_sim::task::{LocomotionTask, Observations, StepOutputs, TaskConfig};
+use wary_sim::terrain::TerrainConfig;
+
+fn small(num_envs: usize) -> TaskConfig {
+    TaskConfig {
+        num_envs,
+        terrain: TerrainConfig {
+            resolution: 0.1,
+            tile_size: 4.0,
+            levels: 2,
+            columns: 2,
+            border: 2.0,
+            ..TerrainConfig::default()
+        },
+        max_init_level: 1,
+        ..TaskConfig::default()
+    }
+}
+
+struct Buffers {
+    proprio: Vec<f32>,
+    truth: Vec<f32>,
+    noisy: Vec<f32>,
+    missing: Vec<f32>,
+    privileged: Vec<f32>,
+    reward: Vec<f32>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+}
+
+impl Buffers {
+    fn new(n: usize) -> Self {
+        Buffers {
+            proprio: vec![0.0; n * PROPRIO_DIM],
+            truth: vec![0.0; n * HEIGHTS_DIM],
+            noisy: vec![0.0; n * HEIGHTS_DIM],
+            missing: vec![0.0; n * HEIGHTS_DIM],
+            privileged: vec![0.0; n * PRIVILEGED_DIM],
+            reward: vec![0.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+        }
+    }
+
+    fn step(&mut self, task: &mut LocomotionTask, actions: &[f32]) {
+        task.step(
+            actions,
+            StepOutputs {
+                reward: &mut self.reward,
+                terminated: &mut self.terminated,
+                truncated: &mut self.truncated,
+            },
+        );
+        self.observe(task);
+    }
+
+    fn observe(&mut self, task: &mut LocomotionTask) {
+        task.observe(Observations {
+            proprio: &mut self.proprio,
+            heights_true: &mut self.truth,
+            heights_noisy: &mut self.noisy,
+            heights_missing: &mut self.missing,
+            privileged: &mut self.privileged,
+        });
+    }
+}
+
+/// Run `steps` random-action steps and return every observation and reward as bits.
+fn trajectory(seed: u64, steps: usize) -> Vec<u32> {
+    let n = 3;
+    let mut task = LocomotionTask::new(small(n), seed).unwrap();
+    let mut b = Buffers::new(n);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut bits = Vec::new();
+    let mut actions = vec![0.0f32; n * task.action_dim()];
+    for _ in 0..steps {
+        for a in &mut actions {
+            *a = rng.random_range(-1.0..1.0);
+        }
+        b.step(&mut task, &actions);
+        for v in b
+            .proprio
+            .iter()
+            .chain(&b.noisy)
+            .chain(&b.truth)
+            .chain(&b.privileged)
+            .chain(&b.reward)
+        {
+            bits.push(v.to_bits());
+        }
+    }
+    bits
+}
+
+#[test]
+fn observations_have_the_documented_shapes_and_are_finite() {
+    let n = 2;
+    let mut task = LocomotionTask::new(small(n), 1).unwrap();
+    assert_eq!(task.action_dim(), 16);
+    let mut b = Buffers::new(n);
+    b.observe(&mut task);
+    let actions = vec![0.0; n * 16];
+    for _ in 0..25 {
+        b.step(&mut task, &actions);
+    }
+    for v in b
+        .proprio
+        .iter()
+        .chain(&b.truth)
+        .chain(&b.noisy)
+        .chain(&b.privileged)
+        .chain(&b.reward)
+    {
+        assert!(v.is_finite());
+    }
+    // Gravity in the base frame is a unit vector, mostly down, while standing/trotting.
+    let g = &b.proprio[3..6];
+    assert!(((g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt() - 1.0).abs() < 1e-4);
+    assert!(g[2] < -0.8, "{g:?}");
+    // The feet are near the ground: the innermost ring point is a few cm below/above.
+    assert!(b.truth[0].abs() < 0.15, "{}", b.truth[0]);
+    // Friction in the privileged state lies in the randomisation range.
+    let mu = b.privileged[28];
+    assert!((0.5..=1.25).contains(&mu), "{mu}");
+}
+
+#[test]
+fn same_seed_is_bitwise_identical_for_any_thread_count() {
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let two = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    let a = one.install(|| trajectory(7, 30));
+    let b = two.install(|| trajectory(7, 30));
+    assert_eq!(a.len(), b.len());
+    assert!(a == b, "trajectories differ between 1 and 2 threads");
+    let c = two.install(|| trajectory(8, 30));
+    assert!(a != c, "different seeds should differ");
+}
+
+#[test]
+fn time_out_is_a_truncation() {
+    let mut cfg = small(2);
+    cfg.termination.episode_seconds = 0.2;
+    let mut task = LocomotionTask::new(cfg, 3).unwrap();
+    let mut b = Buffers::new(2);
+    let actions = vec![0.0; 2 * 16];
+    for i in 0..10 {
+        b.step(&mut task, &actions);
+        let last = i == 9;
+        assert_eq!(b.truncated, vec![last; 2], "step {i}");
+        assert_eq!(b.terminated, vec![false; 2], "step {i}");
+    }
+    assert_eq!(task.stats().timeouts, 2);
+}
+
+#[test]
+fn upside_down_terminates_with_the_penalty() {
+    let mut task = LocomotionTask::new(small(2), 4).unwrap();
+    let pos = task.state(0).base_pos;
+    let pose = task.config().robot.default_pose;
+    task.world_mut(0)
+        .reset(pos, Quat::from_rotation_x(2.5), &pose);
+    let mut b = Buffers::new(2);
+    b.step(&mut task, &vec![0.0; 2 * 16]);
+    assert!(
+        b.terminated[0] && !b.truncated[0],
+        "{:?}",
+        task.done_flags(0)
+    );
+    assert!(task.done_flags(0).tilt);
+    assert!(!b.terminated[1]);
+    // The step's (clipped, non-negative) reward plus the termination penalty.
+    let pen = task.config().rewards.termination;
+    assert!(
+        b.reward[0] >= pen && b.reward[0] < pen + 0.05,
+        "{}",
+        b.reward[0]
+    );
+    assert_eq!(task.stats().terminations, 1);
+}
+
+#[test]
+fn a_non_finite_env_is_reset_and_counted_while_the_batch_goes_on() {
+    let mut task = LocomotionTask::new(small(3), 5).unwrap();
+    let mut b = Buffers::new(3);
+    let actions = vec![0.0; 3 * 16];
+    b.step(&mut task, &actions);
+    {
+        let w = task.world_mut(1);
+        let h = w.body_handles()[0];
+        w.rapier_mut().bodies[h].set_linvel(Vec3::new(f32::NAN, 0.0, 0.0), true);
+    }
+    b.step(&mut task, &actions);
+    assert!(task.done_flags(1).non_finite, "{:?}", task.done_flags(1));
+    assert!(b.truncated[1] && !b.terminated[1]);
+    assert_eq!(task.stats().non_finite_resets, 1);
+    for _ in 0..5 {
+        b.step(&mut task, &actions);
+    }
+    assert!(b.proprio.iter().chain(&b.reward).all(|v| v.is_finite()));
+    assert!(task.state(1).base_pos.is_finite());
+}
+
+#[test]
+fn heading_and_goal_commands_turn_towards_the_target() {
+    let mut task = LocomotionTask::new(small(1), 6).unwrap();
+    let p = task.state(0).base_pos;
+    // A goal to the robot's left (in world terms, +90° from its heading) asks for a positive yaw rate.
+    let fwd = task.state(0).base_rot * Vec3::X;
+    let left = Vec3::new(-fwd.y, fwd.x, 0.0);
+    task.set_goal(
+        0,
+        wary_sim::glam::Vec2::new(p.x + 3.0 * left.x, p.y + 3.0 * left.y),
+        0.8,
+    );
+    let mut b = Buffers::new(1);
+    b.step(&mut task, &[0.0; 16]);
+    let c = task.command(0);
+    assert!(c[2] > 0.3, "{c:?}");
+}
