@@ -210,6 +210,12 @@ impl RobotModel {
         Arc::new(RobotModel::from_urdf(urdf).expect("the bundled ANYmal-D URDF is a quadruped"))
     }
 
+    /// Escape hatch: the `rapier3d-urdf` template (bodies, colliders, impulse joints at q = 0, base at
+    /// the origin) that every [`RobotWorld`](crate::world::RobotWorld) clones.
+    pub fn rapier_template(&self) -> &UrdfRobot {
+        &self.template
+    }
+
     /// Load a quadruped URDF file (ANYmal B, C or D layout: joint names as in [`JOINT_NAMES`], feet as
     /// in [`FOOT_NAMES`]).
     pub fn from_file(

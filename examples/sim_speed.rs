@@ -1,0 +1,152 @@
+//! Env steps per second of the locomotion task with random actions, by wall clock and by CPU time
+//! (`/proc/self/stat`, so the figure per core holds on a busy machine), for profiling and the report.
+//!
+//! `cargo run --release --example sim_speed -- --envs 64 --threads 1 --seconds 10`
+
+use std::time::Instant;
+
+use clap::Parser;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use wary::cli::{RunArgs, write_json};
+use wary_sim::task::obs::{HEIGHTS_DIM, PRIVILEGED_DIM, PROPRIO_DIM};
+use wary_sim::task::{LocomotionTask, Observations, StepOutputs, TaskConfig};
+use wary_sim::terrain::{TerrainKind, TerrainProportions};
+
+#[derive(Parser)]
+struct Args {
+    #[command(flatten)]
+    run: RunArgs,
+    /// Number of envs.
+    #[arg(long, default_value_t = 64)]
+    envs: usize,
+    /// Rayon threads.
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
+    /// Policy steps to run.
+    #[arg(long, default_value_t = 200)]
+    steps: usize,
+    /// Rapier solver iterations (default: the task default).
+    #[arg(long)]
+    iters: Option<usize>,
+    /// Rapier internal PGS iterations.
+    #[arg(long)]
+    pgs: Option<usize>,
+    /// Warm-start joints.
+    #[arg(long)]
+    warm: Option<bool>,
+    /// Flat terrain instead of the mixed curriculum map.
+    #[arg(long)]
+    flat: bool,
+    /// Zero actions (the FTG alone) instead of uniform random actions in [-1, 1].
+    #[arg(long)]
+    zero: bool,
+    /// A small map (2 levels × 4 columns) instead of the default 10 × 20, for callgrind runs.
+    #[arg(long)]
+    small: bool,
+    /// Skip observations.
+    #[arg(long)]
+    no_observe: bool,
+}
+
+/// CPU seconds (user + system, all threads) of this process.
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let after = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
+    let f: Vec<&str> = after.split_whitespace().collect();
+    let ticks: f64 = f.get(11).and_then(|v| v.parse().ok()).unwrap_or(0.0)
+        + f.get(12).and_then(|v| v.parse().ok()).unwrap_or(0.0);
+    ticks / 100.0
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    let out = args.run.out_dir("sim_speed")?;
+    let mut cfg = TaskConfig {
+        num_envs: args.envs,
+        ..TaskConfig::default()
+    };
+    if let Some(v) = args.iters {
+        cfg.physics.solver_iterations = v;
+    }
+    if let Some(v) = args.pgs {
+        cfg.physics.pgs_iterations = v;
+    }
+    if let Some(v) = args.warm {
+        cfg.physics.warmstart_joints = v;
+    }
+    if args.small {
+        cfg.terrain.levels = 2;
+        cfg.terrain.columns = 4;
+        cfg.max_init_level = 1;
+    }
+    if args.flat {
+        cfg.terrain.proportions = TerrainProportions::only(TerrainKind::Flat);
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.threads)
+        .build()?;
+    let mut task = pool.install(|| LocomotionTask::new(cfg.clone(), args.run.seed))?;
+    let n = args.envs;
+    let a = task.action_dim();
+    let mut rng = ChaCha8Rng::seed_from_u64(args.run.seed);
+    let mut actions = vec![0.0f32; n * a];
+    let (mut reward, mut term, mut trunc) = (vec![0.0; n], vec![false; n], vec![false; n]);
+    let mut proprio = vec![0.0; n * PROPRIO_DIM];
+    let (mut ht, mut hn, mut hm) = (
+        vec![0.0; n * HEIGHTS_DIM],
+        vec![0.0; n * HEIGHTS_DIM],
+        vec![0.0; n * HEIGHTS_DIM],
+    );
+    let mut privileged = vec![0.0; n * PRIVILEGED_DIM];
+    let (c0, t0) = (cpu_seconds(), Instant::now());
+    let mut dones = 0usize;
+    pool.install(|| {
+        for _ in 0..args.steps {
+            if !args.zero {
+                for v in &mut actions {
+                    *v = rng.random_range(-1.0..1.0);
+                }
+            }
+            task.step(
+                &actions,
+                StepOutputs {
+                    reward: &mut reward,
+                    terminated: &mut term,
+                    truncated: &mut trunc,
+                },
+            );
+            dones += term.iter().filter(|&&d| d).count();
+            if !args.no_observe {
+                task.observe(Observations {
+                    proprio: &mut proprio,
+                    heights_true: &mut ht,
+                    heights_noisy: &mut hn,
+                    heights_missing: &mut hm,
+                    privileged: &mut privileged,
+                });
+            }
+        }
+    });
+    let wall = t0.elapsed().as_secs_f64();
+    let cpu = cpu_seconds() - c0;
+    let env_steps = (n * args.steps) as f64;
+    let summary = serde_json::json!({
+        "envs": n, "threads": args.threads, "steps": args.steps, "flat": args.flat, "zero_actions": args.zero,
+        "solver_iterations": cfg.physics.solver_iterations, "pgs_iterations": cfg.physics.pgs_iterations,
+        "warmstart_joints": cfg.physics.warmstart_joints, "observe": !args.no_observe,
+        "env_steps_per_wall_s": env_steps / wall, "env_steps_per_cpu_s": env_steps / cpu.max(1e-9),
+        "terminations": dones, "non_finite_resets": task.stats().non_finite_resets,
+    });
+    write_json(&out.join("summary.json"), &summary)?;
+    println!(
+        "sim_speed: {n} envs, {} threads, i{} pgs{} warm {}: {:.0} env steps/s wall, {:.0} per CPU-second, {dones} terminations",
+        args.threads,
+        cfg.physics.solver_iterations,
+        cfg.physics.pgs_iterations,
+        cfg.physics.warmstart_joints,
+        env_steps / wall,
+        env_steps / cpu.max(1e-9)
+    );
+    Ok(())
+}
