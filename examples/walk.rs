@@ -59,7 +59,7 @@ fn run(
     let mut world = RobotWorld::new(model.clone(), ground, &physics, &robot, start);
     // A small random initial yaw from the seed, so that seeds differ.
     let yaw = rng.random_range(-0.05f32..0.05);
-    world.reset(start, Quat::from_rotation_z(yaw), &robot.default_pose);
+    world.reset(0, start, Quat::from_rotation_z(yaw), &robot.default_pose);
     let mut ftg = Ftg::new(&gait);
     let mut action = [0.0f32; 16];
     for leg in 0..4 {
@@ -67,6 +67,7 @@ fn run(
     }
     let mut targets = [0.0f32; NUM_JOINTS];
     let (mut st, mut ct) = (RobotState::default(), Contacts::default());
+    let mut ok = [true];
     let steps = (seconds / policy_dt).round() as usize;
     let mut trace = Trace {
         name: name.into(),
@@ -90,17 +91,17 @@ fn run(
             &mut targets,
         );
         for _ in 0..physics.decimation {
-            world.step(&targets, &robot);
+            world.step(std::slice::from_ref(&targets), &robot, &mut ok);
         }
-        world.state(&mut st);
-        world.contacts(&mut ct);
+        world.state(0, &mut st);
+        world.contacts(std::slice::from_mut(&mut ct));
         trace.xy.push((st.base_pos.x as f64, st.base_pos.y as f64));
         trace.z.push(st.base_pos.z as f64);
         trace.contacts.push(ct.foot);
         let up = st.base_rot * Vec3::Z;
         if ct.base || st.base_pos.z < 0.3 || up.z < 0.5 {
             trace.falls += 1;
-            world.reset(start, Quat::IDENTITY, &robot.default_pose);
+            world.reset(0, start, Quat::IDENTITY, &robot.default_pose);
             ftg = Ftg::new(&gait);
         }
     }

@@ -196,9 +196,14 @@ pub struct Contacts {
 }
 
 const FOOT_TAG: u128 = 1 << 8;
+const ROBOT_SHIFT: u32 = 16;
 
 /// A collider counts as touching the ground when its contact force exceeds this (N), as legged_gym.
 pub const CONTACT_FORCE: f32 = 1.0;
+
+/// Ground friction: robot colliders carry the env's coefficient and pairs combine by `min`, so the
+/// ground itself is set high enough never to be the minimum.
+const GROUND_FRICTION: f32 = 100.0;
 
 fn part_tag(part: Part, foot: bool) -> u128 {
     match part {
@@ -208,13 +213,11 @@ fn part_tag(part: Part, foot: bool) -> u128 {
     }
 }
 
-/// One robot in its own rapier world.
-pub struct RobotWorld {
-    world: PhysicsWorld,
-    ground: ColliderHandle,
+/// One robot's handles and actuator state inside a [`RobotWorld`].
+#[derive(Debug, Clone)]
+pub struct RobotSlot {
     bodies: Vec<RigidBodyHandle>,
     colliders: Vec<ColliderHandle>,
-    model: Arc<RobotModel>,
     /// Torques applied in the last physics step (joint-table order).
     pub torques: [f32; NUM_JOINTS],
     /// Motor strength multiplier per joint (domain randomisation, 1 = nominal).
@@ -225,22 +228,55 @@ pub struct RobotWorld {
     pub external_torque: Vec3,
 }
 
+impl RobotSlot {
+    /// Rapier handles of the robot's bodies, in model body order (escape hatch).
+    pub fn body_handles(&self) -> &[RigidBodyHandle] {
+        &self.bodies
+    }
+}
+
+/// One rapier world with the ground and one or more robots. Robots never collide with each other
+/// (collision groups) and form separate islands; putting several in one world lets rapier's solver
+/// batch their joints and contacts in SIMD lanes, which is ~1.9× faster per robot than one world each
+/// (`crates/sim/examples/world_layout.rs`).
+pub struct RobotWorld {
+    world: PhysicsWorld,
+    ground: ColliderHandle,
+    model: Arc<RobotModel>,
+    robots: Vec<RobotSlot>,
+    q: Vec<[f32; NUM_JOINTS]>,
+    qd: Vec<[f32; NUM_JOINTS]>,
+}
+
 impl std::fmt::Debug for RobotWorld {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("RobotWorld")
             .field("model", &self.model)
+            .field("robots", &self.robots.len())
             .finish()
     }
 }
 
 impl RobotWorld {
-    /// A world with the ground and the robot standing in `robot.default_pose` at `base_pos`.
+    /// A world with the ground and one robot standing in `robot.default_pose` at `base_pos`.
     pub fn new(
         model: Arc<RobotModel>,
         ground: &Ground,
         physics: &PhysicsConfig,
         robot: &RobotConfig,
         base_pos: Vec3,
+    ) -> RobotWorld {
+        RobotWorld::with_robots(model, ground, physics, robot, &[base_pos])
+    }
+
+    /// A world with the ground and one robot per entry of `base_positions`, each standing in
+    /// `robot.default_pose`.
+    pub fn with_robots(
+        model: Arc<RobotModel>,
+        ground: &Ground,
+        physics: &PhysicsConfig,
+        robot: &RobotConfig,
+        base_positions: &[Vec3],
     ) -> RobotWorld {
         let mut world = PhysicsWorld::new();
         world.gravity = Vec3::new(0.0, 0.0, -9.81);
@@ -254,7 +290,7 @@ impl RobotWorld {
                 ground.translation,
                 ground.rotation,
             ))
-            .friction(robot.friction)
+            .friction(GROUND_FRICTION)
             .friction_combine_rule(CoefficientCombineRule::Min)
             .collision_groups(InteractionGroups::new(
                 GROUND_GROUP,
@@ -263,49 +299,59 @@ impl RobotWorld {
             ))
             .build();
         let ground = world.insert_collider(ground_collider, None);
-        let mut template = model.template.clone();
-        // Tag colliders with their part; the foot is the sphere nearest the foot centre.
-        for (b, link) in template.links.iter_mut().enumerate() {
-            let part = model.parts[b];
-            for co in &mut link.colliders {
-                let c = &mut co.collider;
-                let foot = match part {
-                    Part::Shank(l) => {
-                        let (fb, centre, _) = model.feet[l];
-                        fb == b
-                            && c.shape().as_ball().is_some()
-                            && (c.position().translation - centre.as_vec3()).length() < 1e-4
-                    }
-                    _ => false,
-                };
-                c.user_data = part_tag(part, foot);
-                c.set_friction(robot.friction);
-                c.set_friction_combine_rule(CoefficientCombineRule::Min);
+        let mut robots = Vec::with_capacity(base_positions.len());
+        for r in 0..base_positions.len() {
+            let mut template = model.template.clone();
+            // Tag colliders with robot index and part; the foot is the sphere at the foot centre.
+            for (b, link) in template.links.iter_mut().enumerate() {
+                let part = model.parts[b];
+                link.body.user_data = r as u128;
+                for co in &mut link.colliders {
+                    let c = &mut co.collider;
+                    let foot = match part {
+                        Part::Shank(l) => {
+                            let (fb, centre, _) = model.feet[l];
+                            fb == b
+                                && c.shape().as_ball().is_some()
+                                && (c.position().translation - centre.as_vec3()).length() < 1e-4
+                        }
+                        _ => false,
+                    };
+                    c.user_data = part_tag(part, foot) | ((r as u128) << ROBOT_SHIFT);
+                    c.set_friction(robot.friction);
+                    c.set_friction_combine_rule(CoefficientCombineRule::Min);
+                }
             }
+            let handles = template.insert_using_impulse_joints(
+                &mut world.bodies,
+                &mut world.colliders,
+                &mut world.impulse_joints,
+            );
+            robots.push(RobotSlot {
+                bodies: handles.links.iter().map(|l| l.body).collect(),
+                colliders: handles
+                    .links
+                    .iter()
+                    .flat_map(|l| l.colliders.iter().map(|c| c.handle))
+                    .collect(),
+                torques: [0.0; NUM_JOINTS],
+                strength: [1.0; NUM_JOINTS],
+                external_force: Vec3::ZERO,
+                external_torque: Vec3::ZERO,
+            });
         }
-        let handles = template.insert_using_impulse_joints(
-            &mut world.bodies,
-            &mut world.colliders,
-            &mut world.impulse_joints,
-        );
-        let bodies: Vec<RigidBodyHandle> = handles.links.iter().map(|l| l.body).collect();
-        let colliders = handles
-            .links
-            .iter()
-            .flat_map(|l| l.colliders.iter().map(|c| c.handle))
-            .collect();
+        let n = robots.len();
         let mut rw = RobotWorld {
             world,
             ground,
-            bodies,
-            colliders,
             model,
-            torques: [0.0; NUM_JOINTS],
-            strength: [1.0; NUM_JOINTS],
-            external_force: Vec3::ZERO,
-            external_torque: Vec3::ZERO,
+            robots,
+            q: vec![[0.0; NUM_JOINTS]; n],
+            qd: vec![[0.0; NUM_JOINTS]; n],
         };
-        rw.reset(base_pos, Quat::IDENTITY, &robot.default_pose);
+        for (r, p) in base_positions.iter().enumerate() {
+            rw.reset(r, *p, Quat::IDENTITY, &robot.default_pose);
+        }
         rw
     }
 
@@ -314,11 +360,27 @@ impl RobotWorld {
         &self.model
     }
 
-    /// Teleport the robot: base pose, joint positions `q` (joint-table order), all velocities zero,
-    /// external wrench and torques cleared.
-    pub fn reset(&mut self, base_pos: Vec3, base_rot: Quat, q: &[f32; NUM_JOINTS]) {
+    /// Number of robots in this world.
+    pub fn num_robots(&self) -> usize {
+        self.robots.len()
+    }
+
+    /// Robot `r`'s handles and actuator state.
+    pub fn robot(&self, r: usize) -> &RobotSlot {
+        &self.robots[r]
+    }
+
+    /// Robot `r`'s actuator state, mutable (strength, external wrench).
+    pub fn robot_mut(&mut self, r: usize) -> &mut RobotSlot {
+        &mut self.robots[r]
+    }
+
+    /// Teleport robot `r`: base pose, joint positions `q` (joint-table order), all velocities zero,
+    /// external wrench and torques cleared, bodies re-enabled.
+    pub fn reset(&mut self, r: usize, base_pos: Vec3, base_rot: Quat, q: &[f32; NUM_JOINTS]) {
         let poses = self.model.body_poses(q);
-        for (b, h) in self.bodies.iter().enumerate() {
+        let slot = &mut self.robots[r];
+        for (b, h) in slot.bodies.iter().enumerate() {
             let p = &poses[b];
             let rot = (base_rot * p.rot.as_quat()).normalize();
             let pos = base_pos + base_rot * p.pos.as_vec3();
@@ -330,36 +392,37 @@ impl RobotWorld {
             body.reset_forces(true);
             body.reset_torques(true);
         }
-        self.torques = [0.0; NUM_JOINTS];
-        self.external_force = Vec3::ZERO;
-        self.external_torque = Vec3::ZERO;
+        slot.torques = [0.0; NUM_JOINTS];
+        slot.external_force = Vec3::ZERO;
+        slot.external_torque = Vec3::ZERO;
     }
 
-    /// Set the friction coefficient of the ground and of every robot collider (combined by `min`).
-    pub fn set_friction(&mut self, mu: f32) {
-        self.world.colliders[self.ground].set_friction(mu);
-        for &c in &self.colliders {
+    /// Set the friction coefficient between robot `r` and the ground.
+    pub fn set_friction(&mut self, r: usize, mu: f32) {
+        for &c in &self.robots[r].colliders {
             self.world.colliders[c].set_friction(mu);
         }
     }
 
-    /// Add `mass` kg to the base (at its centre of mass; inertia scaled by the same ratio). Replaces any
-    /// previous added mass; the total is kept above 5% of the nominal base mass.
-    pub fn set_added_base_mass(&mut self, mass: f32) {
+    /// Add `mass` kg to robot `r`'s base (at its centre of mass; inertia scaled by the same ratio).
+    /// Replaces any previous added mass; the total is kept above 5% of the nominal base mass.
+    pub fn set_added_base_mass(&mut self, r: usize, mass: f32) {
         let body = &self.model.urdf.bodies[0];
         let m0 = body.mass as f32;
         let m = (m0 + mass).max(0.05 * m0);
         let inertia = body.inertia.as_mat3() * (m / m0);
         let props = MassProperties::with_inertia_matrix(body.com.as_vec3(), m, inertia);
-        self.world.bodies[self.bodies[0]].set_additional_mass_properties(props, true);
+        self.world.bodies[self.robots[r].bodies[0]].set_additional_mass_properties(props, true);
     }
 
-    /// Joint positions and velocities, joint-table order. Impulse joints have no angle accessor: the
-    /// angle is the twist of the child's rotation relative to the parent's joint frame about the axis.
-    pub fn joint_state(&self, q: &mut [f32; NUM_JOINTS], qd: &mut [f32; NUM_JOINTS]) {
+    /// Joint positions and velocities of robot `r`, joint-table order. Impulse joints have no angle
+    /// accessor: the angle is the twist of the child's rotation relative to the parent's joint frame
+    /// about the axis.
+    pub fn joint_state(&self, r: usize, q: &mut [f32; NUM_JOINTS], qd: &mut [f32; NUM_JOINTS]) {
+        let bodies = &self.robots[r].bodies;
         for (k, j) in self.model.joints.iter().enumerate() {
-            let p = &self.world.bodies[self.bodies[j.parent]];
-            let c = &self.world.bodies[self.bodies[j.child]];
+            let p = &self.world.bodies[bodies[j.parent]];
+            let c = &self.world.bodies[bodies[j.child]];
             let frame = *p.rotation() * j.rot;
             let rel = frame.inverse() * *c.rotation();
             let twist = Vec3::new(rel.x, rel.y, rel.z).dot(j.axis);
@@ -374,66 +437,111 @@ impl RobotWorld {
         }
     }
 
-    /// Largest joint constraint violation: the distance between each joint's anchor on the parent and
-    /// on the child body (m). Impulse joints satisfy it only approximately; it measures solver creep.
-    pub fn joint_error(&self) -> f32 {
+    /// Largest joint constraint violation of robot `r`: the distance between each joint's anchor on the
+    /// parent and on the child body (m). Impulse joints satisfy it only approximately; it measures
+    /// solver creep.
+    pub fn joint_error(&self, r: usize) -> f32 {
+        let bodies = &self.robots[r].bodies;
         let mut worst = 0.0f32;
         for j in &self.model.joints {
-            let p = &self.world.bodies[self.bodies[j.parent]];
-            let c = &self.world.bodies[self.bodies[j.child]];
+            let p = &self.world.bodies[bodies[j.parent]];
+            let c = &self.world.bodies[bodies[j.child]];
             let anchor = p.position().transform_point(j.pos);
             worst = worst.max((anchor - c.translation()).length());
         }
         worst
     }
 
-    /// Full kinematic state.
-    pub fn state(&self, out: &mut RobotState) {
-        let base = &self.world.bodies[self.bodies[0]];
+    /// Full kinematic state of robot `r`.
+    pub fn state(&self, r: usize, out: &mut RobotState) {
+        let bodies = &self.robots[r].bodies;
+        let base = &self.world.bodies[bodies[0]];
         out.base_pos = base.translation();
         out.base_rot = *base.rotation();
         out.base_linvel = base.linvel();
         out.base_angvel = base.angvel();
-        self.joint_state(&mut out.q, &mut out.qd);
+        self.joint_state(r, &mut out.q, &mut out.qd);
         for leg in 0..NUM_LEGS {
             let (b, c, _) = self.model.feet[leg];
-            let body = &self.world.bodies[self.bodies[b]];
+            let body = &self.world.bodies[bodies[b]];
             out.feet[leg] = body.position().transform_point(c.as_vec3());
         }
     }
 
-    /// One physics step: PD torques towards `targets` (joint-table order), the external wrench, then
-    /// `rapier`'s step. Returns `false` if the state became non-finite (rapier quarantined a body, or a
-    /// joint reading is NaN); the caller should reset.
-    pub fn step(&mut self, targets: &[f32; NUM_JOINTS], robot: &RobotConfig) -> bool {
-        let mut q = [0.0; NUM_JOINTS];
-        let mut qd = [0.0; NUM_JOINTS];
-        self.joint_state(&mut q, &mut qd);
-        for h in &self.bodies {
-            let b = &mut self.world.bodies[*h];
-            b.reset_torques(false);
-            b.reset_forces(false);
+    /// One physics step of every robot: PD torques towards `targets[r]` (joint-table order), the
+    /// external wrenches, then rapier's step. `ok[r]` is cleared if robot `r`'s state became non-finite
+    /// (rapier quarantined one of its bodies, or a joint reading is NaN); reset it.
+    ///
+    /// # Panics
+    /// If `targets` or `ok` does not have one entry per robot.
+    #[track_caller]
+    pub fn step(&mut self, targets: &[[f32; NUM_JOINTS]], robot: &RobotConfig, ok: &mut [bool]) {
+        let n = self.robots.len();
+        assert!(
+            targets.len() == n && ok.len() == n,
+            "RobotWorld::step: {n} robots need {n} targets and flags, got {} and {}",
+            targets.len(),
+            ok.len()
+        );
+        for r in 0..n {
+            let (mut q, mut qd) = (self.q[r], self.qd[r]);
+            self.joint_state(r, &mut q, &mut qd);
+            let slot = &mut self.robots[r];
+            for h in &slot.bodies {
+                let b = &mut self.world.bodies[*h];
+                b.reset_torques(false);
+                b.reset_forces(false);
+            }
+            for (k, j) in self.model.joints.iter().enumerate() {
+                let tau = pd_torque(robot, slot.strength[k], targets[r][k], q[k], qd[k]);
+                slot.torques[k] = tau;
+                let axis = *self.world.bodies[slot.bodies[j.parent]].rotation() * j.rot * j.axis;
+                self.world.bodies[slot.bodies[j.child]].add_torque(tau * axis, false);
+                self.world.bodies[slot.bodies[j.parent]].add_torque(-tau * axis, false);
+            }
+            let base = &mut self.world.bodies[slot.bodies[0]];
+            base.add_force(slot.external_force, false);
+            base.add_torque(slot.external_torque, false);
+            if !q.iter().chain(qd.iter()).all(|v| v.is_finite()) {
+                ok[r] = false;
+            }
+            self.q[r] = q;
+            self.qd[r] = qd;
         }
-        for (k, j) in self.model.joints.iter().enumerate() {
-            let tau = pd_torque(robot, self.strength[k], targets[k], q[k], qd[k]);
-            self.torques[k] = tau;
-            let axis = *self.world.bodies[self.bodies[j.parent]].rotation() * j.rot * j.axis;
-            self.world.bodies[self.bodies[j.child]].add_torque(tau * axis, false);
-            self.world.bodies[self.bodies[j.parent]].add_torque(-tau * axis, false);
-        }
-        let base = &mut self.world.bodies[self.bodies[0]];
-        base.add_force(self.external_force, false);
-        base.add_torque(self.external_torque, false);
         self.world.step();
-        let ok = self.world.quarantine().bodies().is_empty()
-            && q.iter().chain(qd.iter()).all(|v| v.is_finite())
-            && self.world.bodies[self.bodies[0]].translation().is_finite();
-        ok
+        for h in self.world.quarantine().bodies() {
+            if let Some(b) = self.world.bodies.get(*h) {
+                let r = b.user_data as usize;
+                if r < n {
+                    ok[r] = false;
+                }
+            }
+        }
+        for r in 0..n {
+            if !self.world.bodies[self.robots[r].bodies[0]]
+                .translation()
+                .is_finite()
+            {
+                ok[r] = false;
+            }
+        }
     }
 
-    /// Ground contacts after the last physics step (a contact counts above [`CONTACT_FORCE`]).
-    pub fn contacts(&self, out: &mut Contacts) {
-        *out = Contacts::default();
+    /// Ground contacts of every robot after the last physics step (a contact counts above
+    /// [`CONTACT_FORCE`]).
+    ///
+    /// # Panics
+    /// If `out` does not have one entry per robot.
+    #[track_caller]
+    pub fn contacts(&self, out: &mut [Contacts]) {
+        assert_eq!(
+            out.len(),
+            self.robots.len(),
+            "RobotWorld::contacts: one entry per robot"
+        );
+        for c in out.iter_mut() {
+            *c = Contacts::default();
+        }
         let inv_dt = 1.0 / self.world.integration_parameters.dt;
         for pair in self.world.narrow_phase.contact_pairs_with(self.ground) {
             if !pair.has_any_active_contact() {
@@ -448,6 +556,9 @@ impl RobotWorld {
                 continue;
             };
             let tag = co.user_data;
+            let Some(out) = out.get_mut((tag >> ROBOT_SHIFT) as usize) else {
+                continue;
+            };
             let force = sign * pair.total_impulse() * inv_dt;
             if force.length() < CONTACT_FORCE {
                 continue;
@@ -481,11 +592,6 @@ impl RobotWorld {
     pub fn rapier_mut(&mut self) -> &mut PhysicsWorld {
         &mut self.world
     }
-
-    /// Rapier handles of the robot's bodies, in model body order (escape hatch).
-    pub fn body_handles(&self) -> &[RigidBodyHandle] {
-        &self.bodies
-    }
 }
 
 #[cfg(test)]
@@ -508,11 +614,13 @@ mod tests {
         );
         let mut st = RobotState::default();
         let mut ct = Contacts::default();
+        let mut ok = [true];
         for _ in 0..400 {
-            assert!(w.step(&robot.default_pose, &robot));
+            w.step(&[robot.default_pose], &robot, &mut ok);
         }
-        w.state(&mut st);
-        w.contacts(&mut ct);
+        assert!(ok[0]);
+        w.state(0, &mut st);
+        w.contacts(std::slice::from_mut(&mut ct));
         assert!(
             st.base_pos.z > 0.5 && st.base_pos.z < 0.6,
             "{:?}",
@@ -527,7 +635,7 @@ mod tests {
             ct.foot_normal.iter().all(|n| (n.z - 1.0).abs() < 1e-3),
             "{ct:?}"
         );
-        assert!(w.joint_error() < 2e-3, "{}", w.joint_error());
+        assert!(w.joint_error(0) < 2e-3, "{}", w.joint_error(0));
         // Joint angles read back from the bodies are near the targets (steady-state error under load).
         for k in 0..NUM_JOINTS {
             assert!(
@@ -550,20 +658,61 @@ mod tests {
             &robot,
             Vec3::new(0.0, 0.0, 0.6),
         );
-        w.set_added_base_mass(5.0);
+        w.set_added_base_mass(0, 5.0);
         w.reset(
+            0,
             Vec3::new(0.0, 0.0, 0.6),
             Quat::IDENTITY,
             &robot.default_pose,
         );
+        let mut ok = [true];
         for _ in 0..400 {
-            w.step(&robot.default_pose, &robot);
+            w.step(&[robot.default_pose], &robot, &mut ok);
         }
         let mut ct = Contacts::default();
-        w.contacts(&mut ct);
+        w.contacts(std::slice::from_mut(&mut ct));
         let fz: f32 = ct.foot_force.iter().map(|f| f.z).sum();
         let mg = (model.urdf.total_mass() as f32 + 5.0) * 9.81;
         assert!((fz - mg).abs() < 0.1 * mg, "sum fz {fz} vs (m + 5) g {mg}");
+    }
+
+    /// Robots sharing a world do not touch each other and each carries its own weight.
+    #[test]
+    fn robots_in_one_world_are_independent() {
+        let model = RobotModel::anymal_d();
+        let robot = RobotConfig::default();
+        let starts = [
+            Vec3::new(0.0, 0.0, 0.6),
+            Vec3::new(0.3, 0.0, 0.6),
+            Vec3::new(5.0, 0.0, 0.6),
+        ];
+        let mut w = RobotWorld::with_robots(
+            model.clone(),
+            &Ground::flat(10.0),
+            &PhysicsConfig::default(),
+            &robot,
+            &starts,
+        );
+        let mut ok = [true; 3];
+        for _ in 0..300 {
+            w.step(&[robot.default_pose; 3], &robot, &mut ok);
+        }
+        assert_eq!(ok, [true; 3]);
+        let mut ct = [Contacts::default(); 3];
+        w.contacts(&mut ct);
+        let mg = model.urdf.total_mass() as f32 * 9.81;
+        let mut st = RobotState::default();
+        for r in 0..3 {
+            let fz: f32 = ct[r].foot_force.iter().map(|f| f.z).sum();
+            assert!((fz - mg).abs() < 0.1 * mg, "robot {r}: {fz} vs {mg}");
+            w.state(r, &mut st);
+            // Overlapping robots 0 and 1 pass through each other: both stand where they started.
+            assert!(
+                (st.base_pos.x - starts[r].x).abs() < 0.05 && st.base_pos.z > 0.5,
+                "{r}: {:?}",
+                st.base_pos
+            );
+        }
     }
 
     /// The heightfield's rows run along +x and columns along +y: a ramp in x reads back in x.

@@ -74,8 +74,13 @@ impl Buffers {
 
 /// Run `steps` random-action steps and return every observation and reward as bits.
 fn trajectory(seed: u64, steps: usize) -> Vec<u32> {
-    let n = 3;
-    let mut task = LocomotionTask::new(small(n), seed).unwrap();
+    let n = 5;
+    // Two worlds (3 + 2 robots), so that the split over threads is exercised.
+    let cfg = TaskConfig {
+        robots_per_world: 3,
+        ..small(n)
+    };
+    let mut task = LocomotionTask::new(cfg, seed).unwrap();
     let mut b = Buffers::new(n);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut bits = Vec::new();
@@ -170,8 +175,8 @@ fn upside_down_terminates_with_the_penalty() {
     let mut task = LocomotionTask::new(small(2), 4).unwrap();
     let pos = task.state(0).base_pos;
     let pose = task.config().robot.default_pose;
-    task.world_mut(0)
-        .reset(pos, Quat::from_rotation_x(2.5), &pose);
+    let (w, r) = task.world_mut(0);
+    w.reset(r, pos, Quat::from_rotation_x(2.5), &pose);
     let mut b = Buffers::new(2);
     b.step(&mut task, &vec![0.0; 2 * 16]);
     assert!(
@@ -198,8 +203,8 @@ fn a_non_finite_env_is_reset_and_counted_while_the_batch_goes_on() {
     let actions = vec![0.0; 3 * 16];
     b.step(&mut task, &actions);
     {
-        let w = task.world_mut(1);
-        let h = w.body_handles()[0];
+        let (w, r) = task.world_mut(1);
+        let h = w.robot(r).body_handles()[0];
         w.rapier_mut().bodies[h].set_linvel(Vec3::new(f32::NAN, 0.0, 0.0), true);
     }
     b.step(&mut task, &actions);

@@ -1,7 +1,9 @@
 //! The locomotion task: N ANYmal-D robots on one shared terrain, stepped in parallel.
 //!
-//! - One rapier world per env (measured against all robots in one world: see `benches/sim.rs` and the
-//!   crate docs), all sharing the terrain heightfield through a reference-counted shape.
+//! - Envs are grouped [`TaskConfig::robots_per_world`] to a rapier world (16 by default: rapier batches
+//!   independent robots' joints and contacts in SIMD lanes, ~1.9× faster per robot than one world each,
+//!   `crates/sim/examples/world_layout.rs`); all worlds share the terrain heightfield through a
+//!   reference-counted shape. The grouping is fixed by the config, never by the thread count.
 //! - Envs are stepped with rayon; each env has its own `ChaCha8Rng` stream from `(seed, index)` and its
 //!   own [`NoiseField`], so results are bit-identical for any rayon pool size.
 //! - Observations are written into caller buffers ([`Observations`]) with the layouts of [`obs`].
@@ -132,6 +134,8 @@ impl Default for TerminationConfig {
 pub struct TaskConfig {
     /// Number of envs.
     pub num_envs: usize,
+    /// Envs per rapier world (the last world may hold fewer). Results depend on it (not on threads).
+    pub robots_per_world: usize,
     /// Robot actuators and initial pose.
     pub robot: RobotConfig,
     /// Physics stepping.
@@ -160,6 +164,7 @@ impl Default for TaskConfig {
     fn default() -> Self {
         TaskConfig {
             num_envs: 64,
+            robots_per_world: 16,
             robot: RobotConfig::default(),
             physics: PhysicsConfig::default(),
             gait: GaitConfig::default(),
@@ -190,6 +195,9 @@ impl Validate for TaskConfig {
     fn validate(&self) -> Result<(), SimError> {
         if self.num_envs == 0 {
             return Err(SimError::invalid("num_envs", "must be >= 1"));
+        }
+        if self.robots_per_world == 0 {
+            return Err(SimError::invalid("robots_per_world", "must be >= 1"));
         }
         self.robot.validate()?;
         self.physics.validate()?;
@@ -314,7 +322,6 @@ enum CommandKind {
 }
 
 struct Env {
-    world: RobotWorld,
     rng: ChaCha8Rng,
     ftg: Ftg,
     state: RobotState,
@@ -342,6 +349,19 @@ struct Env {
     done: DoneFlags,
     reward: f32,
     terms: RewardTerms,
+    torques: [f32; NUM_JOINTS],
+    external_force: Vec3,
+    external_torque: Vec3,
+    actions_in: [f32; 16],
+}
+
+/// One rapier world and the envs whose robots live in it (env `k` of the group is robot `k`).
+struct Group {
+    world: RobotWorld,
+    envs: Vec<Env>,
+    targets: Vec<[f32; NUM_JOINTS]>,
+    ok: Vec<bool>,
+    contacts: Vec<Contacts>,
 }
 
 /// Borrow the read-only parts of the task (disjoint from `envs`, `noise`, `stats`).
@@ -364,7 +384,9 @@ pub struct LocomotionTask {
     ground: Ground,
     scanner: Scanner,
     nominal_feet: [DVec3; NUM_LEGS],
-    envs: Vec<Env>,
+    groups: Vec<Group>,
+    per_world: usize,
+    num_envs: usize,
     noise: Vec<NoiseField>,
     anchors: Vec<[f32; 3]>,
     yaw: Vec<f32>,
@@ -374,7 +396,7 @@ pub struct LocomotionTask {
 impl std::fmt::Debug for LocomotionTask {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("LocomotionTask")
-            .field("num_envs", &self.envs.len())
+            .field("num_envs", &self.num_envs)
             .field("stats", &self.stats)
             .finish()
     }
@@ -423,52 +445,68 @@ impl LocomotionTask {
         let ground = Ground::from_grid(terrain.grid());
         let nominal_feet = model.foot_positions_fk(&cfg.robot.default_pose);
         let n = cfg.num_envs;
-        let envs: Vec<Env> = (0..n)
+        let g = cfg.robots_per_world.min(n);
+        let make_env = |i: usize| {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_0f_7a5c);
+            rng.set_stream(i as u64);
+            let level = if cfg.curriculum {
+                rng.random_range(0..=cfg.max_init_level.min(terrain.levels() - 1))
+            } else {
+                rng.random_range(0..terrain.levels())
+            };
+            Env {
+                rng,
+                ftg: Ftg::new(&cfg.gait),
+                state: RobotState::default(),
+                contacts: Contacts::default(),
+                command: [0.0; 3],
+                kind: CommandKind::Velocity,
+                goal_speed: 0.0,
+                time: 0.0,
+                next_resample: 0.0,
+                next_push: 0.0,
+                push_until: 0.0,
+                level,
+                column: i % terrain.columns(),
+                spawn: Vec3::ZERO,
+                spawn_ground: 0.0,
+                friction: 1.0,
+                targets: cfg.robot.default_pose,
+                actions: [[0.0; 16]; 2],
+                pos_err_hist: [[0.0; NUM_JOINTS]; 2],
+                vel_hist: [[0.0; NUM_JOINTS]; 2],
+                last_qd: [0.0; NUM_JOINTS],
+                air_time: [0.0; NUM_LEGS],
+                last_contact: [false; NUM_LEGS],
+                done: DoneFlags::default(),
+                reward: 0.0,
+                terms: RewardTerms::default(),
+                torques: [0.0; NUM_JOINTS],
+                external_force: Vec3::ZERO,
+                external_torque: Vec3::ZERO,
+                actions_in: [0.0; 16],
+            }
+        };
+        let groups: Vec<Group> = (0..n.div_ceil(g))
             .into_par_iter()
-            .map(|i| {
-                let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_0f_7a5c);
-                rng.set_stream(i as u64);
-                let world = RobotWorld::new(
-                    model.clone(),
-                    &ground,
-                    &cfg.physics,
-                    &cfg.robot,
-                    Vec3::new(0.0, 0.0, 1.0),
-                );
-                let level = if cfg.curriculum {
-                    rng.random_range(0..=cfg.max_init_level.min(terrain.levels() - 1))
-                } else {
-                    rng.random_range(0..terrain.levels())
-                };
-                let column = i % terrain.columns();
-                Env {
-                    world,
-                    rng,
-                    ftg: Ftg::new(&cfg.gait),
-                    state: RobotState::default(),
-                    contacts: Contacts::default(),
-                    command: [0.0; 3],
-                    kind: CommandKind::Velocity,
-                    goal_speed: 0.0,
-                    time: 0.0,
-                    next_resample: 0.0,
-                    next_push: 0.0,
-                    push_until: 0.0,
-                    level,
-                    column,
-                    spawn: Vec3::ZERO,
-                    spawn_ground: 0.0,
-                    friction: 1.0,
-                    targets: cfg.robot.default_pose,
-                    actions: [[0.0; 16]; 2],
-                    pos_err_hist: [[0.0; NUM_JOINTS]; 2],
-                    vel_hist: [[0.0; NUM_JOINTS]; 2],
-                    last_qd: [0.0; NUM_JOINTS],
-                    air_time: [0.0; NUM_LEGS],
-                    last_contact: [false; NUM_LEGS],
-                    done: DoneFlags::default(),
-                    reward: 0.0,
-                    terms: RewardTerms::default(),
+            .map(|k| {
+                let envs: Vec<Env> = (k * g..((k + 1) * g).min(n)).map(make_env).collect();
+                let m = envs.len();
+                let starts: Vec<Vec3> = (0..m)
+                    .map(|r| Vec3::new(2.0 * r as f32, 0.0, 1.0))
+                    .collect();
+                Group {
+                    world: RobotWorld::with_robots(
+                        model.clone(),
+                        &ground,
+                        &cfg.physics,
+                        &cfg.robot,
+                        &starts,
+                    ),
+                    envs,
+                    targets: vec![cfg.robot.default_pose; m],
+                    ok: vec![true; m],
+                    contacts: vec![Contacts::default(); m],
                 }
             })
             .collect();
@@ -484,7 +522,9 @@ impl LocomotionTask {
             terrain,
             ground,
             nominal_feet,
-            envs,
+            groups,
+            per_world: g,
+            num_envs: n,
             noise,
             stats: TaskStats::default(),
         };
@@ -494,7 +534,20 @@ impl LocomotionTask {
 
     /// Number of envs.
     pub fn num_envs(&self) -> usize {
-        self.envs.len()
+        self.num_envs
+    }
+
+    fn env(&self, i: usize) -> &Env {
+        &self.groups[i / self.per_world].envs[i % self.per_world]
+    }
+
+    fn env_mut(&mut self, i: usize) -> &mut Env {
+        let g = self.per_world;
+        &mut self.groups[i / g].envs[i % g]
+    }
+
+    fn all_envs(&self) -> impl Iterator<Item = &Env> {
+        self.groups.iter().flat_map(|g| g.envs.iter())
     }
 
     /// Action dimension (16 or 12).
@@ -529,52 +582,53 @@ impl LocomotionTask {
 
     /// Kinematic state of env `i`.
     pub fn state(&self, i: usize) -> &RobotState {
-        &self.envs[i].state
+        &self.env(i).state
     }
 
     /// Ground contacts of env `i` after the last step.
     pub fn contacts(&self, i: usize) -> &Contacts {
-        &self.envs[i].contacts
+        &self.env(i).contacts
     }
 
     /// Why env `i`'s last episode ended (all false if it did not end at the last step).
     pub fn done_flags(&self, i: usize) -> DoneFlags {
-        self.envs[i].done
+        self.env(i).done
     }
 
     /// Current command of env `i`: (v_x, v_y, yaw rate) in its base frame.
     pub fn command(&self, i: usize) -> [f32; 3] {
-        self.envs[i].command
+        self.env(i).command
     }
 
     /// Current terrain level of env `i`.
     pub fn level(&self, i: usize) -> usize {
-        self.envs[i].level
+        self.env(i).level
     }
 
     /// Mean terrain level over envs.
     pub fn mean_level(&self) -> f32 {
-        self.envs.iter().map(|e| e.level as f32).sum::<f32>() / self.envs.len() as f32
+        self.all_envs().map(|e| e.level as f32).sum::<f32>() / self.num_envs as f32
     }
 
     /// Reward terms of env `i` at the last step (unweighted), for logging.
     pub fn reward_terms(&self, i: usize) -> RewardTerms {
-        self.envs[i].terms
+        self.env(i).terms
     }
 
-    /// Escape hatch: env `i`'s physics world.
-    pub fn world(&self, i: usize) -> &RobotWorld {
-        &self.envs[i].world
+    /// Escape hatch: env `i`'s physics world and its robot index in that world.
+    pub fn world(&self, i: usize) -> (&RobotWorld, usize) {
+        (&self.groups[i / self.per_world].world, i % self.per_world)
     }
 
     /// Escape hatch, mutable (e.g. to inject a state in tests).
-    pub fn world_mut(&mut self, i: usize) -> &mut RobotWorld {
-        &mut self.envs[i].world
+    pub fn world_mut(&mut self, i: usize) -> (&mut RobotWorld, usize) {
+        let g = self.per_world;
+        (&mut self.groups[i / g].world, i % g)
     }
 
     /// Give env `i` a fixed velocity command until its next reset (no resampling).
     pub fn set_command(&mut self, i: usize, command: [f32; 3]) {
-        let e = &mut self.envs[i];
+        let e = self.env_mut(i);
         e.command = command;
         e.kind = CommandKind::Velocity;
         e.next_resample = f32::INFINITY;
@@ -583,7 +637,7 @@ impl LocomotionTask {
     /// Goal-directed heading mode for env `i`: walk at `speed` towards the world point `goal`, turning
     /// to face it, until its next reset.
     pub fn set_goal(&mut self, i: usize, goal: Vec2, speed: f32) {
-        let e = &mut self.envs[i];
+        let e = self.env_mut(i);
         e.kind = CommandKind::Goal(goal);
         e.goal_speed = speed;
         e.next_resample = f32::INFINITY;
@@ -597,7 +651,11 @@ impl LocomotionTask {
     /// Reset every env (new episode for all).
     pub fn reset_all(&mut self) {
         let ctx = ctx!(self);
-        self.envs.par_iter_mut().for_each(|e| ctx.reset(e, false));
+        self.groups.par_iter_mut().for_each(|g| {
+            for (r, e) in g.envs.iter_mut().enumerate() {
+                ctx.reset(e, &mut g.world, r, false);
+            }
+        });
         for f in &mut self.noise {
             f.reset_episode();
         }
@@ -610,7 +668,7 @@ impl LocomotionTask {
     /// If a buffer length does not match `num_envs` (× `action_dim`).
     #[track_caller]
     pub fn step(&mut self, actions: &[f32], out: StepOutputs<'_>) {
-        let n = self.envs.len();
+        let n = self.num_envs;
         let a = self.action_dim();
         assert_eq!(
             actions.len(),
@@ -626,12 +684,13 @@ impl LocomotionTask {
             out.truncated.len()
         );
         let ctx = ctx!(self);
-        self.envs
+        let per = self.per_world;
+        self.groups
             .par_iter_mut()
-            .zip(actions.par_chunks(a))
-            .for_each(|(e, act)| ctx.step(e, act));
+            .zip(actions.par_chunks(a * per))
+            .for_each(|(g, act)| ctx.step_group(g, act));
         let dt = ctx.policy_dt();
-        for (i, e) in self.envs.iter().enumerate() {
+        for (i, e) in self.groups.iter().flat_map(|g| g.envs.iter()).enumerate() {
             out.reward[i] = e.reward;
             out.terminated[i] = e.done.terminated();
             out.truncated[i] = e.done.truncated();
@@ -658,7 +717,7 @@ impl LocomotionTask {
     /// If a buffer is not `[num_envs, dim]`.
     #[track_caller]
     pub fn observe(&mut self, o: Observations<'_>) {
-        let n = self.envs.len();
+        let n = self.num_envs;
         for (name, len, dim) in [
             ("proprio", o.proprio.len(), PROPRIO_DIM),
             ("heights_true", o.heights_true.len(), HEIGHTS_DIM),
@@ -673,15 +732,18 @@ impl LocomotionTask {
             );
         }
         let ctx = ctx!(self);
-        self.envs
+        let per = self.per_world;
+        self.groups
             .par_iter()
-            .zip(o.proprio.par_chunks_mut(PROPRIO_DIM))
-            .zip(o.privileged.par_chunks_mut(PRIVILEGED_DIM))
-            .for_each(|((e, p), s)| {
-                ctx.proprio(e, p);
-                ctx.privileged(e, s);
+            .zip(o.proprio.par_chunks_mut(PROPRIO_DIM * per))
+            .zip(o.privileged.par_chunks_mut(PRIVILEGED_DIM * per))
+            .for_each(|((g, p), s)| {
+                for (k, e) in g.envs.iter().enumerate() {
+                    ctx.proprio(e, &mut p[k * PROPRIO_DIM..(k + 1) * PROPRIO_DIM]);
+                    ctx.privileged(e, &mut s[k * PRIVILEGED_DIM..(k + 1) * PRIVILEGED_DIM]);
+                }
             });
-        for (i, e) in self.envs.iter().enumerate() {
+        for (i, e) in self.groups.iter().flat_map(|g| g.envs.iter()).enumerate() {
             for leg in 0..NUM_LEGS {
                 let f = e.state.feet[leg];
                 self.anchors[i * NUM_LEGS + leg] = [f.x, f.y, f.z];
@@ -718,7 +780,7 @@ impl Ctx<'_> {
     }
 
     /// New episode: curriculum level, spawn, randomisation, command.
-    fn reset(&self, e: &mut Env, curriculum_update: bool) {
+    fn reset(&self, e: &mut Env, w: &mut RobotWorld, slot: usize, curriculum_update: bool) {
         let cfg = self.cfg;
         let tile = cfg.terrain.tile_size;
         if curriculum_update && cfg.curriculum {
@@ -753,14 +815,16 @@ impl Ctx<'_> {
         }
         e.spawn = Vec3::new(xy.x, xy.y, ground + cfg.robot.base_height);
         e.spawn_ground = ground;
-        e.world.reset(e.spawn, Quat::from_rotation_z(yaw), &q);
+        w.reset(slot, e.spawn, Quat::from_rotation_z(yaw), &q);
         e.friction = uniform(&mut e.rng, r.friction);
-        e.world.set_friction(e.friction);
-        e.world
-            .set_added_base_mass(uniform(&mut e.rng, r.added_mass));
+        w.set_friction(slot, e.friction);
+        w.set_added_base_mass(slot, uniform(&mut e.rng, r.added_mass));
         for k in 0..NUM_JOINTS {
-            e.world.strength[k] = uniform(&mut e.rng, r.motor_strength);
+            w.robot_mut(slot).strength[k] = uniform(&mut e.rng, r.motor_strength);
         }
+        e.torques = [0.0; NUM_JOINTS];
+        e.external_force = Vec3::ZERO;
+        e.external_torque = Vec3::ZERO;
         e.ftg = Ftg::new(&cfg.gait);
         e.time = 0.0;
         e.actions = [[0.0; 16]; 2];
@@ -777,8 +841,27 @@ impl Ctx<'_> {
         };
         e.push_until = 0.0;
         self.resample_command(e);
-        e.world.state(&mut e.state);
+        w.state(slot, &mut e.state);
         e.contacts = Contacts::default();
+    }
+
+    /// One policy step of every env of a group: targets, `decimation` physics steps of the shared
+    /// world, then each env's rewards, terminations and resets. `actions: [group size, action_dim]`.
+    fn step_group(&self, g: &mut Group, actions: &[f32]) {
+        let a = self.cfg.gait.mode.dim();
+        for (r, e) in g.envs.iter_mut().enumerate() {
+            self.pre_step(e, &mut g.world, r, &actions[r * a..(r + 1) * a]);
+            g.targets[r] = e.targets;
+            g.ok[r] = true;
+        }
+        for _ in 0..self.cfg.physics.decimation {
+            g.world.step(&g.targets, &self.cfg.robot, &mut g.ok);
+        }
+        g.world.contacts(&mut g.contacts);
+        for (r, e) in g.envs.iter_mut().enumerate() {
+            e.contacts = g.contacts[r];
+            self.post_step(e, &mut g.world, r, g.ok[r]);
+        }
     }
 
     fn resample_command(&self, e: &mut Env) {
@@ -826,7 +909,8 @@ impl Ctx<'_> {
         }
     }
 
-    fn step(&self, e: &mut Env, action: &[f32]) {
+    /// Before physics: action to joint targets, pushes.
+    fn pre_step(&self, e: &mut Env, w: &mut RobotWorld, slot: usize, action: &[f32]) {
         let cfg = self.cfg;
         let dt = self.policy_dt();
         e.done = DoneFlags::default();
@@ -851,23 +935,27 @@ impl Ctx<'_> {
             let mass = self.model.urdf.total_mass() as f32;
             let dv = Vec2::new(e.rng.random_range(-1.0..1.0), e.rng.random_range(-1.0..1.0))
                 * r.push_velocity;
-            e.world.external_force = Vec3::new(dv.x, dv.y, 0.0) * mass / r.push_duration;
+            w.robot_mut(slot).external_force = Vec3::new(dv.x, dv.y, 0.0) * mass / r.push_duration;
             e.push_until = e.time + r.push_duration;
             e.next_push = e.time + r.push_interval * e.rng.random_range(0.5..1.5);
         } else if e.time >= e.push_until {
-            e.world.external_force = Vec3::ZERO;
+            w.robot_mut(slot).external_force = Vec3::ZERO;
         }
-        let mut ok = true;
-        for _ in 0..cfg.physics.decimation {
-            ok &= e.world.step(&e.targets, &cfg.robot);
-            if !ok {
-                break;
-            }
-        }
+        e.actions_in = act;
+    }
+
+    /// After physics: state, rewards, terminations, histories, reset if done.
+    fn post_step(&self, e: &mut Env, world: &mut RobotWorld, slot: usize, ok: bool) {
+        let cfg = self.cfg;
+        let dt = self.policy_dt();
+        let act = e.actions_in;
         e.time += dt;
         let prev_qd = e.state.qd;
-        e.world.state(&mut e.state);
-        e.world.contacts(&mut e.contacts);
+        world.state(slot, &mut e.state);
+        let robot = world.robot(slot);
+        e.torques = robot.torques;
+        e.external_force = robot.external_force;
+        e.external_torque = robot.external_torque;
         let st = &e.state;
         let finite = ok
             && st.base_pos.is_finite()
@@ -878,7 +966,7 @@ impl Ctx<'_> {
             e.done.non_finite = true;
             e.reward = 0.0;
             e.terms = RewardTerms::default();
-            self.reset(e, false);
+            self.reset(e, world, slot, false);
             return;
         }
         self.update_command(e);
@@ -896,7 +984,7 @@ impl Ctx<'_> {
         t.lin_vel_z = v.z * v.z;
         t.ang_vel_xy = w.x * w.x + w.y * w.y;
         t.orientation = g.x * g.x + g.y * g.y;
-        t.torques = e.world.torques.iter().map(|x| x * x).sum();
+        t.torques = e.torques.iter().map(|x| x * x).sum();
         t.dof_acc = (0..NUM_JOINTS)
             .map(|k| ((e.state.qd[k] - prev_qd[k]) / dt).powi(2))
             .sum();
@@ -952,7 +1040,7 @@ impl Ctx<'_> {
         }
         e.last_qd = e.state.qd;
         if e.done.terminated() || e.done.truncated() {
-            self.reset(e, true);
+            self.reset(e, world, slot, true);
         }
     }
 
@@ -1011,8 +1099,8 @@ impl Ctx<'_> {
             "thigh_shank_contact",
             c.thigh.map(b).into_iter().chain(c.shank.map(b)),
         );
-        let f = e.world.external_force * 0.01;
-        let t = e.world.external_torque * 0.1;
+        let f = e.external_force * 0.01;
+        let t = e.external_torque * 0.1;
         wr.put("external_wrench", [f.x, f.y, f.z, t.x, t.y, t.z]);
         wr.put("feet_air_time", e.air_time);
         wr.finish();

@@ -173,7 +173,7 @@ mod tests {
         assert_eq!(PRIVILEGED_DIM, 50);
         assert_eq!(offset(&PROPRIO, "gravity"), 3);
         assert_eq!(range(&PROPRIO, "joint_pos"), 12..24);
-        assert_eq!(range(&PROPRIO, "prev_actions"), 72..104);
+        assert_eq!(range(&PROPRIO, "prev_actions"), 84..116);
         assert_eq!(range(&PROPRIO, "padding"), 128..133);
         assert_eq!(range(&PRIVILEGED, "feet_air_time"), 46..50);
     }
