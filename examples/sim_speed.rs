@@ -26,6 +26,9 @@ struct Args {
     /// Policy steps to run.
     #[arg(long, default_value_t = 200)]
     steps: usize,
+    /// Robots per rapier world (default: the task default).
+    #[arg(long)]
+    per_world: Option<usize>,
     /// Rapier solver iterations (default: the task default).
     #[arg(long)]
     iters: Option<usize>,
@@ -66,6 +69,9 @@ fn main() -> anyhow::Result<()> {
         num_envs: args.envs,
         ..TaskConfig::default()
     };
+    if let Some(v) = args.per_world {
+        cfg.robots_per_world = v;
+    }
     if let Some(v) = args.iters {
         cfg.physics.solver_iterations = v;
     }
@@ -133,14 +139,15 @@ fn main() -> anyhow::Result<()> {
     let env_steps = (n * args.steps) as f64;
     let summary = serde_json::json!({
         "envs": n, "threads": args.threads, "steps": args.steps, "flat": args.flat, "zero_actions": args.zero,
-        "solver_iterations": cfg.physics.solver_iterations, "pgs_iterations": cfg.physics.pgs_iterations,
+        "robots_per_world": cfg.robots_per_world, "solver_iterations": cfg.physics.solver_iterations, "pgs_iterations": cfg.physics.pgs_iterations,
         "warmstart_joints": cfg.physics.warmstart_joints, "observe": !args.no_observe,
         "env_steps_per_wall_s": env_steps / wall, "env_steps_per_cpu_s": env_steps / cpu.max(1e-9),
         "terminations": dones, "non_finite_resets": task.stats().non_finite_resets,
     });
     write_json(&out.join("summary.json"), &summary)?;
     println!(
-        "sim_speed: {n} envs, {} threads, i{} pgs{} warm {}: {:.0} env steps/s wall, {:.0} per CPU-second, {dones} terminations",
+        "sim_speed: {n} envs ({} per world), {} threads, i{} pgs{} warm {}: {:.0} env steps/s wall, {:.0} per CPU-second, {dones} terminations",
+        cfg.robots_per_world,
         args.threads,
         cfg.physics.solver_iterations,
         cfg.physics.pgs_iterations,

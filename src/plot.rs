@@ -46,6 +46,21 @@ pub fn init_fonts() -> anyhow::Result<()> {
         .map_err(anyhow::Error::msg)
 }
 
+/// A tick label with three significant digits and no trailing zeros (`0.6`, `12.5`, `0.00123`).
+pub fn tick(v: &f64) -> String {
+    let v = *v;
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    let decimals = (2 - v.abs().log10().floor() as i32).max(0) as usize;
+    let s = format!("{v:.decimals$}");
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
+}
+
 /// One named line of a [`line_chart`].
 pub struct Series<'a> {
     /// Legend label.
@@ -88,7 +103,11 @@ pub fn line_chart(
             y1 = y1.max(y);
         }
     }
-    anyhow::ensure!(x0 <= x1 && y0 <= y1, "line_chart {}: no finite points to plot", path.display());
+    anyhow::ensure!(
+        x0 <= x1 && y0 <= y1,
+        "line_chart {}: no finite points to plot",
+        path.display()
+    );
     if x1 == x0 {
         x1 = x0 + 1.0;
     }
@@ -105,27 +124,55 @@ pub fn line_chart(
         .y_label_area_size(70);
     if log_y {
         let mut chart = builder.build_cartesian_2d(x0..x1, (y0..y1).log_scale())?;
-        chart.configure_mesh().x_desc(x_label).y_desc(y_label).draw()?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
+            .draw()?;
         for s in series {
-            let pts = s.points.iter().copied().filter(|&(x, y)| x.is_finite() && y > 0.0);
+            let pts = s
+                .points
+                .iter()
+                .copied()
+                .filter(|&(x, y)| x.is_finite() && y > 0.0);
             chart
                 .draw_series(LineSeries::new(pts, s.color.stroke_width(2)))?
                 .label(s.label)
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], s.color));
         }
-        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()?;
     } else {
         let pad = 0.05 * (y1 - y0);
         let mut chart = builder.build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))?;
-        chart.configure_mesh().x_desc(x_label).y_desc(y_label).draw()?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
+            .draw()?;
         for s in series {
-            let pts = s.points.iter().copied().filter(|&(x, y)| x.is_finite() && y.is_finite());
+            let pts = s
+                .points
+                .iter()
+                .copied()
+                .filter(|&(x, y)| x.is_finite() && y.is_finite());
             chart
                 .draw_series(LineSeries::new(pts, s.color.stroke_width(2)))?
                 .label(s.label)
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], s.color));
         }
-        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()?;
     }
     root.present()?;
     Ok(())

@@ -71,9 +71,8 @@ impl Default for GaitConfig {
     }
 }
 
-impl GaitConfig {
-    /// Check ranges; the error names the field.
-    pub fn validate(&self) -> Result<(), crate::SimError> {
+impl crate::config::Validate for GaitConfig {
+    fn validate(&self) -> Result<(), crate::SimError> {
         let bad = |field: &str, reason: &str| {
             Err(crate::SimError::InvalidConfig {
                 field: format!("gait.{field}"),

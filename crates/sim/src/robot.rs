@@ -73,9 +73,8 @@ impl Default for RobotConfig {
     }
 }
 
-impl RobotConfig {
-    /// Check ranges; the error names the field.
-    pub fn validate(&self) -> Result<(), SimError> {
+impl crate::config::Validate for RobotConfig {
+    fn validate(&self) -> Result<(), SimError> {
         let bad = |field: &str, reason: &str| {
             Err(SimError::InvalidConfig {
                 field: format!("robot.{field}"),
@@ -91,7 +90,7 @@ impl RobotConfig {
         if !(self.effort_limit > 0.0 && self.effort_limit.is_finite()) {
             return bad("effort_limit", "must be finite and > 0");
         }
-        if !(self.velocity_limit > 0.0) {
+        if self.velocity_limit.is_nan() || self.velocity_limit <= 0.0 {
             return bad("velocity_limit", "must be > 0");
         }
         if self.default_pose.iter().any(|q| !q.is_finite()) {
@@ -486,9 +485,9 @@ mod tests {
 
     /// Foot centres of the bundled ANYmal D, computed by hand from the joint origins in
     /// `assets/anymal_d/anymal_d.urdf` (all link frames parallel to the base at q = 0):
-    /// foot = HAA (±0.304, ±0.109, 0) + HFE offset (±0.069, ±0.006, 0) + Ry(q_hfe) (0, ±0.1805, −0.285)
-    /// + Ry(q_hfe + q_kfe) (±0.1, ±0.014108847, −0.362076803), with Ry(θ)(x, z) = (x cos θ + z sin θ,
-    /// −x sin θ + z cos θ).
+    /// `foot = HAA (±0.304, ±0.109, 0) + HFE offset (±0.069, ±0.006, 0) + Ry(q_hfe) (0, ±0.1805, −0.285) +
+    /// Ry(q_hfe + q_kfe) (±0.1, ±0.014108847, −0.362076803)`, where
+    /// `Ry(θ)(x, z) = (x cos θ + z sin θ, −x sin θ + z cos θ)`.
     #[test]
     fn forward_kinematics_golden() {
         let m = RobotModel::anymal_d();

@@ -960,7 +960,8 @@ mod tests {
         let expect_xx = 0.1 + 0.2 + 2.0 * 0.25;
         let expect_yy = 0.2 + 0.1 + 2.0 * 1.0;
         let expect_zz = 0.3 + 0.3 + 2.0 * 1.25;
-        let expect_xy = -(1.0 * (-1.0) * (-0.5) + 1.0 * 1.0 * 0.5);
+        // −Σ m dx dy with (dx, dy) = (−1, −0.5) and (1, 0.5), unit masses.
+        let expect_xy = -((-1.0f64) * (-0.5) + 1.0 * 0.5);
         let i = b.inertia;
         assert!((i.x_axis.x - expect_xx).abs() < 1e-12, "{i:?}");
         assert!((i.y_axis.y - expect_yy).abs() < 1e-12, "{i:?}");

@@ -45,9 +45,8 @@ impl Default for PhysicsConfig {
     }
 }
 
-impl PhysicsConfig {
-    /// Check ranges; the error names the field.
-    pub fn validate(&self) -> Result<(), crate::SimError> {
+impl crate::config::Validate for PhysicsConfig {
+    fn validate(&self) -> Result<(), crate::SimError> {
         let bad = |field: &str, reason: &str| {
             Err(crate::SimError::InvalidConfig {
                 field: format!("physics.{field}"),

@@ -178,7 +178,7 @@ fn upside_down_terminates_with_the_penalty() {
     let (w, r) = task.world_mut(0);
     w.reset(r, pos, Quat::from_rotation_x(2.5), &pose);
     let mut b = Buffers::new(2);
-    b.step(&mut task, &vec![0.0; 2 * 16]);
+    b.step(&mut task, &[0.0; 2 * 16]);
     assert!(
         b.terminated[0] && !b.truncated[0],
         "{:?}",

@@ -206,7 +206,7 @@ impl Validate for TaskConfig {
         self.noise.validate()?;
         self.rewards.validate()?;
         let c = &self.commands;
-        if !(c.resample_seconds > 0.0) {
+        if c.resample_seconds.is_nan() || c.resample_seconds <= 0.0 {
             return Err(SimError::invalid(
                 "commands.resample_seconds",
                 "must be > 0",
@@ -235,7 +235,7 @@ impl Validate for TaskConfig {
             ));
         }
         let t = &self.termination;
-        if !(t.episode_seconds > 0.0) {
+        if t.episode_seconds.is_nan() || t.episode_seconds <= 0.0 {
             return Err(SimError::invalid(
                 "termination.episode_seconds",
                 "must be > 0",
@@ -447,7 +447,7 @@ impl LocomotionTask {
         let n = cfg.num_envs;
         let g = cfg.robots_per_world.min(n);
         let make_env = |i: usize| {
-            let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_0f_7a5c);
+            let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x005e_ed0f_7a5c);
             rng.set_stream(i as u64);
             let level = if cfg.curriculum {
                 rng.random_range(0..=cfg.max_init_level.min(terrain.levels() - 1))

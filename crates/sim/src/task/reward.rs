@@ -85,7 +85,7 @@ impl Validate for RewardWeights {
                 ));
             }
         }
-        if !(self.tracking_sigma > 0.0) {
+        if self.tracking_sigma.is_nan() || self.tracking_sigma <= 0.0 {
             return Err(SimError::invalid("rewards.tracking_sigma", "must be > 0"));
         }
         Ok(())
