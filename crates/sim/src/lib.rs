@@ -78,10 +78,21 @@
 //!   are shipped as `configs/sim/terrain.toml` and `configs/sim/noise_regions.toml`.
 //!
 //! ## Cost
-//! `cargo bench --bench scan -- --noplot` on this machine kind (2 shared vCPUs, busy; criterion
-//! medians): see the report of issue 5 and `benches/scan.rs`. The true + noisy scan of 208 points costs
-//! roughly 4–5× the true scan alone: per point it draws two 64-bit ChaCha8 words, three normals, and
-//! re-reads the grid at the jittered position.
+//! `cargo bench --bench scan -- --noplot` (release, 2 shared vCPUs with a load average of 7–9 while
+//! measured, so wall time is mostly waiting for a core; the `scan_cpu` group counts the thread's CPU
+//! time instead), criterion medians, 208 foot points per robot on the default map:
+//!
+//! | case | CPU time per robot | wall time per robot |
+//! |---|---|---|
+//! | true + noisy, 1 robot | 15.4 µs | 37 µs |
+//! | true + noisy, 256 robots | 19.4 µs | 39 µs |
+//! | true only, 1 robot | 2.6 µs | 6.4 µs |
+//! | true only, 256 robots | 3.9 µs | 6.2 µs |
+//!
+//! The issue's target (≤ 3 µs per robot including the noise) is **not** met on this machine: the true
+//! scan alone is at ~2.6 µs of CPU. Per point the noise draws two 64-bit ChaCha8 words, three normals,
+//! and re-reads the grid at the jittered position; the lookups are batched and vectorized
+//! ([`terrain::HeightGrid::heights_at`]).
 //!
 //! ## Limitations
 //! - No physics here yet: the rapier robot and the heightfield collider come with the task (issue 6).

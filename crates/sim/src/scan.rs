@@ -131,7 +131,8 @@ pub enum Interpolation {
     /// parry's triangles ([`HeightGrid::height`]): agrees with the physics surface.
     #[default]
     Triangles,
-    /// Bilinear ([`HeightGrid::height_bilinear`]).
+    /// Bilinear ([`HeightGrid::height_bilinear`]) for the true scan; the noisy scan's re-read at the
+    /// jittered position still uses the triangles.
     Bilinear,
 }
 

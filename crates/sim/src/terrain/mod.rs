@@ -7,13 +7,24 @@
 //! rule.
 //!
 //! # Default resolution: 0.05 m
-//! legged_gym uses 0.1 m. We halve it (measured by `examples/terrain_gallery.rs`, which prints the
-//! numbers): at 0.1 m the 0.1 m gaps between stepping stones are a single sample wide, so the triangulated
-//! surface turns them into V-shaped notches rather than holes; a sample-to-sample ramp covers a third of a
-//! 0.31 m stair tread instead of a sixth; and the 0.0315 m foot sphere is much smaller than a cell. The
-//! cost is 4× the samples: the default 10 × 20-tile map with its 8 m border has 1920 × 3520 samples (27 MB
-//! of heights, 6.8 MB of flags), generated in well under a second in release; scan time does not depend
-//! on the resolution.
+//! legged_gym uses 0.1 m. We halve it, measured by `examples/terrain_gallery.rs` (it writes
+//! `resolution.json`): the mean |surface − reference| against the same tiles generated at 0.01 m, at
+//! d = 0.5, is
+//!
+//! | kind | 0.1 m | 0.05 m |
+//! |---|---|---|
+//! | stairs | 11.5 mm | 5.7 mm |
+//! | discrete obstacles | 5.4 mm | 2.7 mm |
+//! | stepping stones | 91.8 mm | 47.1 mm |
+//! | pits | 16.9 mm | 9.4 mm |
+//! | walls | 5.7 mm | 3.1 mm |
+//!
+//! At 0.1 m the 0.1 m gaps between stepping stones are a single sample wide, so the triangulated
+//! surface turns them into V-shaped notches; a sample-to-sample ramp covers a third of a 0.31 m stair
+//! tread instead of a sixth; and the 0.0315 m foot sphere is much smaller than either cell. The cost is
+//! 4× the samples: the default 10 × 20-tile map with its 8 m border has 1920 × 3520 samples (27 MB of
+//! heights, 6.8 MB of flags), generated in 0.12 s in release (0.03 s at 0.1 m); scan time does not
+//! depend on the resolution.
 
 mod curriculum;
 pub mod generators;
