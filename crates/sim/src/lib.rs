@@ -128,11 +128,22 @@
 //!   ~45%) and narrow phase on the heightfield (~40%: a 0.05 m grid puts many triangles under each
 //!   shape); scans are ~2%.
 //!
-//! ## Cost of the scans
-//! `cargo bench --bench scan -- --noplot` on this machine kind (2 shared vCPUs, busy; criterion
-//! medians): see the report of issue 5 and `benches/scan.rs`. The true + noisy scan of 208 points costs
-//! roughly 4–5× the true scan alone: per point it draws two 64-bit ChaCha8 words, three normals, and
-//! re-reads the grid at the jittered position.
+//! ## Cost
+//! `cargo bench --bench scan -- --noplot` (release, 2 shared vCPUs with a load average of 7–9 while
+//! measured, so wall time is mostly waiting for a core; the `scan_cpu` group counts the thread's CPU
+//! time instead), criterion medians, 208 foot points per robot on the default map:
+//!
+//! | case | CPU time per robot | wall time per robot |
+//! |---|---|---|
+//! | true + noisy, 1 robot | 15.4 µs | 37 µs |
+//! | true + noisy, 256 robots | 19.4 µs | 39 µs |
+//! | true only, 1 robot | 2.6 µs | 6.4 µs |
+//! | true only, 256 robots | 3.9 µs | 6.2 µs |
+//!
+//! The issue's target (≤ 3 µs per robot including the noise) is **not** met on this machine: the true
+//! scan alone is at ~2.6 µs of CPU. Per point the noise draws two 64-bit ChaCha8 words, three normals,
+//! and re-reads the grid at the jittered position; the lookups are batched and vectorized
+//! ([`terrain::HeightGrid::heights_at`]).
 //!
 //! ## Limitations
 //! - Speed is below the 5,000 policy steps/s per core target (see above).
