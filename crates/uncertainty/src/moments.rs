@@ -17,7 +17,7 @@
 
 use wary_nn::Tensor;
 
-use crate::nll::LogVarRange;
+use crate::nll::{ClampKind, LogVarRange};
 
 /// A prediction with its uncertainty, per sample and output: every field is `[B, O]`.
 #[derive(Clone, Debug, PartialEq)]
@@ -195,11 +195,14 @@ pub fn combine_into(values: &[f32], layout: PassLayout, out: &mut Prediction) {
         let ale = out.aleatoric.data_mut();
         ale.fill(0.0);
         if let Some(range) = log_var {
-            for pass in values.chunks_exact(bw) {
-                for (row, acc) in pass.chunks_exact(w).zip(ale.chunks_exact_mut(o)) {
-                    for (a, &s) in acc.iter_mut().zip(&row[o..]) {
-                        *a += range.variance(s);
-                    }
+            // the clamp kind is decided once, outside the loops, so the hard-clamp loop vectorises
+            match range.kind {
+                ClampKind::Hard => {
+                    let (lo, hi) = (range.min, range.max);
+                    accumulate_variance(values, bw, w, o, ale, |s| s.clamp(lo, hi).exp());
+                }
+                ClampKind::Soft => {
+                    accumulate_variance(values, bw, w, o, ale, |s| range.variance(s));
                 }
             }
             ale.iter_mut().for_each(|v| *v *= inv_m);
@@ -209,6 +212,25 @@ pub fn combine_into(values: &[f32], layout: PassLayout, out: &mut Prediction) {
     let (epi, ale) = (out.epistemic.data(), out.aleatoric.data());
     for ((t, &e), &a) in out.total.data_mut().iter_mut().zip(epi).zip(ale) {
         *t = e + a;
+    }
+}
+
+/// `ale[b, o] += var(s[m, b, o])` over all passes.
+#[inline(always)]
+fn accumulate_variance(
+    values: &[f32],
+    bw: usize,
+    w: usize,
+    o: usize,
+    ale: &mut [f32],
+    var: impl Fn(f32) -> f32,
+) {
+    for pass in values.chunks_exact(bw) {
+        for (row, acc) in pass.chunks_exact(w).zip(ale.chunks_exact_mut(o)) {
+            for (a, &s) in acc.iter_mut().zip(&row[o..]) {
+                *a += var(s);
+            }
+        }
     }
 }
 
