@@ -23,6 +23,8 @@
 //! d = torch.distributions.Normal(mean, log_std.exp())
 //! print(d.log_prob(a).sum(-1).tolist(), d.entropy().sum(-1).tolist())
 //! ```
+// The golden values are PyTorch's printouts, kept verbatim so they can be diffed with the snippet's output.
+#![allow(clippy::excessive_precision)]
 
 use approx::assert_relative_eq;
 use rand::SeedableRng;

@@ -176,10 +176,15 @@ fn linear_and_mlp_layers() {
     let mut store = ParamStore::new();
     let lin = Linear::new(&mut store, "lin", 5, 3, Init::TorchDefault, &mut r);
     let x = Tensor::uniform([4, 5], -1.0, 1.0, &mut r);
-    assert_gradients(&mut store, &[x.clone()], GradCheck::default(), |g, v| {
-        let y = lin.forward(g, v[0]);
-        weighted_sum(g, y)
-    });
+    assert_gradients(
+        &mut store,
+        std::slice::from_ref(&x),
+        GradCheck::default(),
+        |g, v| {
+            let y = lin.forward(g, v[0]);
+            weighted_sum(g, y)
+        },
+    );
     // (Piecewise-linear activations are checked elementwise away from their kink in `unary_ops`: inside
     // an MLP some pre-activation always lies within one finite-difference step of zero.)
     for act in [Activation::Elu, Activation::Tanh, Activation::Sigmoid] {
@@ -195,7 +200,7 @@ fn linear_and_mlp_layers() {
         );
         let bad = wary_nn::gradcheck::check_gradients(
             &mut store,
-            &[x.clone()],
+            std::slice::from_ref(&x),
             GradCheck::default(),
             |g, v| {
                 let y = mlp.forward(g, v[0]);
@@ -262,10 +267,15 @@ fn dropout_with_explicit_mask_and_ensemble_layers() {
     let mask = drop.sample_mask([3, 5, 6], &mut r);
     let x = Tensor::uniform([5, 4], -1.0, 1.0, &mut r);
     // shared input [B, in]
-    assert_gradients(&mut store, &[x.clone()], GradCheck::default(), |g, v| {
-        let y = ens.forward_with(g, v[0], |g, _, h| drop.forward_mask(g, h, &mask));
-        weighted_sum(g, y)
-    });
+    assert_gradients(
+        &mut store,
+        std::slice::from_ref(&x),
+        GradCheck::default(),
+        |g, v| {
+            let y = ens.forward_with(g, v[0], |g, _, h| drop.forward_mask(g, h, &mask));
+            weighted_sum(g, y)
+        },
+    );
     // per-member input [K, B, in]
     let xk = Tensor::uniform([3, 5, 4], -1.0, 1.0, &mut r);
     assert_gradients(&mut store, &[xk], GradCheck::default(), |g, v| {
