@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 /// The `--out` / `--seed` flags shared by every example.
 #[derive(Debug, Clone, clap::Args)]
 pub struct RunArgs {
-    /// Directory for this run's artifacts [default: runs/<example>].
+    /// Directory for this run's artifacts (default: `runs/<example>`).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Seed of every random stream in the run.

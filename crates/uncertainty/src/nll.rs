@@ -156,7 +156,7 @@ pub fn split_head(g: &mut Graph, head: Var, outputs: usize) -> (Var, Var) {
 /// `mean`, `log_var` and `target` all have the same shape (any rank); the mean runs over every element
 /// (batch and outputs), which is PyTorch's `GaussianNLLLoss(full=False, reduction="mean")` with
 /// `var = e^s` (that loss clamps `var` below at `eps = 1e-6`, i.e. `s ≥ −13.8`; ours clamps `s`). The
-/// constant `½ ln 2π` is left out, as in eq. 1; [`crate::calibration`] reports the full NLL.
+/// constant `½ ln 2π` is left out, as in eq. 1; [`crate::calibration()`] reports the full NLL.
 ///
 /// # Panics
 /// If the three shapes differ.
