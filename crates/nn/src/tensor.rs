@@ -58,8 +58,7 @@ impl Shape {
 
     /// Product of all axes but the last: the number of rows of the 2-D view.
     pub fn rows(&self) -> usize {
-        let c = self.cols();
-        self.numel().checked_div(c).unwrap_or(0)
+        self.numel().checked_div(self.cols()).unwrap_or(0)
     }
 
     /// The same leading axes with the last one replaced by `cols`.

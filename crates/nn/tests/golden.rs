@@ -23,8 +23,9 @@
 //! d = torch.distributions.Normal(mean, log_std.exp())
 //! print(d.log_prob(a).sum(-1).tolist(), d.entropy().sum(-1).tolist())
 //! ```
-// The golden values are PyTorch's printouts, kept verbatim so they can be diffed with the snippet's output.
-#![allow(clippy::excessive_precision)]
+#![allow(clippy::excessive_precision)] // goldens are PyTorch's values printed at full precision
+
+#![allow(clippy::excessive_precision)] // expected values are kept exactly as PyTorch printed them
 
 use approx::assert_relative_eq;
 use rand::SeedableRng;
