@@ -23,7 +23,6 @@
 //! d = torch.distributions.Normal(mean, log_std.exp())
 //! print(d.log_prob(a).sum(-1).tolist(), d.entropy().sum(-1).tolist())
 //! ```
-#![allow(clippy::excessive_precision)] // goldens are PyTorch's values printed at full precision
 
 #![allow(clippy::excessive_precision)] // expected values are kept exactly as PyTorch printed them
 
