@@ -99,6 +99,27 @@ impl Activation {
     }
 }
 
+/// Run `layers` in order with `activation` and then `hook(g, i, h)` after every hidden layer `i`
+/// (none after the last): the body shared by [`Mlp`] and [`EnsembleMlp`].
+fn chain<L>(
+    g: &mut Graph,
+    x: Var,
+    layers: &[L],
+    activation: Activation,
+    layer: impl Fn(&L, &mut Graph, Var) -> Var,
+    mut hook: impl FnMut(&mut Graph, usize, Var) -> Var,
+) -> Var {
+    let mut h = x;
+    for (i, l) in layers.iter().enumerate() {
+        h = layer(l, g, h);
+        if i + 1 < layers.len() {
+            h = activation.apply(g, h);
+            h = hook(g, i, h);
+        }
+    }
+    h
+}
+
 /// A multi-layer perceptron: linear layers with an activation after every hidden layer (none after the
 /// last), named like a PyTorch `nn.Sequential` (`{name}.0`, `{name}.2`, ...).
 #[derive(Clone, Debug)]
@@ -167,31 +188,28 @@ impl Mlp {
         &self,
         g: &mut Graph,
         x: Var,
-        mut hook: impl FnMut(&mut Graph, usize, Var) -> Var,
+        hook: impl FnMut(&mut Graph, usize, Var) -> Var,
     ) -> Var {
-        let mut h = x;
-        let n = self.layers.len();
-        for (i, l) in self.layers.iter().enumerate() {
-            h = l.forward(g, h);
-            if i + 1 < n {
-                h = self.activation.apply(g, h);
-                h = hook(g, i, h);
-            }
-        }
-        h
+        chain(
+            g,
+            x,
+            &self.layers,
+            self.activation,
+            |l, g, h| l.forward(g, h),
+            hook,
+        )
     }
 
     /// As [`Mlp::forward`] with all parameters frozen.
     pub fn forward_frozen(&self, g: &mut Graph, x: Var) -> Var {
-        let mut h = x;
-        let n = self.layers.len();
-        for (i, l) in self.layers.iter().enumerate() {
-            h = l.forward_frozen(g, h);
-            if i + 1 < n {
-                h = self.activation.apply(g, h);
-            }
-        }
-        h
+        chain(
+            g,
+            x,
+            &self.layers,
+            self.activation,
+            |l, g, h| l.forward_frozen(g, h),
+            |_, _, h| h,
+        )
     }
 }
 
@@ -539,18 +557,16 @@ impl EnsembleMlp {
         &self,
         g: &mut Graph,
         x: Var,
-        mut hook: impl FnMut(&mut Graph, usize, Var) -> Var,
+        hook: impl FnMut(&mut Graph, usize, Var) -> Var,
     ) -> Var {
-        let mut h = x;
-        let n = self.layers.len();
-        for (i, l) in self.layers.iter().enumerate() {
-            h = l.forward(g, h);
-            if i + 1 < n {
-                h = self.activation.apply(g, h);
-                h = hook(g, i, h);
-            }
-        }
-        h
+        chain(
+            g,
+            x,
+            &self.layers,
+            self.activation,
+            |l, g, h| l.forward(g, h),
+            hook,
+        )
     }
 
     /// `x: [K, B, in]` or `[B, in]` → `[K, B, out]`.
