@@ -188,6 +188,23 @@ fn finite3(v: &[f64; 3]) -> bool {
     v.iter().all(|x| x.is_finite())
 }
 
+/// The pose of a URDF `<origin>`, or the error naming the element and field when it is not finite.
+fn origin_pose(
+    file: &str,
+    element: &str,
+    field: &'static str,
+    o: &urdf_rs::Pose,
+) -> Result<Iso, SimError> {
+    if !finite3(&o.xyz.0) || !finite3(&o.rpy.0) {
+        return Err(SimError::NonFinite {
+            file: file.into(),
+            element: element.into(),
+            field,
+        });
+    }
+    Ok(Iso::from_xyz_rpy(o.xyz.0, o.rpy.0))
+}
+
 fn check_inertia(file: &str, link: &str, i: &urdf_rs::Inertia) -> Result<DMat3, SimError> {
     let vals = [i.ixx, i.ixy, i.ixz, i.iyy, i.iyz, i.izz];
     let bad = |reason: String| SimError::InvalidInertia {
@@ -455,15 +472,12 @@ impl UrdfModel {
             }
             if mass > 0.0 {
                 let local = check_inertia(&file, &link.name, i)?;
-                let o = &inertial.origin;
-                if !finite3(&o.xyz.0) || !finite3(&o.rpy.0) {
-                    return Err(SimError::NonFinite {
-                        file,
-                        element: link.name.clone(),
-                        field: "inertial origin",
-                    });
-                }
-                let ipose = pose.mul(&Iso::from_xyz_rpy(o.xyz.0, o.rpy.0));
+                let ipose = pose.mul(&origin_pose(
+                    &file,
+                    &link.name,
+                    "inertial origin",
+                    &inertial.origin,
+                )?);
                 let r = DMat3::from_quat(ipose.rot);
                 let c = ipose.pos;
                 let a = &mut acc[body];
@@ -473,14 +487,7 @@ impl UrdfModel {
             }
             // Collisions.
             for co in &link.collision {
-                let o = &co.origin;
-                if !finite3(&o.xyz.0) || !finite3(&o.rpy.0) {
-                    return Err(SimError::NonFinite {
-                        file,
-                        element: link.name.clone(),
-                        field: "collision origin",
-                    });
-                }
+                let local_pose = origin_pose(&file, &link.name, "collision origin", &co.origin)?;
                 let shape = match &co.geometry {
                     urdf_rs::Geometry::Box { size } => Shape::Box {
                         half: DVec3::from_array(size.0) * 0.5,
@@ -516,7 +523,7 @@ impl UrdfModel {
                 if matches!(shape, Shape::Box { half } if half == DVec3::ZERO) {
                     continue;
                 }
-                let pose = pose.mul(&Iso::from_xyz_rpy(o.xyz.0, o.rpy.0));
+                let pose = pose.mul(&local_pose);
                 model.bodies[body]
                     .collisions
                     .push(Collision { shape, pose, frame });
@@ -524,15 +531,12 @@ impl UrdfModel {
             // Children, pushed in reverse so that they are visited in file order.
             for &j in children[l].iter().rev() {
                 let joint = &robot.joints[j];
-                let o = &joint.origin;
-                if !finite3(&o.xyz.0) || !finite3(&o.rpy.0) {
-                    return Err(SimError::NonFinite {
-                        file,
-                        element: joint.name.clone(),
-                        field: "joint origin",
-                    });
-                }
-                let child_pose = pose.mul(&Iso::from_xyz_rpy(o.xyz.0, o.rpy.0));
+                let child_pose = pose.mul(&origin_pose(
+                    &file,
+                    &joint.name,
+                    "joint origin",
+                    &joint.origin,
+                )?);
                 stack.push((index[joint.child.link.as_str()], body, child_pose, Some(j)));
             }
         }
