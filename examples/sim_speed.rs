@@ -8,7 +8,7 @@ use std::time::Instant;
 use clap::Parser;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use wary::cli::{RunArgs, write_json};
+use wary::cli::{RunArgs, process_cpu_seconds as cpu_seconds, write_json};
 use wary_sim::task::obs::{HEIGHTS_DIM, PRIVILEGED_DIM, PROPRIO_DIM};
 use wary_sim::task::{LocomotionTask, Observations, StepOutputs, TaskConfig};
 use wary_sim::terrain::{TerrainKind, TerrainProportions};
@@ -38,6 +38,12 @@ struct Args {
     /// Warm-start joints.
     #[arg(long)]
     warm: Option<bool>,
+    /// Rapier internal stabilisation iterations.
+    #[arg(long)]
+    stab: Option<usize>,
+    /// Speculative contact (prediction) distance, m.
+    #[arg(long)]
+    pred: Option<f32>,
     /// Flat terrain instead of the mixed curriculum map.
     #[arg(long)]
     flat: bool,
@@ -50,16 +56,6 @@ struct Args {
     /// Skip observations.
     #[arg(long)]
     no_observe: bool,
-}
-
-/// CPU seconds (user + system, all threads) of this process.
-fn cpu_seconds() -> f64 {
-    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    let after = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
-    let f: Vec<&str> = after.split_whitespace().collect();
-    let ticks: f64 = f.get(11).and_then(|v| v.parse().ok()).unwrap_or(0.0)
-        + f.get(12).and_then(|v| v.parse().ok()).unwrap_or(0.0);
-    ticks / 100.0
 }
 
 fn main() -> anyhow::Result<()> {
@@ -80,6 +76,12 @@ fn main() -> anyhow::Result<()> {
     }
     if let Some(v) = args.warm {
         cfg.physics.warmstart_joints = v;
+    }
+    if let Some(v) = args.stab {
+        cfg.physics.stabilization_iterations = v;
+    }
+    if let Some(v) = args.pred {
+        cfg.physics.prediction_distance = v;
     }
     if args.small {
         cfg.terrain.levels = 2;

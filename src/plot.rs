@@ -7,6 +7,7 @@
 use std::path::Path;
 use std::sync::OnceLock;
 
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 const FONT_CANDIDATES: &[&str] = &[
@@ -175,5 +176,61 @@ pub fn line_chart(
             .draw()?;
     }
     root.present()?;
+    Ok(())
+}
+
+/// A terrain colour for a height fraction `t ∈ [0, 1]` (low: dark teal, middle: sand, high: light
+/// brown); values outside are clamped.
+pub fn terrain_colour(t: f64) -> RGBColor {
+    const STOPS: [(f64, [f64; 3]); 4] = [
+        (0.0, [30.0, 80.0, 100.0]),
+        (0.35, [110.0, 160.0, 120.0]),
+        (0.7, [220.0, 205.0, 150.0]),
+        (1.0, [170.0, 120.0, 80.0]),
+    ];
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let k = STOPS.iter().position(|s| s.0 >= t).unwrap_or(3).max(1);
+    let ((t0, c0), (t1, c1)) = (STOPS[k - 1], STOPS[k]);
+    let u = (t - t0) / (t1 - t0);
+    let mix = |i: usize| (c0[i] + u * (c1[i] - c0[i])).round() as u8;
+    RGBColor(mix(0), mix(1), mix(2))
+}
+
+/// Fill a 2-D chart's `x` × `y` window with a height map: `height(x, y)` sampled every `step` metres,
+/// coloured by [`terrain_colour`] over `range = (low, high)` metres.
+pub fn draw_height_map(
+    chart: &mut ChartContext<'_, BitMapBackend<'_>, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    x: (f64, f64),
+    y: (f64, f64),
+    step: f64,
+    range: (f64, f64),
+    height: impl Fn(f64, f64) -> f64,
+) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        step > 0.0 && x.1 > x.0 && y.1 > y.0,
+        "draw_height_map: empty window or step {step}"
+    );
+    let span = (range.1 - range.0).max(1e-9);
+    let (nx, ny) = (
+        ((x.1 - x.0) / step).ceil() as usize,
+        ((y.1 - y.0) / step).ceil() as usize,
+    );
+    let cells = (0..ny).flat_map(|j| {
+        let height = &height;
+        (0..nx).map(move |i| {
+            let (xa, ya) = (x.0 + i as f64 * step, y.0 + j as f64 * step);
+            let (xb, yb) = ((xa + step).min(x.1), (ya + step).min(y.1));
+            let h = height(0.5 * (xa + xb), 0.5 * (ya + yb));
+            Rectangle::new(
+                [(xa, ya), (xb, yb)],
+                terrain_colour((h - range.0) / span).filled(),
+            )
+        })
+    });
+    chart.draw_series(cells)?;
     Ok(())
 }

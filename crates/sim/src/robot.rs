@@ -8,7 +8,8 @@ use std::sync::Arc;
 
 use glam::{DVec3, Vec3};
 use rapier3d::prelude::{
-    ColliderBuilder, Group, InteractionGroups, InteractionTestMode, RigidBodyBuilder,
+    ColliderBuilder, Group, InteractionGroups, InteractionTestMode, JointAxesMask, JointAxis,
+    RigidBodyBuilder, SharedShape,
 };
 use rapier3d_urdf::{UrdfLoaderOptions, UrdfRobot};
 
@@ -333,11 +334,42 @@ impl RobotModel {
             rigid_body_blueprint: RigidBodyBuilder::dynamic().can_sleep(false),
             ..UrdfLoaderOptions::default()
         };
-        UrdfRobot::from_robot(
+        let mut robot = UrdfRobot::from_robot(
             &self.urdf.to_urdf_robot(),
             options,
             std::path::Path::new("."),
-        )
+        );
+        // Cylinders become capsules of the same radius and overall length (a ball where the cylinder is
+        // shorter than it is wide), as legged_gym's `replace_cylinder_with_capsule`: parry's ball and
+        // capsule contacts with heightfield triangles are far cheaper than the cylinder's support-map
+        // (GJK) path; with cylinders an env step costs ~18% more instructions (callgrind).
+        for link in &mut robot.links {
+            for co in &mut link.colliders {
+                let c = &mut co.collider;
+                if let Some(cyl) = c.shape().as_cylinder() {
+                    let (h, r) = (cyl.half_height, cyl.radius);
+                    let shape = if h > r {
+                        SharedShape::capsule_y(h - r, r)
+                    } else {
+                        SharedShape::ball(r)
+                    };
+                    c.set_shape(shape);
+                }
+            }
+        }
+        // A revolute limit at or beyond ±π can never bind (rapier measures the angle in (−π, π]), but its
+        // constraint row would still be built and solved every substep: drop it (ANYmal's HFE and KFE
+        // limits are ±3π).
+        for j in &mut robot.joints {
+            let unbounded = j
+                .joint
+                .limits(JointAxis::AngX)
+                .is_some_and(|l| l.min <= -std::f32::consts::PI && l.max >= std::f32::consts::PI);
+            if unbounded && j.joint.limit_axes.contains(JointAxesMask::ANG_X) {
+                j.joint.limit_axes.remove(JointAxesMask::ANG_X);
+            }
+        }
+        robot
     }
 
     /// Joint positions in URDF joint order from table order.
@@ -567,5 +599,38 @@ mod tests {
         assert_eq!(pd_torque(&c, 1.0, 1.0, 0.0, 9.0), 0.0);
         assert!(pd_torque(&c, 1.0, -1.0, 0.0, 9.0) < 0.0);
         assert_eq!(pd_torque(&c, 0.5, 0.1, 0.0, 0.0), 4.0);
+    }
+
+    /// The rapier template: cylinders became capsules (shank, same length and radius) or balls (knee,
+    /// shorter than wide), the other shapes are untouched, and only the limits that can bind (HAA,
+    /// within ±π) are kept.
+    #[test]
+    fn template_uses_cheap_shapes_and_binding_limits() {
+        let m = RobotModel::anymal_d();
+        let t = m.rapier_template();
+        let shapes: Vec<_> = t
+            .links
+            .iter()
+            .flat_map(|l| l.colliders.iter().map(|c| c.collider.shape()))
+            .collect();
+        assert_eq!(shapes.len(), 17);
+        assert!(shapes.iter().all(|s| s.as_cylinder().is_none()));
+        let capsules: Vec<_> = shapes.iter().filter_map(|s| s.as_capsule()).collect();
+        assert_eq!(capsules.len(), 4);
+        for c in capsules {
+            assert!((c.radius - 0.0175).abs() < 1e-6);
+            assert!((c.height() + 2.0 * c.radius - 0.33572).abs() < 1e-5);
+        }
+        let balls = shapes.iter().filter_map(|s| s.as_ball()).count();
+        assert_eq!(balls, 8, "4 feet + 4 knees");
+        assert_eq!(shapes.iter().filter(|s| s.as_cuboid().is_some()).count(), 5);
+        let limited: Vec<usize> = t
+            .joints
+            .iter()
+            .filter(|j| j.joint.limit_axes.contains(JointAxesMask::ANG_X))
+            .map(|j| j.link2)
+            .collect();
+        let haa: Vec<usize> = (0..NUM_LEGS).map(|l| m.joints[3 * l].child).collect();
+        assert_eq!(limited, haa);
     }
 }

@@ -31,6 +31,11 @@ pub struct PhysicsConfig {
     pub pgs_iterations: usize,
     /// Warm-start joint impulses from the previous step (rapier's default is off).
     pub warmstart_joints: bool,
+    /// Rapier internal stabilisation (unbiased relax) iterations per solver iteration.
+    pub stabilization_iterations: usize,
+    /// Speculative contact distance (m): shapes closer than this to the ground get contact points.
+    /// It also pads each collider's box when the narrow phase collects heightfield triangles.
+    pub prediction_distance: f32,
 }
 
 impl Default for PhysicsConfig {
@@ -41,6 +46,8 @@ impl Default for PhysicsConfig {
             solver_iterations: 4,
             pgs_iterations: 1,
             warmstart_joints: true,
+            stabilization_iterations: 1,
+            prediction_distance: 0.005,
         }
     }
 }
@@ -61,6 +68,9 @@ impl crate::config::Validate for PhysicsConfig {
         }
         if self.solver_iterations == 0 {
             return bad("solver_iterations", "must be >= 1");
+        }
+        if !(self.prediction_distance >= 0.0 && self.prediction_distance <= 0.5) {
+            return bad("prediction_distance", "must be in [0, 0.5]");
         }
         Ok(())
     }
@@ -284,6 +294,10 @@ impl RobotWorld {
         world.integration_parameters.max_ccd_substeps = 0;
         world.integration_parameters.num_internal_pgs_iterations = physics.pgs_iterations;
         world.integration_parameters.warmstart_joints = physics.warmstart_joints;
+        world
+            .integration_parameters
+            .num_internal_stabilization_iterations = physics.stabilization_iterations;
+        world.integration_parameters.normalized_prediction_distance = physics.prediction_distance;
         let ground_collider = ColliderBuilder::new(ground.shape.clone())
             .position(rapier3d::math::Pose::from_parts(
                 ground.translation,
