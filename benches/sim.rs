@@ -3,12 +3,23 @@
 //!
 //! `cargo bench --bench sim -- --noplot`. Throughput is in env steps (one policy step of one robot =
 //! 4 physics steps of 5 ms); `step` is physics + rewards + resets, `step+observe` adds the 133 + 2×208 +
-//! 208 + 50 observation values per robot (true and noisy foot scans).
+//! 208 + 50 observation values per robot (true and noisy foot scans). The task is
+//! `TaskConfig::default()` with `num_envs` set: the default layout of 16 robots per rapier world (one
+//! world for 1 env, four for 64) and the default physics.
+//!
+//! - `policy_step`: wall time (criterion's default clock).
+//! - `policy_step_cpu`: the same `step+observe` cases timed by the process's CPU time, all threads
+//!   ([`wary::cli::process_cpu_seconds`]), so its throughput is env steps per CPU-second — the per-core
+//!   figure, which holds on a busy machine; on two threads it also shows any parallel overhead.
+//! - `solver`: 64 envs on one thread, `step+observe`, wall time, for solver settings other than the
+//!   default (4 solver iterations × 1 PGS, 1 stabilisation iteration, joint warm start).
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::hint::black_box;
+use std::time::Duration;
+use wary::cli::process_cpu_seconds;
 use wary_sim::task::obs::{HEIGHTS_DIM, PRIVILEGED_DIM, PROPRIO_DIM};
 use wary_sim::task::{LocomotionTask, Observations, StepOutputs, TaskConfig};
 
@@ -72,22 +83,27 @@ impl Bufs {
     }
 }
 
+fn task(envs: usize, threads: usize, cfg: TaskConfig) -> (rayon::ThreadPool, LocomotionTask) {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    let cfg = TaskConfig {
+        num_envs: envs,
+        ..cfg
+    };
+    let task = pool.install(|| LocomotionTask::new(cfg, 0)).unwrap();
+    (pool, task)
+}
+
 fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("policy_step");
     group.sample_size(10);
-    group.warm_up_time(std::time::Duration::from_secs(1));
-    group.measurement_time(std::time::Duration::from_secs(4));
+    group.warm_up_time(Duration::from_secs(1));
+    group.measurement_time(Duration::from_secs(4));
     for envs in [1usize, 64] {
         for threads in [1usize, 2] {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap();
-            let cfg = TaskConfig {
-                num_envs: envs,
-                ..TaskConfig::default()
-            };
-            let mut task = pool.install(|| LocomotionTask::new(cfg, 0)).unwrap();
+            let (pool, mut task) = task(envs, threads, TaskConfig::default());
             let mut bufs = Bufs::new(envs, task.action_dim());
             group.throughput(Throughput::Elements(envs as u64));
             for observe in [false, true] {
@@ -101,29 +117,50 @@ fn bench(c: &mut Criterion) {
     }
     group.finish();
 
-    // Solver settings at 64 envs on one thread: iterations × internal PGS iterations, joint warm start.
+    // CPU time instead of wall time: env steps per CPU-second.
+    let mut group = c.benchmark_group("policy_step_cpu");
+    group.sample_size(10);
+    group.warm_up_time(Duration::from_secs(1));
+    group.measurement_time(Duration::from_secs(4));
+    for envs in [1usize, 64] {
+        for threads in [1usize, 2] {
+            let (pool, mut task) = task(envs, threads, TaskConfig::default());
+            let mut bufs = Bufs::new(envs, task.action_dim());
+            group.throughput(Throughput::Elements(envs as u64));
+            group.bench_function(
+                BenchmarkId::new("step+observe", format!("{envs}envs_{threads}threads")),
+                |b| {
+                    b.iter_custom(|iters| {
+                        let c0 = process_cpu_seconds();
+                        pool.install(|| {
+                            for _ in 0..iters {
+                                bufs.step(&mut task, true);
+                            }
+                        });
+                        Duration::from_secs_f64(process_cpu_seconds() - c0)
+                    })
+                },
+            );
+        }
+    }
+    group.finish();
+
+    // Solver settings at 64 envs on one thread: iterations × internal PGS iterations, stabilisation.
     let mut group = c.benchmark_group("solver");
     group.sample_size(10);
-    group.warm_up_time(std::time::Duration::from_secs(1));
-    group.measurement_time(std::time::Duration::from_secs(4));
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .build()
-        .unwrap();
-    for (iters, pgs, warm) in [(8, 1, false), (4, 1, false), (4, 1, true), (2, 2, true)] {
-        let mut cfg = TaskConfig {
-            num_envs: 64,
-            ..TaskConfig::default()
-        };
+    group.warm_up_time(Duration::from_secs(1));
+    group.measurement_time(Duration::from_secs(4));
+    for (iters, pgs, stab) in [(8, 1, 1), (4, 1, 0), (3, 1, 1), (2, 2, 1)] {
+        let mut cfg = TaskConfig::default();
         cfg.physics.solver_iterations = iters;
         cfg.physics.pgs_iterations = pgs;
-        cfg.physics.warmstart_joints = warm;
-        let mut task = pool.install(|| LocomotionTask::new(cfg, 0)).unwrap();
+        cfg.physics.stabilization_iterations = stab;
+        let (pool, mut task) = task(64, 1, cfg);
         let mut bufs = Bufs::new(64, task.action_dim());
         group.throughput(Throughput::Elements(64));
-        let name = format!("i{iters}_pgs{pgs}{}", if warm { "_warm" } else { "" });
-        group.bench_function(BenchmarkId::new("step", name), |b| {
-            b.iter(|| pool.install(|| bufs.step(&mut task, false)))
+        let name = format!("i{iters}_pgs{pgs}_stab{stab}");
+        group.bench_function(BenchmarkId::new("step+observe", name), |b| {
+            b.iter(|| pool.install(|| bufs.step(&mut task, true)))
         });
     }
     group.finish();

@@ -51,10 +51,22 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// CPU seconds (user + system, all threads) this process has used so far, from `/proc/self/stat`
-/// (0 where that file does not exist). Rates per CPU-second hold on a busy machine, where wall time
+/// CPU seconds this process has used so far, all threads.
+///
+/// Sums the nanosecond run times of the live threads (`/proc/self/task/*/schedstat`); where that is
+/// unavailable, falls back to user + system ticks from `/proc/self/stat` (10 ms resolution, exited
+/// threads included), and 0 off Linux. Rates per CPU-second hold on a busy machine, where wall time
 /// mostly measures waiting for a core.
 pub fn process_cpu_seconds() -> f64 {
+    let from_tasks = std::fs::read_dir("/proc/self/task").ok().map(|dir| {
+        dir.filter_map(|e| e.ok())
+            .filter_map(|e| std::fs::read_to_string(e.path().join("schedstat")).ok())
+            .filter_map(|s| s.split_whitespace().next()?.parse::<u64>().ok())
+            .sum::<u64>()
+    });
+    if let Some(ns) = from_tasks.filter(|&ns| ns > 0) {
+        return ns as f64 * 1e-9;
+    }
     let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
     let after = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
     let f: Vec<&str> = after.split_whitespace().collect();
