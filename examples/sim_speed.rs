@@ -1,7 +1,13 @@
-//! Env steps per second of the locomotion task with random actions, by wall clock and by CPU time
-//! (`/proc/self/stat`, so the figure per core holds on a busy machine), for profiling and the report.
+//! Env steps per second of the locomotion task with random actions on the default mixed terrain,
+//! observations included, by wall clock and by CPU time (`wary::cli::process_cpu_seconds`, so the
+//! figure per core holds on a busy machine), for profiling and the report. Flags override the physics
+//! settings one at a time (`--iters`, `--pgs`, `--stab`, `--pred`, `--per-world`, `--resolution`).
 //!
-//! `cargo run --release --example sim_speed -- --envs 64 --threads 1 --seconds 10`
+//! `cargo run --release --example sim_speed -- --envs 64 --threads 1 --steps 300`
+//!
+//! Instruction counts (repeatable under load): `valgrind --tool=callgrind` on
+//! `sim_speed --envs 16 --threads 1 --steps 40 --small`, then the inclusive counts of
+//! `LocomotionTask::step` and `LocomotionTask::observe` divided by 640 env steps.
 
 use std::time::Instant;
 
@@ -53,6 +59,9 @@ struct Args {
     /// A small map (2 levels × 4 columns) instead of the default 10 × 20, for callgrind runs.
     #[arg(long)]
     small: bool,
+    /// Terrain resolution (m; default: the terrain default, 0.05). Physics and scans share it.
+    #[arg(long)]
+    resolution: Option<f32>,
     /// Skip observations.
     #[arg(long)]
     no_observe: bool,
@@ -87,6 +96,9 @@ fn main() -> anyhow::Result<()> {
         cfg.terrain.levels = 2;
         cfg.terrain.columns = 4;
         cfg.max_init_level = 1;
+    }
+    if let Some(v) = args.resolution {
+        cfg.terrain.resolution = v;
     }
     if args.flat {
         cfg.terrain.proportions = TerrainProportions::only(TerrainKind::Flat);
@@ -142,18 +154,22 @@ fn main() -> anyhow::Result<()> {
     let summary = serde_json::json!({
         "envs": n, "threads": args.threads, "steps": args.steps, "flat": args.flat, "zero_actions": args.zero,
         "robots_per_world": cfg.robots_per_world, "solver_iterations": cfg.physics.solver_iterations, "pgs_iterations": cfg.physics.pgs_iterations,
-        "warmstart_joints": cfg.physics.warmstart_joints, "observe": !args.no_observe,
+        "warmstart_joints": cfg.physics.warmstart_joints, "stabilization_iterations": cfg.physics.stabilization_iterations,
+        "prediction_distance": cfg.physics.prediction_distance, "resolution": cfg.terrain.resolution, "observe": !args.no_observe,
         "env_steps_per_wall_s": env_steps / wall, "env_steps_per_cpu_s": env_steps / cpu.max(1e-9),
         "terminations": dones, "non_finite_resets": task.stats().non_finite_resets,
     });
     write_json(&out.join("summary.json"), &summary)?;
     println!(
-        "sim_speed: {n} envs ({} per world), {} threads, i{} pgs{} warm {}: {:.0} env steps/s wall, {:.0} per CPU-second, {dones} terminations",
+        "sim_speed: {n} envs ({} per world), {} threads, i{} pgs{} stab{} warm {} pred {} res {}: {:.0} env steps/s wall, {:.0} per CPU-second, {dones} terminations",
         cfg.robots_per_world,
         args.threads,
         cfg.physics.solver_iterations,
         cfg.physics.pgs_iterations,
+        cfg.physics.stabilization_iterations,
         cfg.physics.warmstart_joints,
+        cfg.physics.prediction_distance,
+        cfg.terrain.resolution,
         env_steps / wall,
         env_steps / cpu.max(1e-9)
     );
