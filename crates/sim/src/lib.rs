@@ -90,7 +90,8 @@
 //! - [`gait`]: Lee et al. 2020's foot trajectory generator, the 16-dim FTG action and the 12-dim joint
 //!   action.
 //! - [`world`]: rapier worlds with impulse joints and explicit PD torques (dt 0.005 s, decimation 4),
-//!   several robots per world, contact classification (feet, shanks, thighs, base).
+//!   several robots per world, contact classification (feet, shanks, thighs, base), solver and contact
+//!   settings in [`world::PhysicsConfig`].
 //! - [`task`]: the batched locomotion task (observations into caller buffers, legged_gym rewards,
 //!   terminations vs. time-outs, velocity/heading/goal commands, domain randomisation, the terrain
 //!   curriculum, per-env RNG streams, bitwise thread-count independence, non-finite env quarantine).
@@ -116,17 +117,27 @@
 //!   are shipped as `configs/sim/terrain.toml` and `configs/sim/noise_regions.toml`.
 //!
 //! ## Speed (measured; see `benches/sim.rs`, `examples/sim_speed.rs`, `crates/sim/examples/world_layout.rs`)
-//! On this 2-core machine kind under heavy load from other jobs, so wall-clock figures are pessimistic:
-//! - instructions per env step (callgrind, 16 envs, random actions, mixed terrain, observations
-//!   included): 3.67 M with one world per robot, 2.62 M with 16 robots per world (the default),
-//!   2.39 M with 2 solver iterations × 2 PGS, 3.41 M with 8 iterations;
+//! On this 2-core machine kind under load from other jobs (load average 4–7), so per-CPU-second and
+//! instruction figures are the ones to compare:
+//! - instructions per env step (callgrind on `sim_speed --envs 16 --threads 1 --steps 40 --small`: random
+//!   actions, mixed terrain, observations included): 2.74 M before the speed work, **1.69 M** now —
+//!   capsules and balls instead of cylinders (2.32 M), a 5 mm contact prediction distance instead of
+//!   rapier's 20 mm (1.78 M), no constraint rows for the ±3π HFE/KFE limits that can never bind
+//!   (1.69 M). Measured alternatives on top of that: 3 solver iterations 1.51 M, 2 iterations × 2 PGS
+//!   1.39 M, no stabilisation pass 1.55 M, both 3 iterations and no stabilisation 1.40 M, 8 iterations
+//!   2.46 M, a 0.1 m terrain grid 1.44 M (the scans would then see a different surface than the 0.05 m
+//!   one they are specified on, so it is not used);
 //! - 16 robots in one world are ~1.9× faster per robot than one world each (rapier batches the
 //!   independent robots' joints and contacts in its SIMD lanes; a single robot's joints all share bodies
 //!   and run scalar);
-//! - about 1,200–1,900 policy-rate env steps per CPU-second on mixed terrain with random actions
-//!   (target 5,000: not reached). The time goes to rapier's solver (joint and contact constraints,
-//!   ~45%) and narrow phase on the heightfield (~40%: a 0.05 m grid puts many triangles under each
-//!   shape); scans are ~2%.
+//! - about 2,200–2,650 policy-rate env steps per CPU-second with 64 envs on mixed terrain with random
+//!   actions, observations included, ~1,950 with one env; two threads keep ~96% of the per-core rate.
+//!   The 5,000 per core target is **not** reached. Where the time goes (`perf record`, 64 envs, one
+//!   thread): parry's heightfield contacts ~25% (a foot sphere meets ~9 triangles of the 0.05 m grid
+//!   per step) and rapier's per-pair narrow-phase bookkeeping ~12%, impulse-joint constraints ~20% (12
+//!   joints × 4 substeps, a sixth of them on the scalar path), the rest of the solver ~13%, contact
+//!   constraints ~7%, memset/memcpy/malloc inside rapier ~8%, scans and noise ~5%, the broad phase
+//!   ~2%, this crate's task and world code ~1.5%.
 //!
 //! ## Cost
 //! `cargo bench --bench scan -- --noplot` (release, 2 shared vCPUs with a load average of 7–9 while
@@ -147,8 +158,11 @@
 //!
 //! ## Limitations
 //! - Speed is below the 5,000 policy steps/s per core target (see above).
-//! - Joints are rapier impulse joints: at the default 4 solver iterations (joint warm start on) they
-//!   drift by < 2 mm standing and < 4 mm trotting ([`world::RobotWorld::joint_error`]).
+//! - Joints are rapier impulse joints: at the default 4 solver iterations (joint warm start on) the
+//!   largest joint error over 20 s is ~4 mm trotting in place and ~5 mm walking on flat ground or over
+//!   discrete obstacles ([`world::RobotWorld::joint_error`], `examples/walk.rs`).
+//! - Collision cylinders (shanks, knees) are simulated as capsules of the same radius and length, or as
+//!   balls where the cylinder is shorter than wide (the knees), as legged_gym does.
 //! - The FTG alone trots in place (drifting ~0.7 m in 20 s) and walks forward with a constant HFE offset;
 //!   the hind feet sometimes drag through their swing with kp 80.
 //! - Contact forces are those of the last physics step of a policy step; contacts count above

@@ -24,17 +24,21 @@ pub struct PhysicsConfig {
     /// Physics steps per policy step.
     pub decimation: usize,
     /// Rapier solver iterations (substeps of its soft-constraint solver). 4 with joint warm-starting
-    /// holds the robot standing for 20 s with < 2 mm joint drift and trots without falling; 8 halves the
-    /// drift at 1.5× the cost (measured with `examples/walk.rs` and callgrind, see the crate docs).
+    /// trots for 20 s without falling with a largest joint error of ~5 mm; 3 costs 11% fewer
+    /// instructions per env step and raises it to ~8 mm, 8 costs 45% more (callgrind and
+    /// `examples/walk.rs`, see the crate docs).
     pub solver_iterations: usize,
     /// Rapier internal PGS iterations per solver iteration.
     pub pgs_iterations: usize,
     /// Warm-start joint impulses from the previous step (rapier's default is off).
     pub warmstart_joints: bool,
-    /// Rapier internal stabilisation (unbiased relax) iterations per solver iteration.
+    /// Rapier internal stabilisation (unbiased relax) iterations per solver iteration; 0 skips the pass
+    /// that removes the position-correction velocity (9% fewer instructions, bouncier contacts).
     pub stabilization_iterations: usize,
     /// Speculative contact distance (m): shapes closer than this to the ground get contact points.
-    /// It also pads each collider's box when the narrow phase collects heightfield triangles.
+    /// It also pads each collider's box when the narrow phase collects heightfield triangles, so
+    /// rapier's default of 0.02 m doubles the triangles a foot sphere is tested against; 0.005 m (the
+    /// distance a foot falling at 1 m/s covers in one step) costs ~23% fewer instructions per env step.
     pub prediction_distance: f32,
 }
 
