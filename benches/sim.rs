@@ -12,7 +12,8 @@
 //!   ([`wary::cli::process_cpu_seconds`]), so its throughput is env steps per CPU-second — the per-core
 //!   figure, which holds on a busy machine; on two threads it also shows any parallel overhead.
 //! - `solver`: 64 envs on one thread, `step+observe`, wall time, for solver settings other than the
-//!   default (4 solver iterations × 1 PGS, 1 stabilisation iteration, joint warm start).
+//!   default (2 solver iterations × 4 PGS, 1 stabilisation iteration, joint warm start): the previous
+//!   4 × 1, 3 × 2, 8 × 1, and 2 × 4 without the stabilisation pass.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use rand::{RngExt, SeedableRng};
@@ -150,7 +151,7 @@ fn bench(c: &mut Criterion) {
     group.sample_size(10);
     group.warm_up_time(Duration::from_secs(1));
     group.measurement_time(Duration::from_secs(4));
-    for (iters, pgs, stab) in [(8, 1, 1), (4, 1, 0), (3, 1, 1), (2, 2, 1)] {
+    for (iters, pgs, stab) in [(4, 1, 1), (3, 2, 1), (8, 1, 1), (2, 4, 0)] {
         let mut cfg = TaskConfig::default();
         cfg.physics.solver_iterations = iters;
         cfg.physics.pgs_iterations = pgs;

@@ -62,6 +62,10 @@ struct Args {
     /// Terrain resolution (m; default: the terrain default, 0.05). Physics and scans share it.
     #[arg(long)]
     resolution: Option<f32>,
+    /// Also track the joint constraint error of every env after every step (not timed separately; adds
+    /// a little work): its largest value and its mean over envs and steps.
+    #[arg(long)]
+    joint_error: bool,
     /// Skip observations.
     #[arg(long)]
     no_observe: bool,
@@ -121,6 +125,7 @@ fn main() -> anyhow::Result<()> {
     let mut privileged = vec![0.0; n * PRIVILEGED_DIM];
     let (c0, t0) = (cpu_seconds(), Instant::now());
     let mut dones = 0usize;
+    let (mut err_max, mut err_sum) = (0.0f32, 0.0f64);
     pool.install(|| {
         for _ in 0..args.steps {
             if !args.zero {
@@ -137,6 +142,14 @@ fn main() -> anyhow::Result<()> {
                 },
             );
             dones += term.iter().filter(|&&d| d).count();
+            if args.joint_error {
+                for i in 0..n {
+                    let (w, r) = task.world(i);
+                    let e = w.joint_error(r);
+                    err_max = err_max.max(e);
+                    err_sum += e as f64;
+                }
+            }
             if !args.no_observe {
                 task.observe(Observations {
                     proprio: &mut proprio,
@@ -158,6 +171,8 @@ fn main() -> anyhow::Result<()> {
         "prediction_distance": cfg.physics.prediction_distance, "resolution": cfg.terrain.resolution, "observe": !args.no_observe,
         "env_steps_per_wall_s": env_steps / wall, "env_steps_per_cpu_s": env_steps / cpu.max(1e-9),
         "terminations": dones, "non_finite_resets": task.stats().non_finite_resets,
+        "joint_error_max_m": args.joint_error.then_some(err_max),
+        "joint_error_mean_m": args.joint_error.then_some(err_sum / env_steps),
     });
     write_json(&out.join("summary.json"), &summary)?;
     println!(
@@ -173,5 +188,12 @@ fn main() -> anyhow::Result<()> {
         env_steps / wall,
         env_steps / cpu.max(1e-9)
     );
+    if args.joint_error {
+        println!(
+            "sim_speed: joint error over envs and steps: max {:.1} mm, mean {:.2} mm",
+            1e3 * err_max,
+            1e3 * err_sum / env_steps
+        );
+    }
     Ok(())
 }

@@ -3,7 +3,9 @@
 //! 2. walks forward on flat ground with a constant forward offset (the same +0.07 rad HFE residual on
 //!    every leg, i.e. action 0.14 on the four HFE residual entries),
 //! 3. walks forward with the same offset over rough terrain (by default a `discrete` obstacles tile at
-//!    difficulty 0.3: 1–2 m rectangles raised or lowered by 0.055 or 0.11 m around a flat 3 m platform).
+//!    difficulty 0.3: 1–2 m rectangles raised or lowered by 0.055 or 0.11 m, starting 5 m from the tile
+//!    centre, off its flat platform). The open-loop gait steps down such blocks but stalls at rises of
+//!    ~0.2 m: it is the generator alone, without a policy.
 //!
 //! Writes into `--out`: `trajectory.png` (the rough-terrain base path, top view, over the terrain's height
 //! map), `trajectory_flat.png` (the two flat runs), `gait.png` and `gait_flat.png` (foot contacts over the
@@ -44,6 +46,10 @@ struct Args {
     /// Difficulty of that terrain tile, in [0, 1].
     #[arg(long, default_value_t = 0.3)]
     difficulty: f32,
+    /// Start of the rough-terrain run along x (m from the tile centre; the central 3 m platform of the
+    /// generators is flat, so the default starts among the obstacles).
+    #[arg(long, default_value_t = -5.0)]
+    start_x: f32,
     /// Override the rapier solver iterations (default: `PhysicsConfig::default()`).
     #[arg(long)]
     iters: Option<usize>,
@@ -404,7 +410,7 @@ fn main() -> anyhow::Result<()> {
         height: &flat_height,
         start: Vec2::ZERO,
     };
-    // One 16 m tile centred on the origin; the robot starts on its central platform facing +x.
+    // One 16 m tile centred on the origin; the robot starts at (start_x, 0) facing +x.
     let side = 16.0f32;
     let resolution = 0.05f32;
     let n = (side / resolution).round() as usize + 1;
@@ -414,7 +420,7 @@ fn main() -> anyhow::Result<()> {
     let rough = Scene {
         ground: Ground::from_grid(&grid),
         height: &terrain_height,
-        start: Vec2::ZERO,
+        start: Vec2::new(args.start_x, 0.0),
     };
 
     let f = args.forward;

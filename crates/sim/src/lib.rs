@@ -120,25 +120,29 @@
 //! On this 2-core machine kind under load from other jobs (load average 4–7), so per-CPU-second and
 //! instruction figures are the ones to compare:
 //! - instructions per env step (callgrind on `sim_speed --envs 16 --threads 1 --steps 40 --small`: random
-//!   actions, mixed terrain, observations included): 2.74 M before the speed work, **1.69 M** now —
+//!   actions, mixed terrain, observations included): 2.74 M before the speed work, **1.50 M** now —
 //!   capsules and balls instead of cylinders (2.32 M), a 5 mm contact prediction distance instead of
 //!   rapier's 20 mm (1.78 M), no constraint rows for the ±3π HFE/KFE limits that can never bind
-//!   (1.69 M). Measured alternatives on top of that: 3 solver iterations 1.51 M, 2 iterations × 2 PGS
-//!   1.39 M, no stabilisation pass 1.55 M, both 3 iterations and no stabilisation 1.40 M, 8 iterations
-//!   2.46 M, a 0.1 m terrain grid 1.44 M (the scans would then see a different surface than the 0.05 m
-//!   one they are specified on, so it is not used);
+//!   (1.69 M), 2 solver iterations × 4 PGS iterations instead of 4 × 1 at the same joint accuracy
+//!   (1.50 M; see [`world::PhysicsConfig::pgs_iterations`]). Measured alternatives: 3 × 2 1.58 M,
+//!   4 × 1 without the stabilisation pass 1.55 M, 8 × 1 2.46 M, a 0.1 m terrain grid (at 4 × 1) 1.44 M —
+//!   the scans would then see another surface than the 0.05 m one they are specified on, so it is
+//!   not used;
 //! - 16 robots in one world are ~1.9× faster per robot than one world each (rapier batches the
 //!   independent robots' joints and contacts in its SIMD lanes; a single robot's joints all share bodies
 //!   and run scalar);
-//! - about 2,200–2,650 policy-rate env steps per CPU-second with 64 envs on mixed terrain with random
-//!   actions, observations included, ~1,950 with one env; two threads keep ~96% of the per-core rate.
-//!   The 5,000 per core target is **not** reached. Where the time goes (`perf record`, 64 envs, one
-//!   thread): parry's heightfield contacts ~25% (a foot sphere meets ~9 triangles of the 0.05 m grid
+//! - 64 envs, random actions, mixed terrain, observations included, one thread
+//!   (`sim_speed --envs 64 --threads 1 --steps 300`): 4,700–5,600 policy-rate env steps per
+//!   CPU-second in back-to-back runs at load 5–6 (the code before the speed work: 1,900–2,100 in the
+//!   same sitting); CPU time itself varies ~20% with the load from other jobs. Two threads keep the
+//!   per-CPU-second rate (no shared state between worlds). The 5,000 per core target is met only in the
+//!   quieter runs, not reliably. Where the time goes (`perf record`, 64 envs, one thread, 4 × 1
+//!   solver): parry's heightfield contacts ~25% (a foot sphere meets ~9 triangles of the 0.05 m grid
 //!   per step) and rapier's per-pair narrow-phase bookkeeping ~12%, impulse-joint constraints ~20% (12
-//!   joints × 4 substeps, a sixth of them on the scalar path), the rest of the solver ~13%, contact
-//!   constraints ~7%, memset/memcpy/malloc inside rapier ~8%, scans and noise ~5%, the broad phase
-//!   ~2%, this crate's task and world code ~1.5%.
-//!
+//!   joints per robot rebuilt every substep, a sixth of them on rapier's scalar path), the rest of the
+//!   solver ~13%, contact constraints ~7%, memset/memcpy/malloc inside rapier ~8%, scans and noise ~5%,
+//!   the broad phase ~2%, this crate's task and world code ~1.5%.
+
 //! ## Cost
 //! `cargo bench --bench scan -- --noplot` (release, 2 shared vCPUs with a load average of 7–9 while
 //! measured, so wall time is mostly waiting for a core; the `scan_cpu` group counts the thread's CPU
@@ -158,9 +162,11 @@
 //!
 //! ## Limitations
 //! - Speed is below the 5,000 policy steps/s per core target (see above).
-//! - Joints are rapier impulse joints: at the default 4 solver iterations (joint warm start on) the
-//!   largest joint error over 20 s is ~4 mm trotting in place and ~5 mm walking on flat ground or over
-//!   discrete obstacles ([`world::RobotWorld::joint_error`], `examples/walk.rs`).
+//! - Joints are rapier impulse joints: at the default 2 × 4 solver iterations (joint warm start on) the
+//!   largest joint error over 20 s is ~4 mm trotting in place and ~5–7 mm walking on flat ground or
+//!   over discrete obstacles; with random actions on mixed terrain it averages 4.4 mm and peaks at
+//!   ~16 mm ([`world::RobotWorld::joint_error`], `examples/walk.rs`, `examples/sim_speed.rs
+//!   --joint-error`).
 //! - Collision cylinders (shanks, knees) are simulated as capsules of the same radius and length, or as
 //!   balls where the cylinder is shorter than wide (the knees), as legged_gym does.
 //! - The FTG alone trots in place (drifting ~0.7 m in 20 s) and walks forward with a constant HFE offset;

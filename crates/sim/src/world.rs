@@ -23,12 +23,16 @@ pub struct PhysicsConfig {
     pub dt: f32,
     /// Physics steps per policy step.
     pub decimation: usize,
-    /// Rapier solver iterations (substeps of its soft-constraint solver). 4 with joint warm-starting
-    /// trots for 20 s without falling with a largest joint error of ~5 mm; 3 costs 11% fewer
-    /// instructions per env step and raises it to ~8 mm, 8 costs 45% more (callgrind and
-    /// `examples/walk.rs`, see the crate docs).
+    /// Rapier solver iterations (substeps of its soft-constraint solver; the joint and contact
+    /// constraints are rebuilt at every substep). See [`PhysicsConfig::pgs_iterations`] for the
+    /// measured choice of 2.
     pub solver_iterations: usize,
-    /// Rapier internal PGS iterations per solver iteration.
+    /// Rapier internal PGS iterations per solver iteration (cheap: they reuse the substep's
+    /// constraints). With 64 envs, random actions on mixed terrain (`examples/sim_speed.rs
+    /// --joint-error`), the joint constraint error is, as mean / max over envs and 300 steps:
+    /// 2 × 4 (the default) 4.4 / 15.5 mm at 1.50 M instructions per env step; 4 × 1 4.7 / 16.6 mm at
+    /// 1.69 M; 3 × 2 4.1 / 12.9 mm at 1.58 M; 3 × 1 8.6 / 22.5 mm at 1.51 M; 8 × 1 1.5 / 7.3 mm at 2.46 M.
+    /// 2 × 4 trots in place and walks for 20 s without falling (`examples/walk.rs`); 2 × 1 does not.
     pub pgs_iterations: usize,
     /// Warm-start joint impulses from the previous step (rapier's default is off).
     pub warmstart_joints: bool,
@@ -47,8 +51,8 @@ impl Default for PhysicsConfig {
         PhysicsConfig {
             dt: 0.005,
             decimation: 4,
-            solver_iterations: 4,
-            pgs_iterations: 1,
+            solver_iterations: 2,
+            pgs_iterations: 4,
             warmstart_joints: true,
             stabilization_iterations: 1,
             prediction_distance: 0.005,
@@ -72,6 +76,9 @@ impl crate::config::Validate for PhysicsConfig {
         }
         if self.solver_iterations == 0 {
             return bad("solver_iterations", "must be >= 1");
+        }
+        if self.pgs_iterations == 0 {
+            return bad("pgs_iterations", "must be >= 1");
         }
         if !(self.prediction_distance >= 0.0 && self.prediction_distance <= 0.5) {
             return bad("prediction_distance", "must be in [0, 0.5]");
