@@ -136,12 +136,12 @@
 //!   CPU-second in back-to-back runs at load 5–6 (the code before the speed work: 1,900–2,100 in the
 //!   same sitting); CPU time itself varies ~20% with the load from other jobs. Two threads keep the
 //!   per-CPU-second rate (no shared state between worlds). The 5,000 per core target is met only in the
-//!   quieter runs, not reliably. Where the time goes (`perf record`, 64 envs, one thread, 4 × 1
-//!   solver): parry's heightfield contacts ~25% (a foot sphere meets ~9 triangles of the 0.05 m grid
-//!   per step) and rapier's per-pair narrow-phase bookkeeping ~12%, impulse-joint constraints ~20% (12
+//!   quieter runs, not reliably. Where the time goes (`perf record`, 64 envs, one
+//!   thread): parry's heightfield contacts ~27% (a foot sphere meets ~9 triangles of the 0.05 m grid
+//!   per step) and rapier's per-pair narrow-phase bookkeeping ~11%, impulse-joint constraints ~20% (12
 //!   joints per robot rebuilt every substep, a sixth of them on rapier's scalar path), the rest of the
-//!   solver ~13%, contact constraints ~7%, memset/memcpy/malloc inside rapier ~8%, scans and noise ~5%,
-//!   the broad phase ~2%, this crate's task and world code ~1.5%.
+//!   solver ~12%, contact constraints ~6%, memset/memcpy/malloc inside rapier ~8%, scans and noise ~5%,
+//!   the broad phase ~3%, this crate's task and world code ~1.6%.
 
 //! ## Cost
 //! `cargo bench --bench scan -- --noplot` (release, 2 shared vCPUs with a load average of 7–9 while
