@@ -131,11 +131,11 @@
 //! - 16 robots in one world are ~1.9× faster per robot than one world each (rapier batches the
 //!   independent robots' joints and contacts in its SIMD lanes; a single robot's joints all share bodies
 //!   and run scalar);
-//! - 64 envs, random actions, mixed terrain, observations included, one thread
-//!   (`sim_speed --envs 64 --threads 1 --steps 300`): 4,700–5,600 policy-rate env steps per
-//!   CPU-second in back-to-back runs at load 5–6 (the code before the speed work: 1,900–2,100 in the
-//!   same sitting); CPU time itself varies ~20% with the load from other jobs. Two threads keep the
-//!   per-CPU-second rate (no shared state between worlds). The 5,000 per core target is met only in the
+//! - policy-rate env steps per CPU-second, random actions, mixed terrain, observations included, in
+//!   back-to-back runs at load 5–7 (CPU time itself varies ~20% with the other jobs' load): 64 envs on one
+//!   thread 4,600–5,500 (`sim_speed --envs 64 --threads 1 --steps 300`; the code before the speed work:
+//!   2,000–2,100 in the same sitting) and 5,900 in the criterion CPU-time group; two threads keep
+//!   93–100% of the per-CPU-second rate; one env 4,500–5,200. The 5,000 per core target is met in the
 //!   quieter runs, not reliably. Where the time goes (`perf record`, 64 envs, one
 //!   thread): parry's heightfield contacts ~27% (a foot sphere meets ~9 triangles of the 0.05 m grid
 //!   per step) and rapier's per-pair narrow-phase bookkeeping ~11%, impulse-joint constraints ~20% (12
