@@ -23,14 +23,27 @@ pub struct PhysicsConfig {
     pub dt: f32,
     /// Physics steps per policy step.
     pub decimation: usize,
-    /// Rapier solver iterations (substeps of its soft-constraint solver). 4 with joint warm-starting
-    /// holds the robot standing for 20 s with < 2 mm joint drift and trots without falling; 8 halves the
-    /// drift at 1.5× the cost (measured with `examples/walk.rs` and callgrind, see the crate docs).
+    /// Rapier solver iterations (substeps of its soft-constraint solver; the joint and contact
+    /// constraints are rebuilt at every substep). See [`PhysicsConfig::pgs_iterations`] for the
+    /// measured choice of 2.
     pub solver_iterations: usize,
-    /// Rapier internal PGS iterations per solver iteration.
+    /// Rapier internal PGS iterations per solver iteration (cheap: they reuse the substep's
+    /// constraints). With 64 envs, random actions on mixed terrain (`examples/sim_speed.rs
+    /// --joint-error`), the joint constraint error is, as mean / max over envs and 300 steps:
+    /// 2 × 4 (the default) 4.4 / 15.5 mm at 1.50 M instructions per env step; 4 × 1 4.7 / 16.6 mm at
+    /// 1.69 M; 3 × 2 4.1 / 12.9 mm at 1.58 M; 3 × 1 8.6 / 22.5 mm at 1.51 M; 8 × 1 1.5 / 7.3 mm at 2.46 M.
+    /// 2 × 4 trots in place and walks for 20 s without falling (`examples/walk.rs`); 2 × 1 does not.
     pub pgs_iterations: usize,
     /// Warm-start joint impulses from the previous step (rapier's default is off).
     pub warmstart_joints: bool,
+    /// Rapier internal stabilisation (unbiased relax) iterations per solver iteration; 0 skips the pass
+    /// that removes the position-correction velocity (9% fewer instructions, bouncier contacts).
+    pub stabilization_iterations: usize,
+    /// Speculative contact distance (m): shapes closer than this to the ground get contact points.
+    /// It also pads each collider's box when the narrow phase collects heightfield triangles, so
+    /// rapier's default of 0.02 m doubles the triangles a foot sphere is tested against; 0.005 m (the
+    /// distance a foot falling at 1 m/s covers in one step) costs ~23% fewer instructions per env step.
+    pub prediction_distance: f32,
 }
 
 impl Default for PhysicsConfig {
@@ -38,9 +51,11 @@ impl Default for PhysicsConfig {
         PhysicsConfig {
             dt: 0.005,
             decimation: 4,
-            solver_iterations: 4,
-            pgs_iterations: 1,
+            solver_iterations: 2,
+            pgs_iterations: 4,
             warmstart_joints: true,
+            stabilization_iterations: 1,
+            prediction_distance: 0.005,
         }
     }
 }
@@ -61,6 +76,12 @@ impl crate::config::Validate for PhysicsConfig {
         }
         if self.solver_iterations == 0 {
             return bad("solver_iterations", "must be >= 1");
+        }
+        if self.pgs_iterations == 0 {
+            return bad("pgs_iterations", "must be >= 1");
+        }
+        if !(self.prediction_distance >= 0.0 && self.prediction_distance <= 0.5) {
+            return bad("prediction_distance", "must be in [0, 0.5]");
         }
         Ok(())
     }
@@ -284,6 +305,10 @@ impl RobotWorld {
         world.integration_parameters.max_ccd_substeps = 0;
         world.integration_parameters.num_internal_pgs_iterations = physics.pgs_iterations;
         world.integration_parameters.warmstart_joints = physics.warmstart_joints;
+        world
+            .integration_parameters
+            .num_internal_stabilization_iterations = physics.stabilization_iterations;
+        world.integration_parameters.normalized_prediction_distance = physics.prediction_distance;
         let ground_collider = ColliderBuilder::new(ground.shape.clone())
             .position(rapier3d::math::Pose::from_parts(
                 ground.translation,
