@@ -5,16 +5,28 @@
 //! of 64, lr 1e-3 decayed linearly to 0, clip 0.2, no entropy bonus, [64, 64] tanh nets with
 //! orthogonal init) without gSDE, with γ 0.98 (γ 0.9 without gSDE was measured worse), no value-loss
 //! clipping (rsl_rl's clipped value loss slowed the critic down enough to stall at ≈ −1200 for 40k
-//! steps), observation normalisation and a 0.1 reward scale for training (evaluation returns are the
+//! steps), a global gradient-norm clip of 1.0 (rsl_rl's value; SB3's 0.5 failed seeds 1, 8
+//! and 9 of 0–9),
+//! observation normalisation and a 0.1 reward scale for training (evaluation returns are the
 //! unscaled Pendulum returns).
 //!
-//! Trains for at most `--steps` env steps (default 100k), evaluating 20 deterministic episodes every
-//! `--eval-every` iterations, and writes `config.toml`, `metrics.csv`, `eval.csv`, TensorBoard events,
-//! checkpoints and `learning_curve.png` / `eval_curve.png` into `--out` (default `runs/ppo_pendulum`).
-//! The last line prints the final mean return, the env steps and the wall time.
+//! Evaluation: 20 deterministic episodes (mean action) from 20 start states drawn from the stream
+//! `seed ^ 0xE7A1`, the same 20 at every evaluation of a run; the last line reports **the final
+//! policy** (after the last update). No checkpoint is chosen by its evaluation result.
+//!
+//! Measured with this config (`--seed 0..19`, 99,328 env steps each): every seed ≥ −200; seeds 0–4
+//! gave −169.4, −196.9, −149.2, −160.0, −150.0. Seed 1's 20 start states are a hard set (10 of
+//! them within 0.9 rad of hanging down), so that seed has little slack: final policies of these runs
+//! that score −130 to −185 on the other seeds' start states score −196 to −238 on seed 1's.
+//!
+//! Trains for at most `--steps` env steps (default 100k), evaluating every `--eval-every`
+//! iterations and after the last one, and writes `config.toml`, `metrics.csv`, `eval.csv`,
+//! TensorBoard events, checkpoints and `learning_curve.png` / `eval_curve.png` into `--out` (default
+//! `runs/ppo_pendulum`). The last line prints the final mean return, the env steps and the wall time
+//! (training and evaluation, in one thread).
 //!
 //! ```text
-//! cargo run --release --example ppo_pendulum
+//! cargo run --release --example ppo_pendulum -- --seed 0
 //! ```
 
 use std::time::Instant;
@@ -79,6 +91,21 @@ struct Args {
     /// rsl_rl's clipped value loss (off for Pendulum: it slows the critic down).
     #[arg(long)]
     value_clip: bool,
+    /// GAE λ.
+    #[arg(long, default_value_t = 0.95)]
+    lam: f32,
+    /// Value-loss coefficient.
+    #[arg(long, default_value_t = 1.0)]
+    vf_coef: f32,
+    /// Global gradient-norm clip.
+    #[arg(long, default_value_t = 1.0)]
+    max_grad_norm: f32,
+    /// Hidden width of the actor and the critic (two layers each).
+    #[arg(long, default_value_t = 64)]
+    width: usize,
+    /// No running observation normalisation.
+    #[arg(long)]
+    no_obs_norm: bool,
     /// Resume from the newest checkpoint in `--out`.
     #[arg(long)]
     resume: bool,
@@ -122,12 +149,13 @@ fn config(seed: u64, a: &Args) -> TrainConfig {
             num_steps_per_env: a.horizon,
             save_interval: 25,
             seed,
-            empirical_normalization: true,
+            empirical_normalization: !a.no_obs_norm,
             ..RunnerConfig::default()
         },
         ppo: PpoConfig {
             gamma: a.gamma,
-            lam: 0.95,
+            lam: a.lam,
+            value_loss_coef: a.vf_coef,
             num_learning_epochs: a.epochs,
             num_mini_batches: a.minibatches,
             learning_rate: a.lr,
@@ -138,13 +166,13 @@ fn config(seed: u64, a: &Args) -> TrainConfig {
             },
             desired_kl: a.desired_kl,
             entropy_coef: 0.0,
-            max_grad_norm: 0.5,
+            max_grad_norm: a.max_grad_norm,
             use_clipped_value_loss: a.value_clip,
             ..PpoConfig::default()
         },
         policy: ActorCriticConfig {
-            actor_hidden: vec![64, 64],
-            critic_hidden: vec![64, 64],
+            actor_hidden: vec![a.width, a.width],
+            critic_hidden: vec![a.width, a.width],
             activation: Activation::Tanh,
             init: InitScheme::Orthogonal,
             init_noise_std: a.init_std,
@@ -208,7 +236,10 @@ fn main() -> anyhow::Result<()> {
         evals.push((step, mean));
         let wall = start.elapsed().as_secs_f64();
         eval_csv.push_str(&format!("{step},{mean},{wall:.3}\n"));
-        eprintln!("steps {step:>7}  eval mean return {mean:>9.2}  wall {wall:.1}s");
+        let worst = rets.iter().copied().fold(f64::INFINITY, f64::min);
+        eprintln!(
+            "steps {step:>7}  eval mean return {mean:>9.2}  worst episode {worst:>8.1}  wall {wall:.1}s"
+        );
         if mean >= -200.0 && first_solved.is_none() {
             first_solved = Some(step as u64);
         }
