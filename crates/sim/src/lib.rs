@@ -174,6 +174,7 @@ mod gauss;
 pub mod noise;
 pub mod robot;
 pub mod scan;
+mod simd;
 pub mod task;
 pub mod terrain;
 pub mod urdf;

@@ -13,7 +13,14 @@
 //!
 //! Region configurations are not stored: a region's configuration is a pure function of the episode key
 //! and the region's cell index (a SplitMix64 hash), so a partition of any extent costs nothing to
-//! resample. Per-point noise comes from the field's own `ChaCha8Rng` stream.
+//! resample. The episode key comes from the field's own `ChaCha8Rng` stream `(seed, env)`.
+//!
+//! Per-point noise is counter-based: the `i`-th point corrupted in an episode (counting every point of
+//! every scan and every [`NoiseField::corrupt`] call, in order) takes words `2i` and `2i + 1` of the
+//! SplitMix64 sequence seeded by the episode's point key, i.e. `mix(key + (2i + 1)·γ)` and
+//! `mix(key + (2i + 2)·γ)` with SplitMix64's finaliser `mix` and increment `γ`. Any point's words are
+//! computed directly from its index, so the batched scan path needs no sequential generator, and a
+//! batch of points gives bit for bit what the same points corrupted one by one give.
 
 use glam::Vec2;
 use rand::{Rng, RngExt, SeedableRng};
@@ -442,11 +449,15 @@ pub struct NoiseField {
     fixed: Vec<NoiseRegion>,
     rng: ChaCha8Rng,
     key: u64,
+    /// Seed of this episode's per-point SplitMix64 sequence.
+    point_key: u64,
+    /// Points corrupted so far this episode (the index of the next point's words).
+    draws: u64,
     inv_size: Vec2,
     size: Vec2,
     phase: Vec2,
     time: f32,
-    gauss: &'static [f32; 512],
+    gauss: &'static crate::gauss::Table,
     /// The scanner's buffers for this environment, kept so that scanning allocates nothing after the
     /// first call.
     pub(crate) scratch: crate::scan::Scratch,
@@ -456,17 +467,18 @@ pub struct NoiseField {
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Prepared {
     none: bool,
-    missing_below: u64,
-    outlier_below: u64,
+    missing_below: u32,
+    outlier_below: u32,
+    inv_outlier_below: f32,
     shift: f32,
     z_sigma: f32,
     xy_sigma: f32,
     outlier_magnitude: f32,
 }
 
-/// `p · 2³²` as a threshold on 32 random bits (`p = 1` is always, `p = 0` never).
-fn threshold(p: f32) -> u64 {
-    ((p.clamp(0.0, 1.0) as f64) * 4_294_967_296.0) as u64
+/// `p · 2³¹` as a threshold on 31 random bits (`p = 1` is always, `p = 0` never).
+fn threshold(p: f32) -> u32 {
+    ((p.clamp(0.0, 1.0) as f64) * 2_147_483_648.0) as u32
 }
 
 /// `floor(v)` as an integer without the libm call `f32::floor` compiles to on baseline x86-64.
@@ -474,6 +486,50 @@ fn threshold(p: f32) -> u64 {
 fn floor_i32(v: f32) -> i32 {
     let i = v as i32;
     i - ((i as f32) > v) as i32
+}
+
+/// [`floor_small`] is exact for `|v| <` this.
+const FLOOR_RANGE: f32 = 2_097_152.0;
+
+/// `floor(v)` for `|v| < 2²¹` with plain float and integer operations that vectorize (Rust's saturating
+/// `as` does not); meaningless outside that range (the caller checks).
+#[inline(always)]
+fn floor_small(v: f32) -> i32 {
+    // `v + 1.5·2²³` lies in (2²³, 2²⁴), where the float spacing is 1: the sum is `v` rounded to an
+    // integer, held in the low mantissa bits. Step down where that rounded up.
+    const MAGIC: f32 = 12_582_912.0;
+    let t = v + MAGIC;
+    let down = (t - MAGIC > v) as i32;
+    (t.to_bits() as i32 - MAGIC.to_bits() as i32) - down
+}
+
+/// SplitMix64's increment.
+const GAMMA: u64 = 0x9e37_79b9_7f4a_7c15;
+
+/// The two words of point `index` of the per-point sequence seeded by `key` (see the module docs).
+#[inline(always)]
+fn point_words(key: u64, index: u64) -> (u64, u64) {
+    let s = key.wrapping_add(index.wrapping_mul(GAMMA.wrapping_mul(2)));
+    (splitmix(s), splitmix(s.wrapping_add(GAMMA)))
+}
+
+/// The largest `f32` below 1.
+const BELOW_ONE: f32 = 1.0 - f32::EPSILON / 2.0;
+
+/// The part of one point's outcome that needs no normals: missing, and the z change without the
+/// Gaussian term (offset + drift + outlier), from word `w0`. Bits 33..64 decide missing, bits 0..31
+/// the outlier; given an outlier, `bits / threshold` is uniform in `[0, 1)` and sets its size.
+#[inline(always)]
+fn discrete(p: &Prepared, w0: u64) -> (bool, f32) {
+    let m = (w0 >> 33) as u32;
+    let o = (w0 as u32) & 0x7fff_ffff;
+    let u = ((o as i32) as f32 * p.inv_outlier_below).min(BELOW_ONE);
+    let outlier = if o < p.outlier_below {
+        p.outlier_magnitude * (2.0 * u - 1.0)
+    } else {
+        0.0
+    };
+    (m < p.missing_below, p.shift + outlier)
 }
 
 /// One point's random outcome: missing, xy displacement and total z change.
@@ -484,35 +540,48 @@ struct Outcome {
     dz: f32,
 }
 
-/// The per-point noise model on two 64-bit draws: `r0` decides missing (high 32 bits) and outlier (low
-/// 32 bits; given an outlier, `low / threshold` is uniform in `[0, 1)` and sets its size), `r1` holds the
-/// three normals (xy jitter, z noise).
+/// The per-point noise model on the point's two words: `w0` for missing and outliers ([`discrete`]),
+/// `w1` for the three normals (xy jitter, z noise).
 #[inline(always)]
-fn kernel<R: Rng + ?Sized>(p: &Prepared, r0: u64, r1: u64, q: &[f32; 512], rng: &mut R) -> Outcome {
-    let [nx, ny, nz] = crate::gauss::three(q, r1, rng);
-    let lo = r0 & 0xffff_ffff;
-    let outlier = if lo < p.outlier_below {
-        let u = (lo as f64 / p.outlier_below as f64) as f32;
-        p.outlier_magnitude * (2.0 * u - 1.0)
-    } else {
-        0.0
-    };
+fn kernel(p: &Prepared, w0: u64, w1: u64, t: &crate::gauss::Table) -> Outcome {
+    let [nx, ny, nz] = crate::gauss::three(t, w1);
+    let (missing, shift) = discrete(p, w0);
     Outcome {
-        missing: (r0 >> 32) < p.missing_below,
+        missing,
         dx: p.xy_sigma * nx,
         dy: p.xy_sigma * ny,
-        dz: p.shift + p.z_sigma * nz + outlier,
+        dz: shift + p.z_sigma * nz,
     }
 }
 
-/// Reusable buffers of [`NoiseField::corrupt_many`].
+/// Reusable buffers of [`NoiseField::corrupt_many`] (struct of arrays over one batch of points).
 #[derive(Debug, Clone, Default)]
 pub(crate) struct NoiseScratch {
     regions: Vec<(RegionId, Prepared)>,
     slot: Vec<u32>,
-    rnd: Vec<u64>,
+    cx: Vec<i32>,
+    cy: Vec<i32>,
+    local: Vec<u32>,
+    w0: Vec<u64>,
+    w1: Vec<u64>,
+    /// Per normal `i` of each point: the table bin, the in-bin fraction, the sign bit.
+    bin: [Vec<u32>; 3],
+    frac: [Vec<f32>; 3],
+    sign: [Vec<u32>; 3],
+    /// The packed table entry of each bin (`q_j`, `q_{j+1} − q_j`).
+    entry: [Vec<u64>; 3],
+    /// The point's region configuration, spread over the points.
+    missing_below: Vec<u32>,
+    outlier_below: Vec<u32>,
+    inv_outlier_below: Vec<f32>,
+    shift: Vec<f32>,
+    z_sigma: Vec<f32>,
+    xy_sigma: Vec<f32>,
+    outlier_magnitude: Vec<f32>,
+    tails: Vec<u8>,
     jx: Vec<f32>,
     jy: Vec<f32>,
+    jh: Vec<f32>,
     dz: Vec<f32>,
 }
 
@@ -559,11 +628,13 @@ impl NoiseField {
             fixed: Vec::new(),
             rng,
             key: 0,
+            point_key: 0,
+            draws: 0,
             inv_size: Vec2::ONE,
             size: Vec2::ONE,
             phase: Vec2::ZERO,
             time: 0.0,
-            gauss: crate::gauss::quantiles(),
+            gauss: crate::gauss::table(),
             scratch: Default::default(),
         };
         field.reset_episode();
@@ -574,6 +645,8 @@ impl NoiseField {
     /// reset the clock. Fixed regions are kept.
     pub fn reset_episode(&mut self) {
         self.key = self.rng.next_u64();
+        self.point_key = splitmix(self.key ^ 0x243f_6a88_85a3_08d3);
+        self.draws = 0;
         let (lo, hi) = match &self.background {
             Background::Regions(c) => (c.region_size_min, c.region_size_max),
             Background::Uniform(_) => (1.0, 1.0),
@@ -731,7 +804,7 @@ impl NoiseField {
     /// Corrupt the point at world `(x, y)` whose true height is `truth`, under `cfg`, drawing from this
     /// field's stream. Returns the noisy height, or `None` if the point is missing.
     ///
-    /// Probabilities are resolved to 2⁻³²; the Gaussian draws use the fast sampler described in the
+    /// Probabilities are resolved to 2⁻³¹; the Gaussian draws use the fast sampler described in the
     /// crate docs (exact bin masses, exact tails beyond 3.1 σ).
     #[inline]
     pub fn corrupt(
@@ -753,6 +826,10 @@ impl NoiseField {
             none: cfg.is_none(),
             missing_below: threshold(cfg.missing_prob),
             outlier_below: threshold(cfg.outlier_prob),
+            inv_outlier_below: match threshold(cfg.outlier_prob) {
+                0 => 0.0,
+                t => 1.0 / t as f32,
+            },
             shift: cfg.z_offset + cfg.drift_rate * self.time,
             z_sigma: cfg.z_sigma,
             xy_sigma: cfg.xy_sigma,
@@ -770,8 +847,9 @@ impl NoiseField {
         y: f32,
         truth: f32,
     ) -> NoisyHeight {
-        let (r0, r1) = (self.rng.next_u64(), self.rng.next_u64());
-        let k = kernel(p, r0, r1, self.gauss, &mut self.rng);
+        let (w0, w1) = point_words(self.point_key, self.draws);
+        self.draws += 1;
+        let k = kernel(p, w0, w1, self.gauss);
         if k.missing {
             return None;
         }
@@ -783,24 +861,35 @@ impl NoiseField {
         Some(h + k.dz)
     }
 
-    /// Corrupt many points at once (the scanner's path; same per-point model as
-    /// [`NoiseField::corrupt`], two 64-bit draws per point taken in one block).
+    /// The region slot of every point (`s.slot[k]` indexes `s.regions`, one entry per distinct region
+    /// with its prepared configuration).
     ///
-    /// `xs, ys`: world positions; `truth`: their true heights; on return `noisy[k]` is the noisy height
-    /// and `missing[k]` whether the point is missing (its `noisy[k]` is then meaningless).
-    pub(crate) fn corrupt_many(
-        &mut self,
-        grid: &HeightGrid,
-        xs: &[f32],
-        ys: &[f32],
-        truth: &[f32],
-        noisy: &mut [f32],
-        missing: &mut [bool],
-        s: &mut NoiseScratch,
-    ) {
+    /// Rectangles without fixed regions (the training case) take an O(1) path: every point's cell index
+    /// in one vectorizable pass, then a small raster over the batch's bounding box of cells maps cells
+    /// to slots. Everything else (fixed regions, Voronoi cells, huge boxes, NaN positions) goes point by
+    /// point through [`NoiseField::region_at_cached`].
+    #[inline(always)]
+    fn assign_regions(&self, xs: &[f32], ys: &[f32], s: &mut NoiseScratch) {
         let n = xs.len();
         s.regions.clear();
         s.slot.clear();
+        s.slot.resize(n, 0);
+        match &self.background {
+            Background::Uniform(_) if self.fixed.is_empty() => {
+                let id = RegionId::Uniform;
+                s.regions.push((id, self.prepare(&self.region_config(id))));
+                return;
+            }
+            Background::Regions(c)
+                if self.fixed.is_empty() && c.partition == PartitionShape::Rectangles =>
+            {
+                if self.rectangle_slots(xs, ys, s) {
+                    return;
+                }
+                s.regions.clear();
+            }
+            _ => {}
+        }
         let mut sites = SiteCache::default();
         let mut last: Option<(RegionId, u32)> = None;
         for k in 0..n {
@@ -819,34 +908,228 @@ impl NoiseField {
                     slot
                 }
             };
-            s.slot.push(slot);
+            s.slot[k] = slot;
         }
+    }
+
+    /// The rectangle fast path of [`NoiseField::assign_regions`]; `false` if the batch's cells span more
+    /// than 64 (or a coordinate is not finite), leaving the caller to the general path.
+    #[inline(always)]
+    fn rectangle_slots(&self, xs: &[f32], ys: &[f32], s: &mut NoiseScratch) -> bool {
+        let n = xs.len();
+        s.cx.resize(n, 0);
+        s.cy.resize(n, 0);
+        let (px, py, ix, iy) = (self.phase.x, self.phase.y, self.inv_size.x, self.inv_size.y);
+        let (mut x0, mut x1, mut y0, mut y1) = (i32::MAX, i32::MIN, i32::MAX, i32::MIN);
+        let mut finite = true;
+        let (xs, ys, cxs, cys) = (&xs[..n], &ys[..n], &mut s.cx[..n], &mut s.cy[..n]);
+        for k in 0..n {
+            let (fx, fy) = ((xs[k] - px) * ix, (ys[k] - py) * iy);
+            finite &= fx.abs() < FLOOR_RANGE && fy.abs() < FLOOR_RANGE;
+            let (cx, cy) = (floor_small(fx), floor_small(fy));
+            cxs[k] = cx;
+            cys[k] = cy;
+            x0 = x0.min(cx);
+            x1 = x1.max(cx);
+            y0 = y0.min(cy);
+            y1 = y1.max(cy);
+        }
+        if !finite || n == 0 {
+            return false;
+        }
+        let (w, h) = ((x1 - x0 + 1) as usize, (y1 - y0 + 1) as usize);
+        if w * h > 64 {
+            return false;
+        }
+        s.local.clear();
+        s.local.resize(w * h, u32::MAX);
+        let (cxs, cys, slots) = (&mut s.cx[..n], &s.cy[..n], &mut s.slot[..n]);
+        // Raster index of every point's cell (vectorized), kept in `cx`.
+        for k in 0..n {
+            cxs[k] = (cxs[k] - x0) + w as i32 * (cys[k] - y0);
+        }
+        for k in 0..n {
+            let c = cxs[k] as usize;
+            let mut slot = s.local[c];
+            if slot == u32::MAX {
+                let id = RegionId::Cell(x0 + (c % w) as i32, y0 + (c / w) as i32);
+                slot = s.regions.len() as u32;
+                s.regions.push((id, self.prepare(&self.region_config(id))));
+                s.local[c] = slot;
+            }
+            slots[k] = slot;
+        }
+        true
+    }
+
+    /// Corrupt many points at once (the scanner's path; bit for bit the same as [`NoiseField::corrupt`]
+    /// on each point in turn, which uses the same per-point words).
+    ///
+    /// `xs, ys`: world positions; `truth`: their true heights; on return `noisy[k]` is the noisy height
+    /// and `missing[k]` whether the point is missing (its `noisy[k]` is then meaningless).
+    ///
+    /// Branch-free passes over the points (the compiler vectorizes them when this is inlined into a
+    /// SIMD-dispatched caller): regions, words, normals and outcomes, then the re-read at the jittered
+    /// positions only if some region jitters, and a scalar patch for the rare Gaussian tail samples.
+    #[inline(always)]
+    pub(crate) fn corrupt_many(
+        &mut self,
+        grid: &HeightGrid,
+        xs: &[f32],
+        ys: &[f32],
+        truth: &[f32],
+        noisy: &mut [f32],
+        missing: &mut [bool],
+        s: &mut NoiseScratch,
+    ) {
+        let n = xs.len();
+        assert!(
+            ys.len() == n && truth.len() == n && noisy.len() == n && missing.len() == n,
+            "corrupt_many: buffer lengths differ"
+        );
+        let first = self.draws;
+        self.draws += n as u64;
+        self.assign_regions(xs, ys, s);
         if s.regions.iter().all(|(_, p)| p.none) {
             noisy.copy_from_slice(truth);
             missing.fill(false);
             return;
         }
         let jitter = s.regions.iter().any(|(_, p)| p.xy_sigma > 0.0);
-        s.rnd.resize(2 * n, 0);
-        self.rng.fill(&mut s.rnd[..]);
-        s.jx.resize(n, 0.0);
-        s.jy.resize(n, 0.0);
-        s.dz.resize(n, 0.0);
-        for k in 0..n {
-            let p = &s.regions[s.slot[k] as usize].1;
-            let r = kernel(p, s.rnd[2 * k], s.rnd[2 * k + 1], self.gauss, &mut self.rng);
-            missing[k] = r.missing;
-            s.jx[k] = xs[k] + r.dx;
-            s.jy[k] = ys[k] + r.dy;
-            s.dz[k] = r.dz;
+        let t = self.gauss;
+        for v in [&mut s.w0, &mut s.w1] {
+            v.resize(n, 0);
         }
+        for v in s.bin.iter_mut().chain(s.sign.iter_mut()) {
+            v.resize(n, 0);
+        }
+        for v in s.entry.iter_mut() {
+            v.resize(n, 0);
+        }
+        for v in [&mut s.missing_below, &mut s.outlier_below] {
+            v.resize(n, 0);
+        }
+        for v in s.frac.iter_mut() {
+            v.resize(n, 0.0);
+        }
+        for v in [
+            &mut s.inv_outlier_below,
+            &mut s.shift,
+            &mut s.z_sigma,
+            &mut s.xy_sigma,
+            &mut s.outlier_magnitude,
+            &mut s.jx,
+            &mut s.jy,
+            &mut s.jh,
+            &mut s.dz,
+        ] {
+            v.resize(n, 0.0);
+        }
+        s.tails.resize(n, 0);
+
+        // Words (vectorized 64-bit arithmetic).
+        let key = self.point_key;
+        for (k, (w0, w1)) in s.w0.iter_mut().zip(s.w1.iter_mut()).enumerate() {
+            (*w0, *w1) = point_words(key, first + k as u64);
+        }
+        // Normal bins, fractions and signs (vectorized; the table lookup itself is `gauss::body`).
+        let w1s = &s.w1[..n];
+        for i in 0..3 {
+            let (bin, frac, sign) = (&mut s.bin[i][..n], &mut s.frac[i][..n], &mut s.sign[i][..n]);
+            for k in 0..n {
+                let bits = w1s[k] >> (21 * i);
+                bin[k] = ((bits >> 1) & (crate::gauss::BINS as u64 - 1)) as u32;
+                frac[k] = ((((bits >> 10) & 0x7ff) as i32) as f32 + 0.5) * (1.0 / 2048.0);
+                sign[k] = ((bits & 1) as u32) << 31;
+            }
+        }
+        // Table gather (one 64-bit load per normal).
+        for i in 0..3 {
+            let (bin, entry) = (&s.bin[i][..n], &mut s.entry[i][..n]);
+            for k in 0..n {
+                entry[k] = t[(bin[k] as usize) & (crate::gauss::BINS - 1)];
+            }
+        }
+        // Region configurations spread over the points, run by run (points of one region are
+        // mostly contiguous).
+        let mut k = 0;
+        let slots = &s.slot[..n];
+        while k < n {
+            let slot = slots[k];
+            let e = k + 1 + slots[k + 1..].iter().take_while(|&&l| l == slot).count();
+            let p = &s.regions[slot as usize].1;
+            s.missing_below[k..e].fill(p.missing_below);
+            s.outlier_below[k..e].fill(p.outlier_below);
+            s.inv_outlier_below[k..e].fill(p.inv_outlier_below);
+            s.shift[k..e].fill(p.shift);
+            s.z_sigma[k..e].fill(p.z_sigma);
+            s.xy_sigma[k..e].fill(p.xy_sigma);
+            s.outlier_magnitude[k..e].fill(p.outlier_magnitude);
+            k = e;
+        }
+        // Outcomes (vectorized; the same operations as `kernel`, so bit-identical to it).
+        {
+            let last = crate::gauss::BINS as u32 - 1;
+            let [e0, e1, e2] = &s.entry;
+            let [f0, f1, f2] = &s.frac;
+            let [s0, s1, s2] = &s.sign;
+            let [b0, b1, b2] = &s.bin;
+            let (e0, e1, e2) = (&e0[..n], &e1[..n], &e2[..n]);
+            let (f0, f1, f2, s0, s1, s2) = (&f0[..n], &f1[..n], &f2[..n], &s0[..n], &s1[..n], &s2[..n]);
+            let (b0, b1, b2, w0s) = (&b0[..n], &b1[..n], &b2[..n], &s.w0[..n]);
+            let (mb, ob, inv) = (&s.missing_below[..n], &s.outlier_below[..n], &s.inv_outlier_below[..n]);
+            let (shift, zs, xys, mag) = (&s.shift[..n], &s.z_sigma[..n], &s.xy_sigma[..n], &s.outlier_magnitude[..n]);
+            let (tails, jx, jy, dz) = (&mut s.tails[..n], &mut s.jx[..n], &mut s.jy[..n], &mut s.dz[..n]);
+            let (xs, ys, missing) = (&xs[..n], &ys[..n], &mut missing[..n]);
+            let normal = |e: u64, f: f32, sign: u32| {
+                let (q, d) = crate::gauss::unpack(e);
+                f32::from_bits((q + f * d).to_bits() ^ sign)
+            };
+            for k in 0..n {
+                let nx = normal(e0[k], f0[k], s0[k]);
+                let ny = normal(e1[k], f1[k], s1[k]);
+                let nz = normal(e2[k], f2[k], s2[k]);
+                tails[k] = (b0[k] == last) as u8 | ((b1[k] == last) as u8) << 1 | ((b2[k] == last) as u8) << 2;
+                let w0 = w0s[k];
+                let m = (w0 >> 33) as u32;
+                let o = (w0 as u32) & 0x7fff_ffff;
+                let u = ((o as i32) as f32 * inv[k]).min(BELOW_ONE);
+                let outlier = if o < ob[k] {
+                    mag[k] * (2.0 * u - 1.0)
+                } else {
+                    0.0
+                };
+                missing[k] = m < mb[k];
+                jx[k] = xs[k] + xys[k] * nx;
+                jy[k] = ys[k] + xys[k] * ny;
+                dz[k] = (shift[k] + outlier) + zs[k] * nz;
+            }
+        }
+        // About one point in 170 has a normal in the tail bin: redo those exactly.
+        for (c, chunk) in s.tails[..n].chunks(8).enumerate() {
+            if chunk.iter().all(|&t| t == 0) {
+                continue;
+            }
+            for k in (8 * c..).take(chunk.len()) {
+                if s.tails[k] != 0 {
+                    let o = kernel(&s.regions[s.slot[k] as usize].1, s.w0[k], s.w1[k], t);
+                    s.jx[k] = xs[k] + o.dx;
+                    s.jy[k] = ys[k] + o.dy;
+                    s.dz[k] = o.dz;
+                }
+            }
+        }
+        let (truth, noisy, dz) = (&truth[..n], &mut noisy[..n], &s.dz[..n]);
         if jitter {
-            grid.heights_at(&s.jx, &s.jy, noisy);
+            grid.heights_block(&s.jx, &s.jy, &mut s.jh);
+            let (jh, xys) = (&s.jh[..n], &s.xy_sigma[..n]);
+            for k in 0..n {
+                noisy[k] = if xys[k] > 0.0 { jh[k] } else { truth[k] } + dz[k];
+            }
         } else {
-            noisy.copy_from_slice(truth);
-        }
-        for (z, dz) in noisy.iter_mut().zip(&s.dz) {
-            *z += dz;
+            for k in 0..n {
+                noisy[k] = truth[k] + dz[k];
+            }
         }
     }
 
@@ -855,5 +1138,27 @@ impl NoiseField {
         let cfg = self.config_at(x, y);
         let truth = grid.height(x, y);
         self.corrupt(grid, &cfg, x, y, truth)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vectorizable_floor_matches_floor() {
+        let mut vs = vec![0.0f32, -0.0, 0.5, -0.5, 1.0, -1.0, 2.5, -2.5, 3.5, -3.5, 1e-30, -1e-30];
+        vs.extend([1.0f32 - f32::EPSILON / 2.0, -(1.0 - f32::EPSILON / 2.0)]);
+        vs.extend([2_097_151.9, -2_097_151.9, 1_048_575.5, -1_048_575.5]);
+        let mut h = 0x1234_5678u64;
+        for _ in 0..100_000 {
+            h = splitmix(h);
+            let scale = [1.0f32, 100.0, 2e6][(h % 3) as usize];
+            vs.push((unit(h) * 2.0 - 1.0) * scale);
+        }
+        for v in vs {
+            assert_eq!(floor_small(v), v.floor() as i32, "{v}");
+            assert_eq!(floor_i32(v), v.floor() as i32, "{v}");
+        }
     }
 }

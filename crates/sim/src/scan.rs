@@ -246,17 +246,20 @@ impl Scanner {
         let n = self.robots(&input, &[("truth", truth.len())], None);
         let p = self.pattern.points_per_robot();
         let mut scratch = Scratch::default();
-        for r in 0..n {
-            self.robot_true(
-                grid,
-                &input,
-                r,
-                &mut scratch,
-                &mut truth[r * p..(r + 1) * p],
-            );
-        }
+        crate::simd::dispatch(#[inline(always)] || {
+            for r in 0..n {
+                self.robot_true(
+                    grid,
+                    &input,
+                    r,
+                    &mut scratch,
+                    &mut truth[r * p..(r + 1) * p],
+                );
+            }
+        });
     }
 
+    #[inline(always)]
     fn robot_true(
         &self,
         grid: &HeightGrid,
@@ -278,6 +281,7 @@ impl Scanner {
     }
 
     /// World xy of every point of robot `r` into `s.x, s.y`.
+    #[inline(always)]
     fn positions(&self, input: &ScanInput<'_>, r: usize, s: &mut Scratch) {
         let a = self.pattern.anchors;
         let k = self.pattern.offsets.len();
@@ -294,10 +298,11 @@ impl Scanner {
     }
 
     /// True heights at `s.x, s.y` into `s.h`.
+    #[inline(always)]
     fn heights(&self, grid: &HeightGrid, s: &mut Scratch) {
         s.h.resize(s.x.len(), 0.0);
         match self.interpolation {
-            Interpolation::Triangles => grid.heights_at(&s.x, &s.y, &mut s.h),
+            Interpolation::Triangles => grid.heights_block(&s.x, &s.y, &mut s.h),
             Interpolation::Bilinear => {
                 for i in 0..s.x.len() {
                     s.h[i] = grid.height_bilinear(s.x[i], s.y[i]);
@@ -306,6 +311,7 @@ impl Scanner {
         }
     }
 
+    #[inline(always)]
     fn robot(
         &self,
         grid: &HeightGrid,
@@ -321,6 +327,7 @@ impl Scanner {
         field.scratch = s;
     }
 
+    #[inline(always)]
     fn robot_with(
         &self,
         grid: &HeightGrid,
@@ -375,18 +382,20 @@ impl Scanner {
             Some(fields.len()),
         );
         let p = self.pattern.points_per_robot();
-        for r in 0..n {
-            let s = r * p..(r + 1) * p;
-            self.robot(
-                grid,
-                &input,
-                r,
-                &mut fields[r],
-                &mut out.truth[s.clone()],
-                &mut out.noisy[s.clone()],
-                &mut out.missing[s],
-            );
-        }
+        crate::simd::dispatch(#[inline(always)] || {
+            for r in 0..n {
+                let s = r * p..(r + 1) * p;
+                self.robot(
+                    grid,
+                    &input,
+                    r,
+                    &mut fields[r],
+                    &mut out.truth[s.clone()],
+                    &mut out.noisy[s.clone()],
+                    &mut out.missing[s],
+                );
+            }
+        });
     }
 
     /// As [`Scanner::scan`], robots spread over the rayon pool (same result for any pool size).
@@ -417,6 +426,8 @@ impl Scanner {
             .zip(out.missing.par_chunks_mut(p))
             .zip(fields.par_iter_mut())
             .enumerate()
-            .for_each(|(r, (((t, nz), m), f))| self.robot(grid, &input, r, f, t, nz, m));
+            .for_each(|(r, (((t, nz), m), f))| {
+                crate::simd::dispatch(#[inline(always)] || self.robot(grid, &input, r, f, t, nz, m))
+            });
     }
 }

@@ -414,7 +414,7 @@ fn seed_0_noise_samples_are_frozen() {
         }
         f.advance(0.02);
     }
-    assert_eq!(h, 8_235_410_316_640_821_478, "seed-0 noise stream changed");
+    assert_eq!(h, 3_624_976_144_299_790_528, "seed-0 noise stream changed");
 }
 
 #[test]

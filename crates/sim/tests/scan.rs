@@ -366,6 +366,91 @@ fn missing_anchors_panic_naming_the_sizes() {
     );
 }
 
+/// The batched scan path corrupts every point exactly as `NoiseField::corrupt` does when the same points
+/// are corrupted one by one in scan order (same per-point words, same model), for rectangles, Voronoi
+/// cells and a fixed region on top; so the statistics tests of `tests/noise.rs`, which go point by point,
+/// also cover the scanner.
+#[test]
+fn batched_noise_equals_point_by_point_noise() {
+    let map = TerrainMap::generate(
+        &TerrainConfig {
+            levels: 3,
+            columns: 8,
+            ..Default::default()
+        },
+        1,
+    )
+    .unwrap();
+    let grid = map.grid();
+    let scanner = Scanner::new(ScanPattern::foot_rings());
+    let n = 5;
+    let (feet, yaw, _) = batch(n);
+    let voronoi = RegionNoiseConfig {
+        partition: wary_sim::noise::PartitionShape::Voronoi,
+        ..Default::default()
+    };
+    for (case, noise, fixed) in [
+        ("rectangles", RegionNoiseConfig::default(), false),
+        ("voronoi", voronoi, false),
+        ("rectangles + fixed", RegionNoiseConfig::default(), true),
+    ] {
+        let mut fields: Vec<NoiseField> = (0..n as u64)
+            .map(|r| {
+                let mut f = NoiseField::new(Background::Regions(noise), 3, r);
+                if fixed {
+                    f.push_fixed(NoiseRegion {
+                        min: [0.0, 0.0],
+                        max: [12.0, 30.0],
+                        config: NoiseConfig::preset(wary_sim::noise::NoisePreset::Noisy),
+                    });
+                }
+                f.advance(2.5);
+                f
+            })
+            .collect();
+        let mut singles = fields.clone();
+        let mut b = Buffers::new(n * 208);
+        let input = ScanInput {
+            anchors: &feet,
+            yaw: &yaw,
+        };
+        // Twice, so the second scan continues each field's point sequence.
+        for round in 0..2 {
+            scanner.scan(grid, input, &mut fields, b.out());
+            let mut missing = 0;
+            for r in 0..n {
+                let (s, c) = yaw[r].sin_cos();
+                for f in 0..4 {
+                    let [ax, ay, az] = feet[r * 4 + f];
+                    for (k, o) in scanner.pattern().offsets().iter().enumerate() {
+                        let (x, y) = (ax + (c * o.x - s * o.y), ay + (s * o.x + c * o.y));
+                        let field = &mut singles[r];
+                        let cfg = field.config_at(x, y);
+                        let got = field.corrupt(grid, &cfg, x, y, grid.height(x, y));
+                        let i = r * 208 + f * 52 + k;
+                        match got {
+                            Some(z) => assert_eq!(
+                                (z - az).to_bits(),
+                                b.noisy[i].to_bits(),
+                                "{case}, round {round}, robot {r}, foot {f}, point {k}"
+                            ),
+                            None => {
+                                assert_eq!(b.missing[i], 1.0, "{case}: point {i}");
+                                missing += 1;
+                            }
+                        }
+                    }
+                }
+            }
+            assert_eq!(
+                missing,
+                b.missing.iter().filter(|&&m| m == 1.0).count(),
+                "{case}"
+            );
+        }
+    }
+}
+
 /// Value stability: freezes the batched scan path (truth, noise and mask) for seed 7 on a seed-1 map.
 #[test]
 fn seeded_scan_values_are_frozen() {
@@ -393,11 +478,18 @@ fn seeded_scan_values_are_frozen() {
         &mut fields,
         b.out(),
     );
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for v in b.truth.iter().chain(&b.noisy).chain(&b.missing) {
-        for byte in v.to_bits().to_le_bytes() {
-            h = (h ^ byte as u64).wrapping_mul(0x0100_0000_01b3);
+    let fnv = |values: &mut dyn Iterator<Item = &f32>| {
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for v in values {
+            for byte in v.to_bits().to_le_bytes() {
+                h = (h ^ byte as u64).wrapping_mul(0x0100_0000_01b3);
+            }
         }
-    }
-    assert_eq!(h, 2_970_334_862_236_695_139, "seeded scan values changed");
+        h
+    };
+    // The truth depends on the terrain and the lookup only; the noise on the per-point stream too.
+    let truth = fnv(&mut b.truth.iter());
+    let noise = fnv(&mut b.noisy.iter().chain(&b.missing));
+    assert_eq!(truth, 2_182_743_997_903_710_331, "seeded true scan values changed");
+    assert_eq!(noise, 1_048_299_154_012_837_945, "seeded noisy scan values changed");
 }

@@ -58,6 +58,18 @@ pub struct ParryLayout {
     pub rotation_xyzw: [f32; 4],
 }
 
+/// `v` truncated, as a float and as an integer, for `0 <= v < 2²²` (not NaN): `(v as i32) as f32` and
+/// `v as i32`, with plain float and integer operations that vectorize (Rust's saturating `as` does not).
+#[inline(always)]
+fn trunc_small(v: f32) -> (f32, u32) {
+    // Adding 2²³ rounds to an integer in the low mantissa bits; step down where that rounded up.
+    const MAGIC: f32 = 8_388_608.0;
+    let r = v + MAGIC;
+    let down = (r - MAGIC > v) as u32;
+    let i = (r.to_bits() - MAGIC.to_bits()) - down;
+    (r - MAGIC - down as f32, i)
+}
+
 impl HeightGrid {
     /// A flat, traversable grid of `nx × ny` samples at height 0.
     ///
@@ -231,13 +243,20 @@ impl HeightGrid {
 
     /// [`HeightGrid::height`] at many points: `out[k] = height(xs[k], ys[k])`, bit-identical to the
     /// one-point lookup. Processes blocks of 64 points in passes the compiler vectorizes (cell and
-    /// in-cell coordinates, then the four-sample gather, then the triangle select), which is what the
-    /// scanner uses.
+    /// in-cell coordinates, then the four-sample gather, then the triangle select), compiled for the
+    /// CPU's best instruction set (runtime dispatch); the scanner uses the same kernel.
     ///
     /// # Panics
     /// If `xs`, `ys` and `out` differ in length.
     #[track_caller]
     pub fn heights_at(&self, xs: &[f32], ys: &[f32], out: &mut [f32]) {
+        crate::simd::dispatch(#[inline(always)] || self.heights_block(xs, ys, out))
+    }
+
+    /// The kernel of [`HeightGrid::heights_at`], to be inlined into a SIMD-dispatched caller.
+    #[track_caller]
+    #[inline(always)]
+    pub(crate) fn heights_block(&self, xs: &[f32], ys: &[f32], out: &mut [f32]) {
         assert!(
             xs.len() == ys.len() && xs.len() == out.len(),
             "HeightGrid::heights_at: {} xs, {} ys and {} outputs",
@@ -246,14 +265,13 @@ impl HeightGrid {
             out.len()
         );
         const B: usize = 64;
-        let (mut ixs, mut iys) = ([0i32; B], [0i32; B]);
+        let mut idx = [0u32; B];
         let (mut us, mut vs) = ([0.0f32; B], [0.0f32; B]);
+        let (mut h00, mut h10, mut h01, mut h11) = ([0.0f32; B], [0.0f32; B], [0.0f32; B], [0.0f32; B]);
         let (ox, oy, inv) = (self.origin.x, self.origin.y, self.inv_resolution);
         let (max_x, max_y) = ((self.nx - 1) as f32, (self.ny - 1) as f32);
         let (lim_x, lim_y) = ((self.nx - 2) as f32, (self.ny - 2) as f32);
         let (h, nx) = (&self.heights[..], self.nx);
-        // Every cell index is at most `last` (ix <= nx - 2, iy <= ny - 2); saying so with a `min` lets the
-        // compiler drop the per-sample bounds checks of the gather.
         let last = h.len() - nx - 2;
         for ((bx, by), bo) in xs.chunks(B).zip(ys.chunks(B)).zip(out.chunks_mut(B)) {
             let n = bx.len();
@@ -262,16 +280,21 @@ impl HeightGrid {
             for k in 0..n {
                 let fx = ((bx[k] - ox) * inv).clamp(0.0, max_x);
                 let fy = ((by[k] - oy) * inv).clamp(0.0, max_y);
-                let (cx, cy) = (fx.min(lim_x) as i32, fy.min(lim_y) as i32);
-                ixs[k] = cx;
-                iys[k] = cy;
-                us[k] = fx - cx as f32;
-                vs[k] = fy - cy as f32;
+                let (cx, ix) = trunc_small(fx.min(lim_x));
+                let (cy, iy) = trunc_small(fy.min(lim_y));
+                idx[k] = iy.wrapping_mul(nx as u32).wrapping_add(ix);
+                us[k] = fx - cx;
+                vs[k] = fy - cy;
             }
-            // Pass 2: gather the four samples and interpolate on parry's triangles.
+            // Pass 2: gather the four samples (one bounds check per point).
             for k in 0..n {
-                let i = (iys[k] as usize * nx + ixs[k] as usize).min(last);
-                let (h00, h10, h01, h11) = (h[i], h[i + 1], h[i + nx], h[i + nx + 1]);
+                let i = (idx[k] as usize).min(last);
+                let cell = &h[i..i + nx + 2];
+                (h00[k], h10[k], h01[k], h11[k]) = (cell[0], cell[1], cell[nx], cell[nx + 1]);
+            }
+            // Pass 3 (vectorized): interpolate on parry's triangles.
+            for k in 0..n {
+                let (h00, h10, h01, h11) = (h00[k], h10[k], h01[k], h11[k]);
                 let (u, v) = (us[k], vs[k]);
                 let lower = h00 + u * (h10 - h00) + v * (h01 - h00);
                 let upper = h11 + (1.0 - u) * (h01 - h11) + (1.0 - v) * (h10 - h11);
@@ -393,6 +416,17 @@ mod tests {
         }
         assert_eq!(g.sample(2, 1), g.heights()[g.index(2, 1)]);
         assert_eq!(g.height(2.0, -0.5), 2.0 * 2.0 + 3.0 * -0.5);
+    }
+
+    #[test]
+    fn vectorizable_truncation_matches_as() {
+        let mut vs = vec![0.0f32, 0.5, 1.0, 1.5, 2.5, 3.5, 4_194_303.5, 1e-30];
+        vs.extend((0..100_000).map(|k| (k as f32 * 0.618_034).fract() * 10f32.powi(k % 7)));
+        vs.push(1.0 - f32::EPSILON / 2.0);
+        for v in vs {
+            let (f, i) = trunc_small(v);
+            assert_eq!((f, i), ((v as i32) as f32, v as u32), "{v}");
+        }
     }
 
     #[test]
