@@ -521,8 +521,19 @@ const BELOW_ONE: f32 = 1.0 - f32::EPSILON / 2.0;
 /// the outlier; given an outlier, `bits / threshold` is uniform in `[0, 1)` and sets its size.
 #[inline(always)]
 fn discrete(p: &Prepared, w0: u64) -> (bool, f32) {
-    let m = (w0 >> 33) as u32;
-    let o = (w0 as u32) & 0x7fff_ffff;
+    let (m, o) = discrete_bits(w0);
+    discrete_from(p, m, o)
+}
+
+/// The missing bits and the outlier bits of `w0`.
+#[inline(always)]
+fn discrete_bits(w0: u64) -> (u32, u32) {
+    ((w0 >> 33) as u32, (w0 as u32) & 0x7fff_ffff)
+}
+
+/// [`discrete`] from [`discrete_bits`].
+#[inline(always)]
+fn discrete_from(p: &Prepared, m: u32, o: u32) -> (bool, f32) {
     let u = ((o as i32) as f32 * p.inv_outlier_below).min(BELOW_ONE);
     let outlier = if o < p.outlier_below {
         p.outlier_magnitude * (2.0 * u - 1.0)
@@ -554,6 +565,54 @@ fn kernel(p: &Prepared, w0: u64, w1: u64, t: &crate::gauss::Table) -> Outcome {
     }
 }
 
+/// The outcome pass of [`NoiseField::corrupt_many`] over `np` points: normals from the gathered table
+/// entries and the words, missing flags, jittered positions and z changes, tail-bin flags; `param(k)`
+/// is point `k`'s region configuration. The same operations as [`kernel`], so bit-identical to it.
+#[inline(always)]
+fn outcomes(
+    np: usize,
+    (ms, os): (&[u32], &[u32]),
+    normal_bits: &[Vec<u32>; 3],
+    entries: &[Vec<u64>; 3],
+    (px, py): (&[f32], &[f32]),
+    tails: &mut [u8],
+    (jx, jy, dz): (&mut [f32], &mut [f32], &mut [f32]),
+    miss: &mut [bool],
+    param: impl Fn(usize) -> Prepared,
+) {
+    let (ms, os, px, py) = (&ms[..np], &os[..np], &px[..np], &py[..np]);
+    let (b0, b1, b2) = (
+        &normal_bits[0][..np],
+        &normal_bits[1][..np],
+        &normal_bits[2][..np],
+    );
+    let (e0, e1, e2) = (&entries[0][..np], &entries[1][..np], &entries[2][..np]);
+    let (tails, miss) = (&mut tails[..np], &mut miss[..np]);
+    let (jx, jy, dz) = (&mut jx[..np], &mut jy[..np], &mut dz[..np]);
+    let last = crate::gauss::BINS as u32 - 1;
+    // `gauss::body` on the entry already fetched for these bits.
+    let normal = |e: u64, bits: u32| {
+        let (q, d) = crate::gauss::unpack(e);
+        let f = ((((bits >> 10) & 0x7ff) as i32) as f32 + 0.5) * (1.0 / 2048.0);
+        let sign = ((bits & 1) as u32) << 31;
+        f32::from_bits((q + f * d).to_bits() ^ sign)
+    };
+    for k in 0..np {
+        let p = param(k);
+        let nx = normal(e0[k], b0[k]);
+        let ny = normal(e1[k], b1[k]);
+        let nz = normal(e2[k], b2[k]);
+        tails[k] = (((b0[k] >> 1) & last) == last) as u8
+            | ((((b1[k] >> 1) & last) == last) as u8) << 1
+            | ((((b2[k] >> 1) & last) == last) as u8) << 2;
+        let (m, shift) = discrete_from(&p, ms[k], os[k]);
+        miss[k] = m;
+        jx[k] = px[k] + p.xy_sigma * nx;
+        jy[k] = py[k] + p.xy_sigma * ny;
+        dz[k] = shift + p.z_sigma * nz;
+    }
+}
+
 /// Reusable buffers of [`NoiseField::corrupt_many`] (struct of arrays over one batch of points).
 #[derive(Debug, Clone, Default)]
 pub(crate) struct NoiseScratch {
@@ -564,12 +623,12 @@ pub(crate) struct NoiseScratch {
     local: Vec<u32>,
     w0: Vec<u64>,
     w1: Vec<u64>,
-    /// Per normal `i` of each point: the table bin, the in-bin fraction, the sign bit.
-    bin: [Vec<u32>; 3],
-    frac: [Vec<f32>; 3],
-    sign: [Vec<u32>; 3],
     /// The packed table entry of each bin (`q_j`, `q_{j+1} − q_j`).
     entry: [Vec<u64>; 3],
+    /// The missing bits and outlier bits of `w0`, the 21 bits of each normal in `w1`.
+    mbits: Vec<u32>,
+    obits: Vec<u32>,
+    nbits: [Vec<u32>; 3],
     /// The point's region configuration, spread over the points.
     missing_below: Vec<u32>,
     outlier_below: Vec<u32>,
@@ -583,6 +642,66 @@ pub(crate) struct NoiseScratch {
     jy: Vec<f32>,
     jh: Vec<f32>,
     dz: Vec<f32>,
+    /// The inputs, padded to a multiple of [`LANES`].
+    px: Vec<f32>,
+    py: Vec<f32>,
+    pt: Vec<f32>,
+    /// The outputs, padded.
+    out: Vec<f32>,
+    miss: Vec<bool>,
+    /// The padded length the buffers hold.
+    len: usize,
+}
+
+/// The batched passes run over a multiple of this many points (the widest vector loop's step).
+const LANES: usize = 32;
+
+impl NoiseScratch {
+    /// Size every per-point buffer to `np` points (a no-op when it already is).
+    #[inline(always)]
+    fn fit(&mut self, np: usize) {
+        if self.len == np {
+            return;
+        }
+        self.len = np;
+        for v in [&mut self.w0, &mut self.w1]
+            .into_iter()
+            .chain(self.entry.iter_mut())
+        {
+            v.resize(np, 0);
+        }
+        for v in [
+            &mut self.missing_below,
+            &mut self.outlier_below,
+            &mut self.mbits,
+            &mut self.obits,
+        ]
+        .into_iter()
+        .chain(self.nbits.iter_mut())
+        {
+            v.resize(np, 0);
+        }
+        for v in [
+            &mut self.inv_outlier_below,
+            &mut self.shift,
+            &mut self.z_sigma,
+            &mut self.xy_sigma,
+            &mut self.outlier_magnitude,
+            &mut self.jx,
+            &mut self.jy,
+            &mut self.jh,
+            &mut self.dz,
+            &mut self.px,
+            &mut self.py,
+            &mut self.pt,
+            &mut self.out,
+        ]
+        {
+            v.resize(np, 0.0);
+        }
+        self.tails.resize(np, 0);
+        self.miss.resize(np, false);
+    }
 }
 
 /// The last Voronoi cell looked up and its 3 × 3 neighbouring sites (cell units), for the scanner.
@@ -941,6 +1060,12 @@ impl NoiseField {
         if w * h > 64 {
             return false;
         }
+        if w * h == 1 {
+            // The whole batch in one region (`slot` is all 0 already).
+            let id = RegionId::Cell(x0, y0);
+            s.regions.push((id, self.prepare(&self.region_config(id))));
+            return true;
+        }
         s.local.clear();
         s.local.resize(w * h, u32::MAX);
         let (cxs, cys, slots) = (&mut s.cx[..n], &s.cy[..n], &mut s.slot[..n]);
@@ -987,6 +1112,9 @@ impl NoiseField {
             ys.len() == n && truth.len() == n && noisy.len() == n && missing.len() == n,
             "corrupt_many: buffer lengths differ"
         );
+        if n == 0 {
+            return;
+        }
         let first = self.draws;
         self.draws += n as u64;
         self.assign_regions(xs, ys, s);
@@ -997,113 +1125,105 @@ impl NoiseField {
         }
         let jitter = s.regions.iter().any(|(_, p)| p.xy_sigma > 0.0);
         let t = self.gauss;
-        for v in [&mut s.w0, &mut s.w1] {
-            v.resize(n, 0);
+        // Every pass runs over `np`, a multiple of the vector width, so the vectorized loops have no
+        // scalar remainder; the padding repeats the last point and is dropped at the end.
+        let np = n.next_multiple_of(LANES);
+        s.fit(np);
+        let last_slot = s.slot[n - 1];
+        s.slot.resize(np, last_slot);
+        for (dst, src) in [(&mut s.px, xs), (&mut s.py, ys), (&mut s.pt, truth)] {
+            dst[..n].copy_from_slice(src);
+            dst[n..np].fill(src[n - 1]);
         }
-        for v in s.bin.iter_mut().chain(s.sign.iter_mut()) {
-            v.resize(n, 0);
-        }
-        for v in s.entry.iter_mut() {
-            v.resize(n, 0);
-        }
-        for v in [&mut s.missing_below, &mut s.outlier_below] {
-            v.resize(n, 0);
-        }
-        for v in s.frac.iter_mut() {
-            v.resize(n, 0.0);
-        }
-        for v in [
-            &mut s.inv_outlier_below,
-            &mut s.shift,
-            &mut s.z_sigma,
-            &mut s.xy_sigma,
-            &mut s.outlier_magnitude,
-            &mut s.jx,
-            &mut s.jy,
-            &mut s.jh,
-            &mut s.dz,
-        ] {
-            v.resize(n, 0.0);
-        }
-        s.tails.resize(n, 0);
 
         // Words (vectorized 64-bit arithmetic).
-        let key = self.point_key;
-        for (k, (w0, w1)) in s.w0.iter_mut().zip(s.w1.iter_mut()).enumerate() {
-            (*w0, *w1) = point_words(key, first + k as u64);
+        // `point_words` with the sequence state carried from point to point (an add instead of a
+        // multiply per point).
+        let mut state = self
+            .point_key
+            .wrapping_add(first.wrapping_mul(GAMMA.wrapping_mul(2)));
+        for (w0, w1) in s.w0[..np].iter_mut().zip(s.w1[..np].iter_mut()) {
+            (*w0, *w1) = (splitmix(state), splitmix(state.wrapping_add(GAMMA)));
+            state = state.wrapping_add(GAMMA.wrapping_mul(2));
         }
-        // Normal bins, fractions and signs (vectorized; the table lookup itself is `gauss::body`).
-        let w1s = &s.w1[..n];
-        for i in 0..3 {
-            let (bin, frac, sign) = (&mut s.bin[i][..n], &mut s.frac[i][..n], &mut s.sign[i][..n]);
-            for k in 0..n {
-                let bits = w1s[k] >> (21 * i);
-                bin[k] = ((bits >> 1) & (crate::gauss::BINS as u64 - 1)) as u32;
-                frac[k] = ((((bits >> 10) & 0x7ff) as i32) as f32 + 0.5) * (1.0 / 2048.0);
-                sign[k] = ((bits & 1) as u32) << 31;
-            }
-        }
-        // Table gather (one 64-bit load per normal).
-        for i in 0..3 {
-            let (bin, entry) = (&s.bin[i][..n], &mut s.entry[i][..n]);
-            for k in 0..n {
-                entry[k] = t[(bin[k] as usize) & (crate::gauss::BINS - 1)];
-            }
-        }
-        // Region configurations spread over the points, run by run (points of one region are
-        // mostly contiguous).
-        let mut k = 0;
-        let slots = &s.slot[..n];
-        while k < n {
-            let slot = slots[k];
-            let e = k + 1 + slots[k + 1..].iter().take_while(|&&l| l == slot).count();
-            let p = &s.regions[slot as usize].1;
-            s.missing_below[k..e].fill(p.missing_below);
-            s.outlier_below[k..e].fill(p.outlier_below);
-            s.inv_outlier_below[k..e].fill(p.inv_outlier_below);
-            s.shift[k..e].fill(p.shift);
-            s.z_sigma[k..e].fill(p.z_sigma);
-            s.xy_sigma[k..e].fill(p.xy_sigma);
-            s.outlier_magnitude[k..e].fill(p.outlier_magnitude);
-            k = e;
-        }
-        // Outcomes (vectorized; the same operations as `kernel`, so bit-identical to it).
+        // The words' fields as 32-bit lanes (vectorized): missing and outlier bits, three normals' bits.
         {
-            let last = crate::gauss::BINS as u32 - 1;
-            let [e0, e1, e2] = &s.entry;
-            let [f0, f1, f2] = &s.frac;
-            let [s0, s1, s2] = &s.sign;
-            let [b0, b1, b2] = &s.bin;
-            let (e0, e1, e2) = (&e0[..n], &e1[..n], &e2[..n]);
-            let (f0, f1, f2, s0, s1, s2) = (&f0[..n], &f1[..n], &f2[..n], &s0[..n], &s1[..n], &s2[..n]);
-            let (b0, b1, b2, w0s) = (&b0[..n], &b1[..n], &b2[..n], &s.w0[..n]);
-            let (mb, ob, inv) = (&s.missing_below[..n], &s.outlier_below[..n], &s.inv_outlier_below[..n]);
-            let (shift, zs, xys, mag) = (&s.shift[..n], &s.z_sigma[..n], &s.xy_sigma[..n], &s.outlier_magnitude[..n]);
-            let (tails, jx, jy, dz) = (&mut s.tails[..n], &mut s.jx[..n], &mut s.jy[..n], &mut s.dz[..n]);
-            let (xs, ys, missing) = (&xs[..n], &ys[..n], &mut missing[..n]);
-            let normal = |e: u64, f: f32, sign: u32| {
-                let (q, d) = crate::gauss::unpack(e);
-                f32::from_bits((q + f * d).to_bits() ^ sign)
-            };
-            for k in 0..n {
-                let nx = normal(e0[k], f0[k], s0[k]);
-                let ny = normal(e1[k], f1[k], s1[k]);
-                let nz = normal(e2[k], f2[k], s2[k]);
-                tails[k] = (b0[k] == last) as u8 | ((b1[k] == last) as u8) << 1 | ((b2[k] == last) as u8) << 2;
-                let w0 = w0s[k];
-                let m = (w0 >> 33) as u32;
-                let o = (w0 as u32) & 0x7fff_ffff;
-                let u = ((o as i32) as f32 * inv[k]).min(BELOW_ONE);
-                let outlier = if o < ob[k] {
-                    mag[k] * (2.0 * u - 1.0)
-                } else {
-                    0.0
-                };
-                missing[k] = m < mb[k];
-                jx[k] = xs[k] + xys[k] * nx;
-                jy[k] = ys[k] + xys[k] * ny;
-                dz[k] = (shift[k] + outlier) + zs[k] * nz;
+            let (w0s, w1s) = (&s.w0[..np], &s.w1[..np]);
+            let (mb, ob) = (&mut s.mbits[..np], &mut s.obits[..np]);
+            for k in 0..np {
+                (mb[k], ob[k]) = discrete_bits(w0s[k]);
             }
+            for i in 0..3 {
+                let nb = &mut s.nbits[i][..np];
+                for k in 0..np {
+                    nb[k] = (w1s[k] >> (21 * i)) as u32 & 0x1f_ffff;
+                }
+            }
+        }
+        // Table gather (one 64-bit load per normal; the rest of `gauss::body` is in the outcome pass).
+        for i in 0..3 {
+            let (nb, e) = (&s.nbits[i][..np], &mut s.entry[i][..np]);
+            for k in 0..np {
+                e[k] = t[(nb[k] >> 1) as usize & (crate::gauss::BINS - 1)];
+            }
+        }
+        // Outcomes (vectorized; the same operations as `kernel`, so bit-identical to it), with the
+        // region configuration either the same for all points or spread over them.
+        if s.regions.len() == 1 {
+            let p = s.regions[0].1;
+            s.xy_sigma.fill(p.xy_sigma);
+            outcomes(
+                np,
+                (&s.mbits, &s.obits),
+                &s.nbits,
+                &s.entry,
+                (&s.px, &s.py),
+                &mut s.tails,
+                (&mut s.jx, &mut s.jy, &mut s.dz),
+                &mut s.miss,
+                #[inline(always)]
+                |_| p,
+            );
+        } else {
+            let mut k = 0;
+            let slots = &s.slot[..np];
+            while k < np {
+                let slot = slots[k];
+                let e = k + 1 + slots[k + 1..].iter().take_while(|&&l| l == slot).count();
+                let p = &s.regions[slot as usize].1;
+                s.missing_below[k..e].fill(p.missing_below);
+                s.outlier_below[k..e].fill(p.outlier_below);
+                s.inv_outlier_below[k..e].fill(p.inv_outlier_below);
+                s.shift[k..e].fill(p.shift);
+                s.z_sigma[k..e].fill(p.z_sigma);
+                s.xy_sigma[k..e].fill(p.xy_sigma);
+                s.outlier_magnitude[k..e].fill(p.outlier_magnitude);
+                k = e;
+            }
+            let (mb, ob) = (&s.missing_below[..np], &s.outlier_below[..np]);
+            let (inv, mag) = (&s.inv_outlier_below[..np], &s.outlier_magnitude[..np]);
+            let (shift, zs, xys) = (&s.shift[..np], &s.z_sigma[..np], &s.xy_sigma[..np]);
+            outcomes(
+                np,
+                (&s.mbits, &s.obits),
+                &s.nbits,
+                &s.entry,
+                (&s.px, &s.py),
+                &mut s.tails,
+                (&mut s.jx, &mut s.jy, &mut s.dz),
+                &mut s.miss,
+                #[inline(always)]
+                |k| Prepared {
+                none: false,
+                missing_below: mb[k],
+                outlier_below: ob[k],
+                inv_outlier_below: inv[k],
+                shift: shift[k],
+                z_sigma: zs[k],
+                xy_sigma: xys[k],
+                outlier_magnitude: mag[k],
+                },
+            );
         }
         // About one point in 170 has a normal in the tail bin: redo those exactly.
         for (c, chunk) in s.tails[..n].chunks(8).enumerate() {
@@ -1119,18 +1239,20 @@ impl NoiseField {
                 }
             }
         }
-        let (truth, noisy, dz) = (&truth[..n], &mut noisy[..n], &s.dz[..n]);
+        let (pt, out, dz) = (&s.pt[..np], &mut s.out[..np], &s.dz[..np]);
         if jitter {
-            grid.heights_block(&s.jx, &s.jy, &mut s.jh);
-            let (jh, xys) = (&s.jh[..n], &s.xy_sigma[..n]);
-            for k in 0..n {
-                noisy[k] = if xys[k] > 0.0 { jh[k] } else { truth[k] } + dz[k];
+            grid.heights_block(&s.jx[..np], &s.jy[..np], &mut s.jh[..np]);
+            let (jh, xys) = (&s.jh[..np], &s.xy_sigma[..np]);
+            for k in 0..np {
+                out[k] = if xys[k] > 0.0 { jh[k] } else { pt[k] } + dz[k];
             }
         } else {
-            for k in 0..n {
-                noisy[k] = truth[k] + dz[k];
+            for k in 0..np {
+                out[k] = pt[k] + dz[k];
             }
         }
+        noisy.copy_from_slice(&s.out[..n]);
+        missing.copy_from_slice(&s.miss[..n]);
     }
 
     /// Corrupt the point at world `(x, y)` by the configuration of its region (true height from `grid`).

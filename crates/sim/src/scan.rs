@@ -288,11 +288,11 @@ impl Scanner {
         self.rotated(input.yaw[r], &mut s.rot);
         s.x.resize(a * k, 0.0);
         s.y.resize(a * k, 0.0);
-        for j in 0..a {
+        for (j, (xs, ys)) in s.x.chunks_exact_mut(k).zip(s.y.chunks_exact_mut(k)).enumerate() {
             let [ax, ay, _] = input.anchors[r * a + j];
-            for (i, o) in s.rot.iter().enumerate() {
-                s.x[j * k + i] = ax + o.x;
-                s.y[j * k + i] = ay + o.y;
+            for ((x, y), o) in xs.iter_mut().zip(ys.iter_mut()).zip(&s.rot) {
+                *x = ax + o.x;
+                *y = ay + o.y;
             }
         }
     }
@@ -347,11 +347,17 @@ impl Scanner {
         field.corrupt_many(grid, &s.x, &s.y, &s.h, noisy, &mut s.missing, &mut s.noise);
         for j in 0..a {
             let az = input.anchors[r * a + j][2];
-            for i in j * k..(j + 1) * k {
-                truth[i] = s.h[i] - az;
-                let m = s.missing[i];
-                noisy[i] = if m { MISSING_FILL } else { noisy[i] - az };
-                missing[i] = if m { 1.0 } else { 0.0 };
+            let span = j * k..(j + 1) * k;
+            let (t, nz, ms) = (
+                &mut truth[span.clone()],
+                &mut noisy[span.clone()],
+                &mut missing[span.clone()],
+            );
+            let (h, m) = (&s.h[span.clone()], &s.missing[span]);
+            for i in 0..k {
+                t[i] = h[i] - az;
+                nz[i] = if m[i] { MISSING_FILL } else { nz[i] - az };
+                ms[i] = if m[i] { 1.0 } else { 0.0 };
             }
         }
     }

@@ -265,6 +265,31 @@ impl HeightGrid {
             out.len()
         );
         const B: usize = 64;
+        let n = xs.len();
+        let full = n / B * B;
+        for ((bx, by), bo) in xs[..full]
+            .chunks_exact(B)
+            .zip(ys[..full].chunks_exact(B))
+            .zip(out[..full].chunks_exact_mut(B))
+        {
+            self.block(bx.try_into().unwrap(), by.try_into().unwrap(), B, bo.try_into().unwrap());
+        }
+        let m = n - full;
+        if m > 0 {
+            // The tail, padded with its last point, through the same fixed-size passes.
+            let (mut bx, mut by, mut bo) = ([xs[n - 1]; B], [ys[n - 1]; B], [0.0f32; B]);
+            bx[..m].copy_from_slice(&xs[full..]);
+            by[..m].copy_from_slice(&ys[full..]);
+            self.block(&bx, &by, m, &mut bo);
+            out[full..].copy_from_slice(&bo[..m]);
+        }
+    }
+
+    /// The first `m` of 64 points (the rest are padding): fixed-size passes, so the vectorized loops
+    /// have no scalar remainder.
+    #[inline(always)]
+    fn block(&self, bx: &[f32; 64], by: &[f32; 64], m: usize, bo: &mut [f32; 64]) {
+        const B: usize = 64;
         let mut idx = [0u32; B];
         let (mut us, mut vs) = ([0.0f32; B], [0.0f32; B]);
         let (mut h00, mut h10, mut h01, mut h11) = ([0.0f32; B], [0.0f32; B], [0.0f32; B], [0.0f32; B]);
@@ -273,33 +298,30 @@ impl HeightGrid {
         let (lim_x, lim_y) = ((self.nx - 2) as f32, (self.ny - 2) as f32);
         let (h, nx) = (&self.heights[..], self.nx);
         let last = h.len() - nx - 2;
-        for ((bx, by), bo) in xs.chunks(B).zip(ys.chunks(B)).zip(out.chunks_mut(B)) {
-            let n = bx.len();
-            // Pass 1 (vectorized): cell and in-cell coordinates. As in `locate`, a NaN coordinate keeps
-            // NaN in `u`/`v` (so the height is NaN) while the cell index stays valid.
-            for k in 0..n {
-                let fx = ((bx[k] - ox) * inv).clamp(0.0, max_x);
-                let fy = ((by[k] - oy) * inv).clamp(0.0, max_y);
-                let (cx, ix) = trunc_small(fx.min(lim_x));
-                let (cy, iy) = trunc_small(fy.min(lim_y));
-                idx[k] = iy.wrapping_mul(nx as u32).wrapping_add(ix);
-                us[k] = fx - cx;
-                vs[k] = fy - cy;
-            }
-            // Pass 2: gather the four samples (one bounds check per point).
-            for k in 0..n {
-                let i = (idx[k] as usize).min(last);
-                let cell = &h[i..i + nx + 2];
-                (h00[k], h10[k], h01[k], h11[k]) = (cell[0], cell[1], cell[nx], cell[nx + 1]);
-            }
-            // Pass 3 (vectorized): interpolate on parry's triangles.
-            for k in 0..n {
-                let (h00, h10, h01, h11) = (h00[k], h10[k], h01[k], h11[k]);
-                let (u, v) = (us[k], vs[k]);
-                let lower = h00 + u * (h10 - h00) + v * (h01 - h00);
-                let upper = h11 + (1.0 - u) * (h01 - h11) + (1.0 - v) * (h10 - h11);
-                bo[k] = if u + v <= 1.0 { lower } else { upper };
-            }
+        // Pass 1 (vectorized): cell and in-cell coordinates. As in `locate`, a NaN coordinate keeps
+        // NaN in `u`/`v` (so the height is NaN) while the cell index stays valid.
+        for k in 0..B {
+            let fx = ((bx[k] - ox) * inv).clamp(0.0, max_x);
+            let fy = ((by[k] - oy) * inv).clamp(0.0, max_y);
+            let (cx, ix) = trunc_small(fx.min(lim_x));
+            let (cy, iy) = trunc_small(fy.min(lim_y));
+            idx[k] = iy.wrapping_mul(nx as u32).wrapping_add(ix);
+            us[k] = fx - cx;
+            vs[k] = fy - cy;
+        }
+        // Pass 2: gather the four samples (one bounds check per point).
+        for k in 0..m.min(B) {
+            let i = (idx[k] as usize).min(last);
+            let cell = &h[i..i + nx + 2];
+            (h00[k], h10[k], h01[k], h11[k]) = (cell[0], cell[1], cell[nx], cell[nx + 1]);
+        }
+        // Pass 3 (vectorized): interpolate on parry's triangles.
+        for k in 0..B {
+            let (h00, h10, h01, h11) = (h00[k], h10[k], h01[k], h11[k]);
+            let (u, v) = (us[k], vs[k]);
+            let lower = h00 + u * (h10 - h00) + v * (h01 - h00);
+            let upper = h11 + (1.0 - u) * (h01 - h11) + (1.0 - v) * (h10 - h11);
+            bo[k] = if u + v <= 1.0 { lower } else { upper };
         }
     }
 
