@@ -594,7 +594,7 @@ fn outcomes(
     let normal = |e: u64, bits: u32| {
         let (q, d) = crate::gauss::unpack(e);
         let f = ((((bits >> 10) & 0x7ff) as i32) as f32 + 0.5) * (1.0 / 2048.0);
-        let sign = ((bits & 1) as u32) << 31;
+        let sign = (bits & 1) << 31;
         f32::from_bits((q + f * d).to_bits() ^ sign)
     };
     for k in 0..np {
@@ -651,6 +651,7 @@ pub(crate) struct NoiseScratch {
     miss: Vec<bool>,
     /// The padded length the buffers hold.
     len: usize,
+    lookup: crate::terrain::LookupBlock,
 }
 
 /// The batched passes run over a multiple of this many points (the widest vector loop's step).
@@ -695,8 +696,7 @@ impl NoiseScratch {
             &mut self.py,
             &mut self.pt,
             &mut self.out,
-        ]
-        {
+        ] {
             v.resize(np, 0.0);
         }
         self.tails.resize(np, 0);
@@ -1214,14 +1214,14 @@ impl NoiseField {
                 &mut s.miss,
                 #[inline(always)]
                 |k| Prepared {
-                none: false,
-                missing_below: mb[k],
-                outlier_below: ob[k],
-                inv_outlier_below: inv[k],
-                shift: shift[k],
-                z_sigma: zs[k],
-                xy_sigma: xys[k],
-                outlier_magnitude: mag[k],
+                    none: false,
+                    missing_below: mb[k],
+                    outlier_below: ob[k],
+                    inv_outlier_below: inv[k],
+                    shift: shift[k],
+                    z_sigma: zs[k],
+                    xy_sigma: xys[k],
+                    outlier_magnitude: mag[k],
                 },
             );
         }
@@ -1241,7 +1241,7 @@ impl NoiseField {
         }
         let (pt, out, dz) = (&s.pt[..np], &mut s.out[..np], &s.dz[..np]);
         if jitter {
-            grid.heights_block(&s.jx[..np], &s.jy[..np], &mut s.jh[..np]);
+            grid.heights_block(&s.jx[..np], &s.jy[..np], &mut s.jh[..np], &mut s.lookup);
             let (jh, xys) = (&s.jh[..np], &s.xy_sigma[..np]);
             for k in 0..np {
                 out[k] = if xys[k] > 0.0 { jh[k] } else { pt[k] } + dz[k];
@@ -1269,7 +1269,9 @@ mod tests {
 
     #[test]
     fn vectorizable_floor_matches_floor() {
-        let mut vs = vec![0.0f32, -0.0, 0.5, -0.5, 1.0, -1.0, 2.5, -2.5, 3.5, -3.5, 1e-30, -1e-30];
+        let mut vs = vec![
+            0.0f32, -0.0, 0.5, -0.5, 1.0, -1.0, 2.5, -2.5, 3.5, -3.5, 1e-30, -1e-30,
+        ];
         vs.extend([1.0f32 - f32::EPSILON / 2.0, -(1.0 - f32::EPSILON / 2.0)]);
         vs.extend([2_097_151.9, -2_097_151.9, 1_048_575.5, -1_048_575.5]);
         let mut h = 0x1234_5678u64;

@@ -164,6 +164,7 @@ pub(crate) struct Scratch {
     y: Vec<f32>,
     h: Vec<f32>,
     missing: Vec<bool>,
+    lookup: crate::terrain::LookupBlock,
     noise: NoiseScratch,
 }
 
@@ -246,17 +247,20 @@ impl Scanner {
         let n = self.robots(&input, &[("truth", truth.len())], None);
         let p = self.pattern.points_per_robot();
         let mut scratch = Scratch::default();
-        crate::simd::dispatch(#[inline(always)] || {
-            for r in 0..n {
-                self.robot_true(
-                    grid,
-                    &input,
-                    r,
-                    &mut scratch,
-                    &mut truth[r * p..(r + 1) * p],
-                );
-            }
-        });
+        crate::simd::dispatch(
+            #[inline(always)]
+            || {
+                for r in 0..n {
+                    self.robot_true(
+                        grid,
+                        &input,
+                        r,
+                        &mut scratch,
+                        &mut truth[r * p..(r + 1) * p],
+                    );
+                }
+            },
+        );
     }
 
     #[inline(always)]
@@ -288,7 +292,11 @@ impl Scanner {
         self.rotated(input.yaw[r], &mut s.rot);
         s.x.resize(a * k, 0.0);
         s.y.resize(a * k, 0.0);
-        for (j, (xs, ys)) in s.x.chunks_exact_mut(k).zip(s.y.chunks_exact_mut(k)).enumerate() {
+        for (j, (xs, ys)) in
+            s.x.chunks_exact_mut(k)
+                .zip(s.y.chunks_exact_mut(k))
+                .enumerate()
+        {
             let [ax, ay, _] = input.anchors[r * a + j];
             for ((x, y), o) in xs.iter_mut().zip(ys.iter_mut()).zip(&s.rot) {
                 *x = ax + o.x;
@@ -302,7 +310,7 @@ impl Scanner {
     fn heights(&self, grid: &HeightGrid, s: &mut Scratch) {
         s.h.resize(s.x.len(), 0.0);
         match self.interpolation {
-            Interpolation::Triangles => grid.heights_block(&s.x, &s.y, &mut s.h),
+            Interpolation::Triangles => grid.heights_block(&s.x, &s.y, &mut s.h, &mut s.lookup),
             Interpolation::Bilinear => {
                 for i in 0..s.x.len() {
                     s.h[i] = grid.height_bilinear(s.x[i], s.y[i]);
@@ -388,20 +396,23 @@ impl Scanner {
             Some(fields.len()),
         );
         let p = self.pattern.points_per_robot();
-        crate::simd::dispatch(#[inline(always)] || {
-            for r in 0..n {
-                let s = r * p..(r + 1) * p;
-                self.robot(
-                    grid,
-                    &input,
-                    r,
-                    &mut fields[r],
-                    &mut out.truth[s.clone()],
-                    &mut out.noisy[s.clone()],
-                    &mut out.missing[s],
-                );
-            }
-        });
+        crate::simd::dispatch(
+            #[inline(always)]
+            || {
+                for r in 0..n {
+                    let s = r * p..(r + 1) * p;
+                    self.robot(
+                        grid,
+                        &input,
+                        r,
+                        &mut fields[r],
+                        &mut out.truth[s.clone()],
+                        &mut out.noisy[s.clone()],
+                        &mut out.missing[s],
+                    );
+                }
+            },
+        );
     }
 
     /// As [`Scanner::scan`], robots spread over the rayon pool (same result for any pool size).
@@ -433,7 +444,10 @@ impl Scanner {
             .zip(fields.par_iter_mut())
             .enumerate()
             .for_each(|(r, (((t, nz), m), f))| {
-                crate::simd::dispatch(#[inline(always)] || self.robot(grid, &input, r, f, t, nz, m))
+                crate::simd::dispatch(
+                    #[inline(always)]
+                    || self.robot(grid, &input, r, f, t, nz, m),
+                )
             });
     }
 }

@@ -490,6 +490,12 @@ fn seeded_scan_values_are_frozen() {
     // The truth depends on the terrain and the lookup only; the noise on the per-point stream too.
     let truth = fnv(&mut b.truth.iter());
     let noise = fnv(&mut b.noisy.iter().chain(&b.missing));
-    assert_eq!(truth, 2_182_743_997_903_710_331, "seeded true scan values changed");
-    assert_eq!(noise, 1_048_299_154_012_837_945, "seeded noisy scan values changed");
+    assert_eq!(
+        truth, 2_182_743_997_903_710_331,
+        "seeded true scan values changed"
+    );
+    assert_eq!(
+        noise, 1_048_299_154_012_837_945,
+        "seeded noisy scan values changed"
+    );
 }

@@ -58,6 +58,33 @@ pub struct ParryLayout {
     pub rotation_xyzw: [f32; 4],
 }
 
+/// Working arrays of one 64-point block of [`HeightGrid::heights_at`], kept by the caller so that they
+/// are not zeroed for every block.
+#[derive(Debug, Clone)]
+pub(crate) struct LookupBlock {
+    idx: [u32; 64],
+    us: [f32; 64],
+    vs: [f32; 64],
+    h00: [f32; 64],
+    h10: [f32; 64],
+    h01: [f32; 64],
+    h11: [f32; 64],
+}
+
+impl Default for LookupBlock {
+    fn default() -> Self {
+        LookupBlock {
+            idx: [0; 64],
+            us: [0.0; 64],
+            vs: [0.0; 64],
+            h00: [0.0; 64],
+            h10: [0.0; 64],
+            h01: [0.0; 64],
+            h11: [0.0; 64],
+        }
+    }
+}
+
 /// `v` truncated, as a float and as an integer, for `0 <= v < 2²²` (not NaN): `(v as i32) as f32` and
 /// `v as i32`, with plain float and integer operations that vectorize (Rust's saturating `as` does not).
 #[inline(always)]
@@ -250,13 +277,23 @@ impl HeightGrid {
     /// If `xs`, `ys` and `out` differ in length.
     #[track_caller]
     pub fn heights_at(&self, xs: &[f32], ys: &[f32], out: &mut [f32]) {
-        crate::simd::dispatch(#[inline(always)] || self.heights_block(xs, ys, out))
+        let mut block = LookupBlock::default();
+        crate::simd::dispatch(
+            #[inline(always)]
+            || self.heights_block(xs, ys, out, &mut block),
+        )
     }
 
     /// The kernel of [`HeightGrid::heights_at`], to be inlined into a SIMD-dispatched caller.
     #[track_caller]
     #[inline(always)]
-    pub(crate) fn heights_block(&self, xs: &[f32], ys: &[f32], out: &mut [f32]) {
+    pub(crate) fn heights_block(
+        &self,
+        xs: &[f32],
+        ys: &[f32],
+        out: &mut [f32],
+        block: &mut LookupBlock,
+    ) {
         assert!(
             xs.len() == ys.len() && xs.len() == out.len(),
             "HeightGrid::heights_at: {} xs, {} ys and {} outputs",
@@ -272,7 +309,13 @@ impl HeightGrid {
             .zip(ys[..full].chunks_exact(B))
             .zip(out[..full].chunks_exact_mut(B))
         {
-            self.block(bx.try_into().unwrap(), by.try_into().unwrap(), B, bo.try_into().unwrap());
+            self.block(
+                bx.try_into().unwrap(),
+                by.try_into().unwrap(),
+                B,
+                bo.try_into().unwrap(),
+                block,
+            );
         }
         let m = n - full;
         if m > 0 {
@@ -280,7 +323,7 @@ impl HeightGrid {
             let (mut bx, mut by, mut bo) = ([xs[n - 1]; B], [ys[n - 1]; B], [0.0f32; B]);
             bx[..m].copy_from_slice(&xs[full..]);
             by[..m].copy_from_slice(&ys[full..]);
-            self.block(&bx, &by, m, &mut bo);
+            self.block(&bx, &by, m, &mut bo, block);
             out[full..].copy_from_slice(&bo[..m]);
         }
     }
@@ -288,11 +331,24 @@ impl HeightGrid {
     /// The first `m` of 64 points (the rest are padding): fixed-size passes, so the vectorized loops
     /// have no scalar remainder.
     #[inline(always)]
-    fn block(&self, bx: &[f32; 64], by: &[f32; 64], m: usize, bo: &mut [f32; 64]) {
+    fn block(
+        &self,
+        bx: &[f32; 64],
+        by: &[f32; 64],
+        m: usize,
+        bo: &mut [f32; 64],
+        block: &mut LookupBlock,
+    ) {
         const B: usize = 64;
-        let mut idx = [0u32; B];
-        let (mut us, mut vs) = ([0.0f32; B], [0.0f32; B]);
-        let (mut h00, mut h10, mut h01, mut h11) = ([0.0f32; B], [0.0f32; B], [0.0f32; B], [0.0f32; B]);
+        let LookupBlock {
+            idx,
+            us,
+            vs,
+            h00,
+            h10,
+            h01,
+            h11,
+        } = block;
         let (ox, oy, inv) = (self.origin.x, self.origin.y, self.inv_resolution);
         let (max_x, max_y) = ((self.nx - 1) as f32, (self.ny - 1) as f32);
         let (lim_x, lim_y) = ((self.nx - 2) as f32, (self.ny - 2) as f32);
