@@ -458,9 +458,6 @@ pub struct NoiseField {
     phase: Vec2,
     time: f32,
     gauss: &'static crate::gauss::Table,
-    /// The scanner's buffers for this environment, kept so that scanning allocates nothing after the
-    /// first call.
-    pub(crate) scratch: crate::scan::Scratch,
 }
 
 /// A region's configuration turned into per-point thresholds at the current episode time.
@@ -754,7 +751,6 @@ impl NoiseField {
             phase: Vec2::ZERO,
             time: 0.0,
             gauss: crate::gauss::table(),
-            scratch: Default::default(),
         };
         field.reset_episode();
         field

@@ -156,9 +156,16 @@ pub struct ScanOutput<'a> {
     pub missing: &'a mut [f32],
 }
 
+thread_local! {
+    /// This thread's scanner buffers, reused by every scan on the thread: scanning allocates nothing
+    /// after the first call and the buffers stay in cache. They never carry anything from one robot to
+    /// the next, so results do not depend on which thread scans which robot.
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
+}
+
 /// Per-worker buffers of the scanner (struct-of-arrays over one robot's points).
 #[derive(Debug, Clone, Default)]
-pub(crate) struct Scratch {
+struct Scratch {
     rot: Vec<Vec2>,
     x: Vec<f32>,
     y: Vec<f32>,
@@ -246,21 +253,16 @@ impl Scanner {
     pub fn scan_true(&self, grid: &HeightGrid, input: ScanInput<'_>, truth: &mut [f32]) {
         let n = self.robots(&input, &[("truth", truth.len())], None);
         let p = self.pattern.points_per_robot();
-        let mut scratch = Scratch::default();
-        crate::simd::dispatch(
-            #[inline(always)]
-            || {
-                for r in 0..n {
-                    self.robot_true(
-                        grid,
-                        &input,
-                        r,
-                        &mut scratch,
-                        &mut truth[r * p..(r + 1) * p],
-                    );
-                }
-            },
-        );
+        SCRATCH.with_borrow_mut(|scratch| {
+            crate::simd::dispatch(
+                #[inline(always)]
+                || {
+                    for r in 0..n {
+                        self.robot_true(grid, &input, r, scratch, &mut truth[r * p..(r + 1) * p]);
+                    }
+                },
+            )
+        });
     }
 
     #[inline(always)]
@@ -317,22 +319,6 @@ impl Scanner {
                 }
             }
         }
-    }
-
-    #[inline(always)]
-    fn robot(
-        &self,
-        grid: &HeightGrid,
-        input: &ScanInput<'_>,
-        r: usize,
-        field: &mut NoiseField,
-        truth: &mut [f32],
-        noisy: &mut [f32],
-        missing: &mut [f32],
-    ) {
-        let mut s = std::mem::take(&mut field.scratch);
-        self.robot_with(grid, input, r, field, &mut s, truth, noisy, missing);
-        field.scratch = s;
     }
 
     #[inline(always)]
@@ -396,23 +382,26 @@ impl Scanner {
             Some(fields.len()),
         );
         let p = self.pattern.points_per_robot();
-        crate::simd::dispatch(
-            #[inline(always)]
-            || {
-                for r in 0..n {
-                    let s = r * p..(r + 1) * p;
-                    self.robot(
-                        grid,
-                        &input,
-                        r,
-                        &mut fields[r],
-                        &mut out.truth[s.clone()],
-                        &mut out.noisy[s.clone()],
-                        &mut out.missing[s],
-                    );
-                }
-            },
-        );
+        SCRATCH.with_borrow_mut(|scratch| {
+            crate::simd::dispatch(
+                #[inline(always)]
+                || {
+                    for r in 0..n {
+                        let s = r * p..(r + 1) * p;
+                        self.robot_with(
+                            grid,
+                            &input,
+                            r,
+                            &mut fields[r],
+                            scratch,
+                            &mut out.truth[s.clone()],
+                            &mut out.noisy[s.clone()],
+                            &mut out.missing[s],
+                        );
+                    }
+                },
+            )
+        });
     }
 
     /// As [`Scanner::scan`], robots spread over the rayon pool (same result for any pool size).
@@ -444,10 +433,12 @@ impl Scanner {
             .zip(fields.par_iter_mut())
             .enumerate()
             .for_each(|(r, (((t, nz), m), f))| {
-                crate::simd::dispatch(
-                    #[inline(always)]
-                    || self.robot(grid, &input, r, f, t, nz, m),
-                )
+                SCRATCH.with_borrow_mut(|s| {
+                    crate::simd::dispatch(
+                        #[inline(always)]
+                        || self.robot_with(grid, &input, r, f, s, t, nz, m),
+                    )
+                })
             });
     }
 }
