@@ -618,8 +618,6 @@ pub(crate) struct NoiseScratch {
     cx: Vec<i32>,
     cy: Vec<i32>,
     local: Vec<u32>,
-    w0: Vec<u64>,
-    w1: Vec<u64>,
     /// The packed table entry of each bin (`q_j`, `q_{j+1} − q_j`).
     entry: [Vec<u64>; 3],
     /// The missing bits and outlier bits of `w0`, the 21 bits of each normal in `w1`.
@@ -662,10 +660,7 @@ impl NoiseScratch {
             return;
         }
         self.len = np;
-        for v in [&mut self.w0, &mut self.w1]
-            .into_iter()
-            .chain(self.entry.iter_mut())
-        {
+        for v in self.entry.iter_mut() {
             v.resize(np, 0);
         }
         for v in [
@@ -1138,22 +1133,19 @@ impl NoiseField {
         let mut state = self
             .point_key
             .wrapping_add(first.wrapping_mul(GAMMA.wrapping_mul(2)));
-        for (w0, w1) in s.w0[..np].iter_mut().zip(s.w1[..np].iter_mut()) {
-            (*w0, *w1) = (splitmix(state), splitmix(state.wrapping_add(GAMMA)));
-            state = state.wrapping_add(GAMMA.wrapping_mul(2));
-        }
-        // The words' fields as 32-bit lanes (vectorized): missing and outlier bits, three normals' bits.
+        // The words, stored as their fields in 32-bit lanes (vectorized): missing and outlier bits of
+        // `w0`, the 21 bits of each normal in `w1`.
         {
-            let (w0s, w1s) = (&s.w0[..np], &s.w1[..np]);
             let (mb, ob) = (&mut s.mbits[..np], &mut s.obits[..np]);
+            let [nb0, nb1, nb2] = &mut s.nbits;
+            let (nb0, nb1, nb2) = (&mut nb0[..np], &mut nb1[..np], &mut nb2[..np]);
             for k in 0..np {
-                (mb[k], ob[k]) = discrete_bits(w0s[k]);
-            }
-            for i in 0..3 {
-                let nb = &mut s.nbits[i][..np];
-                for k in 0..np {
-                    nb[k] = (w1s[k] >> (21 * i)) as u32 & 0x1f_ffff;
-                }
+                let (w0, w1) = (splitmix(state), splitmix(state.wrapping_add(GAMMA)));
+                state = state.wrapping_add(GAMMA.wrapping_mul(2));
+                (mb[k], ob[k]) = discrete_bits(w0);
+                nb0[k] = w1 as u32 & 0x1f_ffff;
+                nb1[k] = (w1 >> 21) as u32 & 0x1f_ffff;
+                nb2[k] = (w1 >> 42) as u32 & 0x1f_ffff;
             }
         }
         // Table gather (one 64-bit load per normal; the rest of `gauss::body` is in the outcome pass).
@@ -1228,7 +1220,8 @@ impl NoiseField {
             }
             for k in (8 * c..).take(chunk.len()) {
                 if s.tails[k] != 0 {
-                    let o = kernel(&s.regions[s.slot[k] as usize].1, s.w0[k], s.w1[k], t);
+                    let (w0, w1) = point_words(self.point_key, first + k as u64);
+                    let o = kernel(&s.regions[s.slot[k] as usize].1, w0, w1, t);
                     s.jx[k] = xs[k] + o.dx;
                     s.jy[k] = ys[k] + o.dy;
                     s.dz[k] = o.dz;
