@@ -649,8 +649,9 @@ pub(crate) struct NoiseScratch {
     lookup: crate::terrain::LookupBlock,
 }
 
-/// The batched passes run over a multiple of this many points (the widest vector loop's step).
-const LANES: usize = 32;
+/// The batched passes run over a multiple of this many points (8 `f32` lanes of AVX2); 208 foot points
+/// need no padding.
+const LANES: usize = 8;
 
 impl NoiseScratch {
     /// Size every per-point buffer to `np` points (a no-op when it already is).
@@ -1122,10 +1123,23 @@ impl NoiseField {
         s.fit(np);
         let last_slot = s.slot[n - 1];
         s.slot.resize(np, last_slot);
-        for (dst, src) in [(&mut s.px, xs), (&mut s.py, ys), (&mut s.pt, truth)] {
-            dst[..n].copy_from_slice(src);
-            dst[n..np].fill(src[n - 1]);
+        let padded = np != n;
+        if padded {
+            for (dst, src) in [(&mut s.px, xs), (&mut s.py, ys), (&mut s.pt, truth)] {
+                dst[..n].copy_from_slice(src);
+                dst[n..np].fill(src[n - 1]);
+            }
         }
+        let (px, py, pt): (&[f32], &[f32], &[f32]) = if padded {
+            (&s.px, &s.py, &s.pt)
+        } else {
+            (xs, ys, truth)
+        };
+        let (miss, out): (&mut [bool], &mut [f32]) = if padded {
+            (&mut s.miss[..np], &mut s.out[..np])
+        } else {
+            (&mut *missing, &mut *noisy)
+        };
 
         // Words (vectorized 64-bit arithmetic).
         // `point_words` with the sequence state carried from point to point (an add instead of a
@@ -1165,10 +1179,10 @@ impl NoiseField {
                 (&s.mbits, &s.obits),
                 &s.nbits,
                 &s.entry,
-                (&s.px, &s.py),
+                (px, py),
                 &mut s.tails,
                 (&mut s.jx, &mut s.jy, &mut s.dz),
-                &mut s.miss,
+                miss,
                 #[inline(always)]
                 |_| p,
             );
@@ -1196,10 +1210,10 @@ impl NoiseField {
                 (&s.mbits, &s.obits),
                 &s.nbits,
                 &s.entry,
-                (&s.px, &s.py),
+                (px, py),
                 &mut s.tails,
                 (&mut s.jx, &mut s.jy, &mut s.dz),
-                &mut s.miss,
+                miss,
                 #[inline(always)]
                 |k| Prepared {
                     none: false,
@@ -1228,7 +1242,7 @@ impl NoiseField {
                 }
             }
         }
-        let (pt, out, dz) = (&s.pt[..np], &mut s.out[..np], &s.dz[..np]);
+        let (pt, dz) = (&pt[..np], &s.dz[..np]);
         if jitter {
             grid.heights_block(&s.jx[..np], &s.jy[..np], &mut s.jh[..np], &mut s.lookup);
             let (jh, xys) = (&s.jh[..np], &s.xy_sigma[..np]);
@@ -1240,8 +1254,10 @@ impl NoiseField {
                 out[k] = pt[k] + dz[k];
             }
         }
-        noisy.copy_from_slice(&s.out[..n]);
-        missing.copy_from_slice(&s.miss[..n]);
+        if padded {
+            noisy.copy_from_slice(&s.out[..n]);
+            missing.copy_from_slice(&s.miss[..n]);
+        }
     }
 
     /// Corrupt the point at world `(x, y)` by the configuration of its region (true height from `grid`).
