@@ -382,18 +382,46 @@ fn batched_noise_equals_point_by_point_noise() {
     )
     .unwrap();
     let grid = map.grid();
-    let scanner = Scanner::new(ScanPattern::foot_rings());
     let n = 5;
     let (feet, yaw, _) = batch(n);
+    let bases: Vec<[f32; 3]> = feet.iter().step_by(4).copied().collect();
     let voronoi = RegionNoiseConfig {
         partition: wary_sim::noise::PartitionShape::Voronoi,
         ..Default::default()
     };
-    for (case, noise, fixed) in [
-        ("rectangles", RegionNoiseConfig::default(), false),
-        ("voronoi", voronoi, false),
-        ("rectangles + fixed", RegionNoiseConfig::default(), true),
+    // The foot rings (208 points per robot) and the base grid (187, not a multiple of the batch
+    // passes' vector width, so padded).
+    let feet_scanner = Scanner::new(ScanPattern::foot_rings());
+    let base_scanner = Scanner::new(ScanPattern::base_grid());
+    for (case, noise, fixed, scanner, anchors) in [
+        (
+            "rectangles",
+            RegionNoiseConfig::default(),
+            false,
+            &feet_scanner,
+            &feet,
+        ),
+        ("voronoi", voronoi, false, &feet_scanner, &feet),
+        (
+            "rectangles + fixed",
+            RegionNoiseConfig::default(),
+            true,
+            &feet_scanner,
+            &feet,
+        ),
+        (
+            "base grid",
+            RegionNoiseConfig::default(),
+            false,
+            &base_scanner,
+            &bases,
+        ),
     ] {
+        let (a, k_per) = (
+            scanner.pattern().anchors(),
+            scanner.pattern().offsets().len(),
+        );
+        let p = scanner.pattern().points_per_robot();
         let mut fields: Vec<NoiseField> = (0..n as u64)
             .map(|r| {
                 let mut f = NoiseField::new(Background::Regions(noise), 3, r);
@@ -409,25 +437,22 @@ fn batched_noise_equals_point_by_point_noise() {
             })
             .collect();
         let mut singles = fields.clone();
-        let mut b = Buffers::new(n * 208);
-        let input = ScanInput {
-            anchors: &feet,
-            yaw: &yaw,
-        };
+        let mut b = Buffers::new(n * p);
+        let input = ScanInput { anchors, yaw: &yaw };
         // Twice, so the second scan continues each field's point sequence.
         for round in 0..2 {
             scanner.scan(grid, input, &mut fields, b.out());
             let mut missing = 0;
             for r in 0..n {
                 let (s, c) = yaw[r].sin_cos();
-                for f in 0..4 {
-                    let [ax, ay, az] = feet[r * 4 + f];
+                for f in 0..a {
+                    let [ax, ay, az] = anchors[r * a + f];
                     for (k, o) in scanner.pattern().offsets().iter().enumerate() {
                         let (x, y) = (ax + (c * o.x - s * o.y), ay + (s * o.x + c * o.y));
                         let field = &mut singles[r];
                         let cfg = field.config_at(x, y);
                         let got = field.corrupt(grid, &cfg, x, y, grid.height(x, y));
-                        let i = r * 208 + f * 52 + k;
+                        let i = r * p + f * k_per + k;
                         match got {
                             Some(z) => assert_eq!(
                                 (z - az).to_bits(),
