@@ -7,7 +7,7 @@
 //! long samples), which stays meaningful on a shared, busy machine where wall time mostly measures the
 //! wait for a core.
 //!
-//! Run: `cargo bench --bench scan -- --noplot`
+//! Run: `cargo bench -p wary --bench scan` (instruction counts: `examples/scan_cost.rs`).
 
 use std::hint::black_box;
 

@@ -1,14 +1,15 @@
 //! Cost of the 208-point foot scan (true + noisy, or true only) on the default curriculum map under the
 //! default region noise, with the robot placement of `benches/scan.rs`: a fixed number of serial scans,
-//! for `valgrind --tool=callgrind` instruction counts (only the scan calls are collected) and for
-//! process CPU time on a busy machine.
+//! for `valgrind --tool=callgrind` instruction counts and for process CPU time on a busy machine.
 //!
 //! ```text
 //! cargo build --release --example scan_cost
-//! valgrind --tool=callgrind --toggle-collect='wary_sim::scan::Scanner::scan*' \
-//!     target/release/examples/scan_cost --robots 256 --iters 20
+//! valgrind --tool=callgrind --callgrind-out-file=/dev/null \
+//!     target/release/examples/scan_cost --robots 256 --iters 2     # then --iters 10
 //! ```
-//! and divide the collected `Ir` by `robots × iters`. Without valgrind it prints the CPU time per robot.
+//! Instructions per robot = (Ir at 10 iterations − Ir at 2) / (8 × robots), which cancels the map
+//! generation and the first-call set-up (for `--robots 1`, use 200 and 1200 iterations). Without
+//! valgrind it prints the CPU time per robot.
 
 use std::hint::black_box;
 

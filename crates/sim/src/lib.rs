@@ -129,21 +129,25 @@
 //!   shape); scans are ~2%.
 //!
 //! ## Cost
-//! `cargo bench --bench scan -- --noplot` (release, 2 shared vCPUs with a load average of 7–9 while
-//! measured, so wall time is mostly waiting for a core; the `scan_cpu` group counts the thread's CPU
-//! time instead), criterion medians, 208 foot points per robot on the default map:
+//! `cargo bench -p wary --bench scan` (release, 2 shared vCPUs, load average 2.2–2.7 while measured;
+//! the `scan_cpu` group counts the benchmarking thread's CPU time, the `scan` group wall time),
+//! criterion medians, 208 foot points per robot on the default map under the default region noise:
 //!
-//! | case | CPU time per robot | wall time per robot |
-//! |---|---|---|
-//! | true + noisy, 1 robot | 15.4 µs | 37 µs |
-//! | true + noisy, 256 robots | 19.4 µs | 39 µs |
-//! | true only, 1 robot | 2.6 µs | 6.4 µs |
-//! | true only, 256 robots | 3.9 µs | 6.2 µs |
+//! | case | CPU time per robot | wall time per robot | instructions per robot (callgrind) |
+//! |---|---|---|---|
+//! | true + noisy, 1 robot | 2.90 µs | 3.64 µs | 46.4 k |
+//! | true + noisy, 256 robots | 3.68 µs | 4.23 µs | 44.1 k |
+//! | true only, 1 robot | 0.51 µs | 0.53 µs | 8.9 k |
+//! | true only, 256 robots | 0.67 µs | 0.63 µs | 8.8 k |
 //!
-//! The target (≤ 3 µs per robot including the noise) is **not** met on this machine: the true
-//! scan alone is at ~2.6 µs of CPU. Per point the noise draws two 64-bit ChaCha8 words, three normals,
-//! and re-reads the grid at the jittered position; the lookups are batched and vectorized
-//! ([`terrain::HeightGrid::heights_at`]).
+//! (Before the counter-based noise and the vectorized passes: 90 k / 90 k / 18 k / 17 k instructions,
+//! 7.2 / 8.0 / 1.1 / 1.5 µs of CPU measured back to back with `examples/scan_cost.rs`.) The issue's
+//! target, ≤ 3 µs per robot including the noise, is met for one robot and **not** for 256 (3.7 µs):
+//! with 256 robots spread over the 20 MB map the four-sample gathers of the two grid reads per point
+//! (true and jittered position) miss the cache (they double their share of the profile, to ~12 %).
+//! Per point the noise takes two SplitMix64 words (vectorized), three table normals, and a second
+//! grid read where the region jitters; every pass is a plain loop compiled for AVX2 through `pulp`'s
+//! runtime dispatch ([`terrain::HeightGrid::heights_at`] uses the same kernel).
 //!
 //! ## Limitations
 //! - Speed is below the 5,000 policy steps/s per core target (see above).
@@ -162,7 +166,7 @@
 //! - Region configurations depend on the region's cell index and the episode key only, so two robots
 //!   with the same field seed and stream see the same regions; give every environment its own stream.
 //! - Gaussian noise uses a table sampler (exact bin masses, exact tails beyond 3.1 σ, piecewise
-//!   constant density in between), not `rand_distr`'s ziggurat; probabilities are resolved to 2⁻³².
+//!   constant density in between), not `rand_distr`'s ziggurat; probabilities are resolved to 2⁻³¹.
 //! - The frozen fingerprints hold on x86-64 Linux; `tan`/`cos` come from the platform's libm, so
 //!   another platform may need its own values.
 //! - Drift is in z only; the xy jitter is independent per point (no correlated map deformation).

@@ -132,7 +132,8 @@ pub enum Interpolation {
     #[default]
     Triangles,
     /// Bilinear ([`HeightGrid::height_bilinear`]) for the true scan; the noisy scan's re-read at the
-    /// jittered position still uses the triangles.
+    /// jittered position still uses the triangles (points in regions without jitter start from the
+    /// bilinear truth).
     Bilinear,
 }
 
