@@ -142,9 +142,12 @@
 //!
 //! (Before the counter-based noise and the vectorized passes: 90 k / 90 k / 18 k / 17 k instructions,
 //! 7.2 / 8.0 / 1.1 / 1.5 µs of CPU measured back to back with `examples/scan_cost.rs`.) The issue's
-//! target, ≤ 3 µs per robot including the noise, is met for one robot and **not** for 256 (3.7 µs):
-//! with 256 robots spread over the 20 MB map the four-sample gathers of the two grid reads per point
-//! (true and jittered position) miss the cache (they double their share of the profile, to ~12 %).
+//! target, ≤ 3 µs per robot including the noise, is met for one robot in that run and **not** for 256
+//! (3.7 µs). CPU time on this shared machine moves with what runs on the sibling hyperthread: the same
+//! binaries measured 3.3–6.5 µs (and the old code 7.2–12.6 µs) at other moments of the same session, so
+//! the one-robot figure is borderline; the instruction counts are the stable comparison. With 256
+//! robots spread over the 20 MB map the four-sample gathers of the two grid reads per point (true and
+//! jittered position) miss the cache (they double their share of the profile, to ~12 %).
 //! Per point the noise takes two SplitMix64 words (vectorized), three table normals, and a second
 //! grid read where the region jitters; every pass is a plain loop compiled for AVX2 through `pulp`'s
 //! runtime dispatch ([`terrain::HeightGrid::heights_at`] uses the same kernel).
