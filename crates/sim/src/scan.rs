@@ -132,7 +132,8 @@ pub enum Interpolation {
     #[default]
     Triangles,
     /// Bilinear ([`HeightGrid::height_bilinear`]) for the true scan; the noisy scan's re-read at the
-    /// jittered position still uses the triangles.
+    /// jittered position still uses the triangles (points in regions without jitter start from the
+    /// bilinear truth).
     Bilinear,
 }
 
@@ -156,14 +157,22 @@ pub struct ScanOutput<'a> {
     pub missing: &'a mut [f32],
 }
 
+thread_local! {
+    /// This thread's scanner buffers, reused by every scan on the thread: scanning allocates nothing
+    /// after the first call and the buffers stay in cache. They never carry anything from one robot to
+    /// the next, so results do not depend on which thread scans which robot.
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
+}
+
 /// Per-worker buffers of the scanner (struct-of-arrays over one robot's points).
 #[derive(Debug, Clone, Default)]
-pub(crate) struct Scratch {
+struct Scratch {
     rot: Vec<Vec2>,
     x: Vec<f32>,
     y: Vec<f32>,
     h: Vec<f32>,
     missing: Vec<bool>,
+    lookup: crate::terrain::LookupBlock,
     noise: NoiseScratch,
 }
 
@@ -245,18 +254,19 @@ impl Scanner {
     pub fn scan_true(&self, grid: &HeightGrid, input: ScanInput<'_>, truth: &mut [f32]) {
         let n = self.robots(&input, &[("truth", truth.len())], None);
         let p = self.pattern.points_per_robot();
-        let mut scratch = Scratch::default();
-        for r in 0..n {
-            self.robot_true(
-                grid,
-                &input,
-                r,
-                &mut scratch,
-                &mut truth[r * p..(r + 1) * p],
-            );
-        }
+        SCRATCH.with_borrow_mut(|scratch| {
+            crate::simd::dispatch(
+                #[inline(always)]
+                || {
+                    for r in 0..n {
+                        self.robot_true(grid, &input, r, scratch, &mut truth[r * p..(r + 1) * p]);
+                    }
+                },
+            )
+        });
     }
 
+    #[inline(always)]
     fn robot_true(
         &self,
         grid: &HeightGrid,
@@ -278,26 +288,32 @@ impl Scanner {
     }
 
     /// World xy of every point of robot `r` into `s.x, s.y`.
+    #[inline(always)]
     fn positions(&self, input: &ScanInput<'_>, r: usize, s: &mut Scratch) {
         let a = self.pattern.anchors;
         let k = self.pattern.offsets.len();
         self.rotated(input.yaw[r], &mut s.rot);
         s.x.resize(a * k, 0.0);
         s.y.resize(a * k, 0.0);
-        for j in 0..a {
+        for (j, (xs, ys)) in
+            s.x.chunks_exact_mut(k)
+                .zip(s.y.chunks_exact_mut(k))
+                .enumerate()
+        {
             let [ax, ay, _] = input.anchors[r * a + j];
-            for (i, o) in s.rot.iter().enumerate() {
-                s.x[j * k + i] = ax + o.x;
-                s.y[j * k + i] = ay + o.y;
+            for ((x, y), o) in xs.iter_mut().zip(ys.iter_mut()).zip(&s.rot) {
+                *x = ax + o.x;
+                *y = ay + o.y;
             }
         }
     }
 
     /// True heights at `s.x, s.y` into `s.h`.
+    #[inline(always)]
     fn heights(&self, grid: &HeightGrid, s: &mut Scratch) {
         s.h.resize(s.x.len(), 0.0);
         match self.interpolation {
-            Interpolation::Triangles => grid.heights_at(&s.x, &s.y, &mut s.h),
+            Interpolation::Triangles => grid.heights_block(&s.x, &s.y, &mut s.h, &mut s.lookup),
             Interpolation::Bilinear => {
                 for i in 0..s.x.len() {
                     s.h[i] = grid.height_bilinear(s.x[i], s.y[i]);
@@ -306,21 +322,7 @@ impl Scanner {
         }
     }
 
-    fn robot(
-        &self,
-        grid: &HeightGrid,
-        input: &ScanInput<'_>,
-        r: usize,
-        field: &mut NoiseField,
-        truth: &mut [f32],
-        noisy: &mut [f32],
-        missing: &mut [f32],
-    ) {
-        let mut s = std::mem::take(&mut field.scratch);
-        self.robot_with(grid, input, r, field, &mut s, truth, noisy, missing);
-        field.scratch = s;
-    }
-
+    #[inline(always)]
     fn robot_with(
         &self,
         grid: &HeightGrid,
@@ -340,11 +342,17 @@ impl Scanner {
         field.corrupt_many(grid, &s.x, &s.y, &s.h, noisy, &mut s.missing, &mut s.noise);
         for j in 0..a {
             let az = input.anchors[r * a + j][2];
-            for i in j * k..(j + 1) * k {
-                truth[i] = s.h[i] - az;
-                let m = s.missing[i];
-                noisy[i] = if m { MISSING_FILL } else { noisy[i] - az };
-                missing[i] = if m { 1.0 } else { 0.0 };
+            let span = j * k..(j + 1) * k;
+            let (t, nz, ms) = (
+                &mut truth[span.clone()],
+                &mut noisy[span.clone()],
+                &mut missing[span.clone()],
+            );
+            let (h, m) = (&s.h[span.clone()], &s.missing[span]);
+            for i in 0..k {
+                t[i] = h[i] - az;
+                nz[i] = if m[i] { MISSING_FILL } else { nz[i] - az };
+                ms[i] = if m[i] { 1.0 } else { 0.0 };
             }
         }
     }
@@ -375,18 +383,26 @@ impl Scanner {
             Some(fields.len()),
         );
         let p = self.pattern.points_per_robot();
-        for r in 0..n {
-            let s = r * p..(r + 1) * p;
-            self.robot(
-                grid,
-                &input,
-                r,
-                &mut fields[r],
-                &mut out.truth[s.clone()],
-                &mut out.noisy[s.clone()],
-                &mut out.missing[s],
-            );
-        }
+        SCRATCH.with_borrow_mut(|scratch| {
+            crate::simd::dispatch(
+                #[inline(always)]
+                || {
+                    for r in 0..n {
+                        let s = r * p..(r + 1) * p;
+                        self.robot_with(
+                            grid,
+                            &input,
+                            r,
+                            &mut fields[r],
+                            scratch,
+                            &mut out.truth[s.clone()],
+                            &mut out.noisy[s.clone()],
+                            &mut out.missing[s],
+                        );
+                    }
+                },
+            )
+        });
     }
 
     /// As [`Scanner::scan`], robots spread over the rayon pool (same result for any pool size).
@@ -417,6 +433,13 @@ impl Scanner {
             .zip(out.missing.par_chunks_mut(p))
             .zip(fields.par_iter_mut())
             .enumerate()
-            .for_each(|(r, (((t, nz), m), f))| self.robot(grid, &input, r, f, t, nz, m));
+            .for_each(|(r, (((t, nz), m), f))| {
+                SCRATCH.with_borrow_mut(|s| {
+                    crate::simd::dispatch(
+                        #[inline(always)]
+                        || self.robot_with(grid, &input, r, f, s, t, nz, m),
+                    )
+                })
+            });
     }
 }
