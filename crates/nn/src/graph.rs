@@ -107,6 +107,13 @@ enum Op {
         w: Var,
         b: Option<Var>,
     },
+    /// `f(x · wᵀ + b)` in one node; `f` is one whose derivative is a function of its output.
+    LinearAct {
+        x: Var,
+        w: Var,
+        b: Option<Var>,
+        f: Unary,
+    },
     EnsLinear {
         x: Var,
         w: Var,
@@ -177,6 +184,11 @@ pub struct Tape {
     nodes: Vec<Node>,
     values: Vec<Vec<f32>>,
     grads: Vec<Vec<f32>>,
+    /// Per node, during backward: its gradient buffer holds nothing yet (the first contribution
+    /// writes instead of adding, so buffers are never zero-filled first).
+    fresh: Vec<bool>,
+    /// The pre-activation gradient of a fused [`Graph::linear_act`] node, reused.
+    scratch: Vec<f32>,
     vars: Vec<Var>,
     idx: Vec<usize>,
     len: usize,
@@ -310,25 +322,45 @@ fn unary_forward(f: Unary, x: &[f32], out: &mut [f32]) {
     )
 }
 
+/// `*d = v` when writing a fresh gradient buffer (`W`), `*d += v` when accumulating into it.
 #[inline(always)]
-fn acc_unary(gx: &mut [f32], gy: &[f32], x: &[f32], y: &[f32], d: impl Fn(f32, f32) -> f32) {
+fn put<const W: bool>(d: &mut f32, v: f32) {
+    if W { *d = v } else { *d += v }
+}
+
+#[inline(always)]
+fn acc_unary<const W: bool>(
+    gx: &mut [f32],
+    gy: &[f32],
+    x: &[f32],
+    y: &[f32],
+    d: impl Fn(f32, f32) -> f32,
+) {
     let n = gx.len();
     let (gy, x, y) = (&gy[..n], &x[..n], &y[..n]);
     for i in 0..n {
-        gx[i] += gy[i] * d(x[i], y[i]);
+        put::<W>(&mut gx[i], gy[i] * d(x[i], y[i]));
     }
 }
 
-/// `gx += gy · f'(x)` given input `x` and output `y`, vectorised.
-fn unary_backward(f: Unary, x: &[f32], y: &[f32], gy: &[f32], gx: &mut [f32]) {
+/// `gx (+)= gy · f'(x)` given input `x` and output `y`, vectorised; `write` overwrites `gx`.
+fn unary_backward(f: Unary, x: &[f32], y: &[f32], gy: &[f32], gx: &mut [f32], write: bool) {
+    if write {
+        unary_backward_w::<true>(f, x, y, gy, gx)
+    } else {
+        unary_backward_w::<false>(f, x, y, gy, gx)
+    }
+}
+
+fn unary_backward_w<const W: bool>(f: Unary, x: &[f32], y: &[f32], gy: &[f32], gx: &mut [f32]) {
     simd::dispatch(
         #[inline(always)]
         || match f {
-            Unary::Exp => acc_unary(gx, gy, x, y, |_, y| y),
-            Unary::Log => acc_unary(gx, gy, x, y, |x, _| 1.0 / x),
-            Unary::Sqrt => acc_unary(gx, gy, x, y, |_, y| 0.5 / y),
-            Unary::Square => acc_unary(gx, gy, x, y, |x, _| 2.0 * x),
-            Unary::Abs => acc_unary(gx, gy, x, y, |x, _| {
+            Unary::Exp => acc_unary::<W>(gx, gy, x, y, |_, y| y),
+            Unary::Log => acc_unary::<W>(gx, gy, x, y, |x, _| 1.0 / x),
+            Unary::Sqrt => acc_unary::<W>(gx, gy, x, y, |_, y| 0.5 / y),
+            Unary::Square => acc_unary::<W>(gx, gy, x, y, |x, _| 2.0 * x),
+            Unary::Abs => acc_unary::<W>(gx, gy, x, y, |x, _| {
                 if x > 0.0 {
                     1.0
                 } else if x < 0.0 {
@@ -337,14 +369,16 @@ fn unary_backward(f: Unary, x: &[f32], y: &[f32], gy: &[f32], gx: &mut [f32]) {
                     0.0
                 }
             }),
-            Unary::Neg => acc_unary(gx, gy, x, y, |_, _| -1.0),
-            Unary::Tanh => acc_unary(gx, gy, x, y, |_, y| 1.0 - y * y),
-            Unary::Sigmoid => acc_unary(gx, gy, x, y, |_, y| y * (1.0 - y)),
-            Unary::Relu => acc_unary(gx, gy, x, y, |x, _| if x > 0.0 { 1.0 } else { 0.0 }),
-            Unary::Elu(a) => acc_unary(gx, gy, x, y, |x, y| if x > 0.0 { 1.0 } else { y + a }),
-            Unary::LeakyRelu(s) => acc_unary(gx, gy, x, y, |x, _| if x > 0.0 { 1.0 } else { s }),
+            Unary::Neg => acc_unary::<W>(gx, gy, x, y, |_, _| -1.0),
+            Unary::Tanh => acc_unary::<W>(gx, gy, x, y, |_, y| 1.0 - y * y),
+            Unary::Sigmoid => acc_unary::<W>(gx, gy, x, y, |_, y| y * (1.0 - y)),
+            Unary::Relu => acc_unary::<W>(gx, gy, x, y, |x, _| if x > 0.0 { 1.0 } else { 0.0 }),
+            Unary::Elu(a) => acc_unary::<W>(gx, gy, x, y, |x, y| if x > 0.0 { 1.0 } else { y + a }),
+            Unary::LeakyRelu(s) => {
+                acc_unary::<W>(gx, gy, x, y, |x, _| if x > 0.0 { 1.0 } else { s })
+            }
             Unary::Softplus => {
-                acc_unary(
+                acc_unary::<W>(
                     gx,
                     gy,
                     x,
@@ -417,7 +451,7 @@ enum Side {
 
 /// Accumulate `g · ∂f/∂(side)` into that operand's gradient (reduced over broadcast axes).
 #[inline(always)]
-fn bin_back_loop(
+fn bin_back_loop<const W: bool>(
     side: Side,
     bc: Bcast,
     a: &[f32],
@@ -432,7 +466,7 @@ fn bin_back_loop(
         (Side::Left, Bcast::Same) | (Side::Right, Bcast::Same) => {
             let (a, b, dst) = (&a[..n], &b[..n], &mut dst[..n]);
             for i in 0..n {
-                dst[i] += g[i] * d(a[i], b[i]);
+                put::<W>(&mut dst[i], g[i] * d(a[i], b[i]));
             }
         }
         (Side::Left, Bcast::Row) => {
@@ -443,7 +477,7 @@ fn bin_back_loop(
                 .zip(g.chunks_exact(c))
             {
                 for j in 0..c {
-                    dd[j] += gg[j] * d(x[j], b[j]);
+                    put::<W>(&mut dd[j], gg[j] * d(x[j], b[j]));
                 }
             }
         }
@@ -464,7 +498,7 @@ fn bin_back_loop(
             {
                 let y = if bc == Bcast::Col { b[r] } else { b[0] };
                 for j in 0..c {
-                    dd[j] += gg[j] * d(x[j], y);
+                    put::<W>(&mut dd[j], gg[j] * d(x[j], y));
                 }
             }
         }
@@ -482,7 +516,7 @@ fn bin_back_loop(
     }
 }
 
-/// Backward of a binary op for one operand, vectorised.
+/// Backward of a binary op for one operand, vectorised; `write` overwrites a fresh `dst`.
 fn bin_backward(
     op: Bin,
     bc: Bcast,
@@ -492,24 +526,50 @@ fn bin_backward(
     g: &[f32],
     dst: &mut [f32],
     c: usize,
+    write: bool,
 ) {
     if g.is_empty() {
+        if write {
+            dst.fill(0.0);
+        }
         return;
     }
+    // the operand's gradient is a reduction over broadcast axes: start it from zero
+    let reduces = side == Side::Right && bc != Bcast::Same;
+    if write && reduces {
+        dst.fill(0.0);
+    }
+    if write && !reduces {
+        bin_backward_w::<true>(op, bc, side, a, b, g, dst, c)
+    } else {
+        bin_backward_w::<false>(op, bc, side, a, b, g, dst, c)
+    }
+}
+
+fn bin_backward_w<const W: bool>(
+    op: Bin,
+    bc: Bcast,
+    side: Side,
+    a: &[f32],
+    b: &[f32],
+    g: &[f32],
+    dst: &mut [f32],
+    c: usize,
+) {
     let left = side == Side::Left;
     simd::dispatch(
         #[inline(always)]
         || match (op, left) {
-            (Bin::Add, _) => bin_back_loop(side, bc, a, b, g, dst, c, |_, _| 1.0),
-            (Bin::Sub, true) => bin_back_loop(side, bc, a, b, g, dst, c, |_, _| 1.0),
-            (Bin::Sub, false) => bin_back_loop(side, bc, a, b, g, dst, c, |_, _| -1.0),
-            (Bin::Mul, true) => bin_back_loop(side, bc, a, b, g, dst, c, |_, y| y),
-            (Bin::Mul, false) => bin_back_loop(side, bc, a, b, g, dst, c, |x, _| x),
-            (Bin::Div, true) => bin_back_loop(side, bc, a, b, g, dst, c, |_, y| 1.0 / y),
-            (Bin::Div, false) => bin_back_loop(side, bc, a, b, g, dst, c, |x, y| -x / (y * y)),
+            (Bin::Add, _) => bin_back_loop::<W>(side, bc, a, b, g, dst, c, |_, _| 1.0),
+            (Bin::Sub, true) => bin_back_loop::<W>(side, bc, a, b, g, dst, c, |_, _| 1.0),
+            (Bin::Sub, false) => bin_back_loop::<W>(side, bc, a, b, g, dst, c, |_, _| -1.0),
+            (Bin::Mul, true) => bin_back_loop::<W>(side, bc, a, b, g, dst, c, |_, y| y),
+            (Bin::Mul, false) => bin_back_loop::<W>(side, bc, a, b, g, dst, c, |x, _| x),
+            (Bin::Div, true) => bin_back_loop::<W>(side, bc, a, b, g, dst, c, |_, y| 1.0 / y),
+            (Bin::Div, false) => bin_back_loop::<W>(side, bc, a, b, g, dst, c, |x, y| -x / (y * y)),
             // ties go to the left operand
             (Bin::Min, true) => {
-                bin_back_loop(
+                bin_back_loop::<W>(
                     side,
                     bc,
                     a,
@@ -521,7 +581,7 @@ fn bin_backward(
                 )
             }
             (Bin::Min, false) => {
-                bin_back_loop(
+                bin_back_loop::<W>(
                     side,
                     bc,
                     a,
@@ -533,7 +593,7 @@ fn bin_backward(
                 )
             }
             (Bin::Max, true) => {
-                bin_back_loop(
+                bin_back_loop::<W>(
                     side,
                     bc,
                     a,
@@ -545,7 +605,7 @@ fn bin_backward(
                 )
             }
             (Bin::Max, false) => {
-                bin_back_loop(
+                bin_back_loop::<W>(
                     side,
                     bc,
                     a,
@@ -571,10 +631,173 @@ pub fn sigmoid(x: f32) -> f32 {
     }
 }
 
-fn add_into(dst: &mut [f32], src: &[f32]) {
-    for (d, s) in dst.iter_mut().zip(src) {
-        *d += s;
+/// `f'` expressed through the output `y = f(x)`, for the functions where that is exact; `None` for the
+/// others. ELU and leaky ReLU need a positive α / slope (then `y > 0 ⇔ x > 0`).
+#[inline(always)]
+fn act_from_output(f: Unary, y: f32) -> Option<f32> {
+    match f {
+        Unary::Exp => Some(y),
+        Unary::Tanh => Some(1.0 - y * y),
+        Unary::Sigmoid => Some(y * (1.0 - y)),
+        Unary::Relu => Some(if y > 0.0 { 1.0 } else { 0.0 }),
+        Unary::Elu(a) if a > 0.0 => Some(if y > 0.0 { 1.0 } else { y + a }),
+        Unary::LeakyRelu(s) if s > 0.0 => Some(if y > 0.0 { 1.0 } else { s }),
+        _ => None,
     }
+}
+
+#[inline(always)]
+fn bias_act_rows(out: &mut [f32], bias: Option<&[f32]>, n: usize, f: impl Fn(f32) -> f32) {
+    match bias {
+        Some(b) => {
+            let b = &b[..n];
+            for row in out.chunks_exact_mut(n) {
+                for j in 0..n {
+                    row[j] = f(row[j] + b[j]);
+                }
+            }
+        }
+        None => out.iter_mut().for_each(|v| *v = f(*v)),
+    }
+}
+
+/// `out = f(out + bias)` row by row, in one vectorised pass (`f` one of [`act_from_output`]'s).
+fn bias_act_forward(f: Unary, out: &mut [f32], bias: Option<&[f32]>, n: usize) {
+    if out.is_empty() {
+        return;
+    }
+    simd::dispatch(
+        #[inline(always)]
+        || match f {
+            Unary::Exp => bias_act_rows(out, bias, n, simd::exp),
+            Unary::Tanh => bias_act_rows(out, bias, n, simd::tanh),
+            Unary::Sigmoid => bias_act_rows(out, bias, n, simd::sigmoid),
+            Unary::Relu => bias_act_rows(out, bias, n, |v| v.max(0.0)),
+            Unary::Elu(a) => {
+                bias_act_rows(
+                    out,
+                    bias,
+                    n,
+                    |v| {
+                        if v > 0.0 { v } else { a * simd::expm1(v) }
+                    },
+                )
+            }
+            Unary::LeakyRelu(s) => bias_act_rows(out, bias, n, |v| if v > 0.0 { v } else { s * v }),
+            _ => unreachable!("bias_act_forward: {f:?} is not fused"),
+        },
+    )
+}
+
+#[inline(always)]
+fn act_back_rows(
+    gz: &mut [f32],
+    gy: &[f32],
+    y: &[f32],
+    gb: Option<&mut [f32]>,
+    n: usize,
+    d: impl Fn(f32) -> f32,
+) {
+    let len = gz.len();
+    let (gy, y) = (&gy[..len], &y[..len]);
+    for i in 0..len {
+        gz[i] = gy[i] * d(y[i]);
+    }
+    if let Some(gb) = gb {
+        let gb = &mut gb[..n];
+        for row in gz.chunks_exact(n) {
+            for j in 0..n {
+                gb[j] += row[j];
+            }
+        }
+    }
+}
+
+/// `gz = gy · f'(y)` and, when given, `gb += Σ_rows gz` (the bias gradient), vectorised.
+fn act_backward(f: Unary, gy: &[f32], y: &[f32], gz: &mut [f32], gb: Option<&mut [f32]>, n: usize) {
+    simd::dispatch(
+        #[inline(always)]
+        || match f {
+            Unary::Exp => act_back_rows(gz, gy, y, gb, n, |y| y),
+            Unary::Tanh => act_back_rows(gz, gy, y, gb, n, |y| 1.0 - y * y),
+            Unary::Sigmoid => act_back_rows(gz, gy, y, gb, n, |y| y * (1.0 - y)),
+            Unary::Relu => act_back_rows(gz, gy, y, gb, n, |y| if y > 0.0 { 1.0 } else { 0.0 }),
+            Unary::Elu(a) => act_back_rows(gz, gy, y, gb, n, |y| if y > 0.0 { 1.0 } else { y + a }),
+            Unary::LeakyRelu(s) => {
+                act_back_rows(gz, gy, y, gb, n, |y| if y > 0.0 { 1.0 } else { s })
+            }
+            _ => unreachable!("act_backward: {f:?} is not fused"),
+        },
+    )
+}
+
+/// The input and weight gradients of `y = x · wᵀ (+ b)` given `gz = ∂L/∂y` (`[rows, n]`, `w: [n, k]`).
+#[allow(clippy::too_many_arguments)]
+fn linear_backward(
+    nodes: &[Node],
+    values: &[Vec<f32>],
+    params: &ParamStore,
+    gbufs: &mut [Vec<f32>],
+    fresh: &mut [bool],
+    gz: &[f32],
+    x: Var,
+    w: Var,
+    rows: usize,
+    n: usize,
+    k: usize,
+    par: Par,
+) {
+    let val = |v: Var| node_value(nodes, values, params, v);
+    if nodes[x.i()].rg {
+        let acc = !std::mem::replace(&mut fresh[x.i()], false);
+        gemm(
+            &mut gbufs[x.i()],
+            gz,
+            val(w),
+            rows,
+            n,
+            k,
+            false,
+            false,
+            acc,
+            par,
+        );
+    }
+    if nodes[w.i()].rg {
+        let acc = !std::mem::replace(&mut fresh[w.i()], false);
+        gemm(
+            &mut gbufs[w.i()],
+            gz,
+            val(x),
+            n,
+            rows,
+            k,
+            true,
+            false,
+            acc,
+            par,
+        );
+    }
+}
+
+/// `dst (+)= src`; `write` overwrites.
+fn put_into(dst: &mut [f32], src: &[f32], write: bool) {
+    if write {
+        dst.copy_from_slice(src);
+    } else {
+        add_into(dst, src);
+    }
+}
+
+fn add_into(dst: &mut [f32], src: &[f32]) {
+    simd::dispatch(
+        #[inline(always)]
+        || {
+            for (d, s) in dst.iter_mut().zip(src) {
+                *d += s;
+            }
+        },
+    )
 }
 
 impl<'t> Graph<'t> {
@@ -807,6 +1030,53 @@ impl<'t> Graph<'t> {
                 add_into(row, bias);
             }
         }
+        self.put(v, buf)
+    }
+
+    /// An affine map followed by an elementwise function, `f(x · wᵀ + b)`, as one node: the bias add
+    /// and `f` run in one pass over the product, and the backward pass needs no pre-activation buffer.
+    /// Shapes as [`Graph::linear`]. Functions whose derivative is not a function of their output
+    /// (e.g. `Exp` is, `Abs` is not) fall back to [`Graph::linear`] then [`Graph::unary`]; the values and
+    /// gradients are the same either way.
+    ///
+    /// # Panics
+    /// As [`Graph::linear`].
+    #[track_caller]
+    pub fn linear_act(&mut self, x: Var, w: Var, b: Option<Var>, f: Unary) -> Var {
+        if act_from_output(f, 1.0).is_none() {
+            let y = self.linear(x, w, b);
+            return self.unary(y, f);
+        }
+        let (sx, sw) = (self.shape(x), self.shape(w));
+        assert!(
+            sw.rank() == 2 && sx.cols() == sw.dims()[1],
+            "linear_act: input {sx:?} does not fit weight {sw:?} ([out, in])"
+        );
+        let (rows, k, n) = (sx.rows(), sw.dims()[1], sw.dims()[0]);
+        if let Some(b) = b {
+            let sb = self.shape(b);
+            assert_eq!(
+                sb.numel(),
+                n,
+                "linear_act: bias {sb:?} does not fit weight {sw:?}"
+            );
+        }
+        let rg = self.rg(x) || self.rg(w) || b.is_some_and(|b| self.rg(b));
+        let (v, mut buf) = self.alloc(Op::LinearAct { x, w, b, f }, sx.with_cols(n), rg);
+        gemm(
+            &mut buf,
+            self.value(x),
+            self.value(w),
+            rows,
+            k,
+            n,
+            false,
+            true,
+            false,
+            self.par,
+        );
+        let bias = b.map(|b| self.value(b));
+        bias_act_forward(f, &mut buf, bias, n);
         self.put(v, buf)
     }
 
@@ -1329,26 +1599,43 @@ impl<'t> Graph<'t> {
             nodes,
             values,
             grads: gbufs,
+            fresh,
+            scratch,
             vars,
             idx,
             ..
         } = &mut *self.tape;
         let last = loss.i();
+        fresh.clear();
+        fresh.resize(last + 1, true);
         for i in 0..=last {
             if nodes[i].rg {
                 let g = &mut gbufs[i];
-                g.clear();
-                g.resize(nodes[i].shape.numel(), 0.0);
+                let n = nodes[i].shape.numel();
+                if g.len() != n {
+                    g.clear();
+                    g.resize(n, 0.0);
+                }
             }
         }
         if !nodes[last].rg {
             return;
         }
         gbufs[last][0] = 1.0;
+        fresh[last] = false;
         let val = |v: Var| node_value(nodes, values, params, v);
+        // Whether `v`'s gradient is still unwritten (then this contribution overwrites it); marks it
+        // written.
+        let first = |fresh: &mut Vec<bool>, v: Var| std::mem::replace(&mut fresh[v.i()], false);
         for i in (0..=last).rev() {
             let node = nodes[i];
             if !node.rg {
+                continue;
+            }
+            if fresh[i] {
+                // nothing flowed into this node: its gradient is zero and so are its contributions
+                gbufs[i].fill(0.0);
+                fresh[i] = false;
                 continue;
             }
             let gout = std::mem::take(&mut gbufs[i]);
@@ -1365,19 +1652,21 @@ impl<'t> Graph<'t> {
                     };
                     let n = if tb { sb.rows() } else { sb.cols() };
                     if nodes[a.i()].rg {
+                        let acc = !first(fresh, a);
                         let ga = &mut gbufs[a.i()];
                         if ta {
-                            gemm(ga, val(b), &gout, k, n, m, tb, true, true, par);
+                            gemm(ga, val(b), &gout, k, n, m, tb, true, acc, par);
                         } else {
-                            gemm(ga, &gout, val(b), m, n, k, false, !tb, true, par);
+                            gemm(ga, &gout, val(b), m, n, k, false, !tb, acc, par);
                         }
                     }
                     if nodes[b.i()].rg {
+                        let acc = !first(fresh, b);
                         let gb = &mut gbufs[b.i()];
                         if tb {
-                            gemm(gb, &gout, val(a), n, m, k, true, ta, true, par);
+                            gemm(gb, &gout, val(a), n, m, k, true, ta, acc, par);
                         } else {
-                            gemm(gb, val(a), &gout, k, m, n, !ta, false, true, par);
+                            gemm(gb, val(a), &gout, k, m, n, !ta, false, acc, par);
                         }
                     }
                 }
@@ -1385,53 +1674,68 @@ impl<'t> Graph<'t> {
                     let sw = nodes[w.i()].shape;
                     let (n, k) = (sw.dims()[0], sw.dims()[1]);
                     let rows = node.shape.rows();
-                    if nodes[x.i()].rg {
-                        gemm(
-                            &mut gbufs[x.i()],
-                            &gout,
-                            val(w),
-                            rows,
-                            n,
-                            k,
-                            false,
-                            false,
-                            true,
-                            par,
-                        );
-                    }
-                    if nodes[w.i()].rg {
-                        gemm(
-                            &mut gbufs[w.i()],
-                            &gout,
-                            val(x),
-                            n,
-                            rows,
-                            k,
-                            true,
-                            false,
-                            true,
-                            par,
-                        );
-                    }
-                    if let Some(b) = b.filter(|b| nodes[b.i()].rg) {
-                        let gb = &mut gbufs[b.i()];
-                        for row in gout.chunks_exact(n) {
-                            add_into(gb, row);
+                    let gb = match b.filter(|b| nodes[b.i()].rg) {
+                        Some(b) => {
+                            let gb = &mut gbufs[b.i()];
+                            if first(fresh, b) {
+                                gb.fill(0.0);
+                            }
+                            Some(std::mem::take(gb))
                         }
+                        None => None,
+                    };
+                    if let (Some(b), Some(mut gbv)) = (b, gb) {
+                        for row in gout.chunks_exact(n) {
+                            add_into(&mut gbv, row);
+                        }
+                        gbufs[b.i()] = gbv;
                     }
+                    linear_backward(
+                        nodes, values, params, gbufs, fresh, &gout, x, w, rows, n, k, par,
+                    );
+                }
+                Op::LinearAct { x, w, b, f } => {
+                    let sw = nodes[w.i()].shape;
+                    let (n, k) = (sw.dims()[0], sw.dims()[1]);
+                    let rows = node.shape.rows();
+                    scratch.resize(gout.len(), 0.0);
+                    let mut gz = std::mem::take(scratch);
+                    match b.filter(|b| nodes[b.i()].rg) {
+                        Some(b) => {
+                            let mut gb = std::mem::take(&mut gbufs[b.i()]);
+                            if first(fresh, b) {
+                                gb.fill(0.0);
+                            }
+                            act_backward(f, &gout, y, &mut gz, Some(&mut gb), n);
+                            gbufs[b.i()] = gb;
+                        }
+                        None => act_backward(f, &gout, y, &mut gz, None, n),
+                    }
+                    linear_backward(
+                        nodes, values, params, gbufs, fresh, &gz, x, w, rows, n, k, par,
+                    );
+                    *scratch = gz;
                 }
                 Op::EnsLinear { x, w, b, shared } => {
                     let sw = nodes[w.i()].shape;
                     let (kk, n, k) = (sw.dims()[0], sw.dims()[1], sw.dims()[2]);
                     let bsz = node.shape.dims()[1];
+                    let first_x = nodes[x.i()].rg && first(fresh, x);
+                    let first_w = nodes[w.i()].rg && first(fresh, w);
+                    let bias = b.filter(|b| nodes[b.i()].rg);
+                    if let Some(b) = bias
+                        && first(fresh, b)
+                    {
+                        gbufs[b.i()].fill(0.0);
+                    }
                     for m in 0..kk {
                         let go = &gout[m * bsz * n..(m + 1) * bsz * n];
                         if nodes[x.i()].rg {
                             let gx = &mut gbufs[x.i()];
-                            let gx = if shared {
-                                &mut gx[..]
+                            let (gx, acc) = if shared {
+                                (&mut gx[..], !(first_x && m == 0))
                             } else {
-                                &mut gx[m * bsz * k..(m + 1) * bsz * k]
+                                (&mut gx[m * bsz * k..(m + 1) * bsz * k], !first_x)
                             };
                             gemm(
                                 gx,
@@ -1442,7 +1746,7 @@ impl<'t> Graph<'t> {
                                 k,
                                 false,
                                 false,
-                                true,
+                                acc,
                                 par,
                             );
                         }
@@ -1454,9 +1758,9 @@ impl<'t> Graph<'t> {
                                 &xv[m * bsz * k..(m + 1) * bsz * k]
                             };
                             let gw = &mut gbufs[w.i()][m * n * k..(m + 1) * n * k];
-                            gemm(gw, go, xm, n, bsz, k, true, false, true, par);
+                            gemm(gw, go, xm, n, bsz, k, true, false, !first_w, par);
                         }
-                        if let Some(b) = b.filter(|b| nodes[b.i()].rg) {
+                        if let Some(b) = bias {
                             let gb = &mut gbufs[b.i()][m * n..(m + 1) * n];
                             for row in go.chunks_exact(n) {
                                 add_into(gb, row);
@@ -1468,15 +1772,20 @@ impl<'t> Graph<'t> {
                     let c = node.shape.cols();
                     let (av, bv) = (val(a), val(b));
                     if nodes[a.i()].rg {
-                        bin_backward(op, bc, Side::Left, av, bv, &gout, &mut gbufs[a.i()], c);
+                        let w = first(fresh, a);
+                        bin_backward(op, bc, Side::Left, av, bv, &gout, &mut gbufs[a.i()], c, w);
                     }
                     if nodes[b.i()].rg {
-                        bin_backward(op, bc, Side::Right, av, bv, &gout, &mut gbufs[b.i()], c);
+                        let w = first(fresh, b);
+                        bin_backward(op, bc, Side::Right, av, bv, &gout, &mut gbufs[b.i()], c, w);
                     }
                 }
                 Op::Scalar { a, op } => {
                     let av = val(a);
                     let ga = &mut gbufs[a.i()];
+                    if first(fresh, a) {
+                        ga.fill(0.0);
+                    }
                     match op {
                         ScalarOp::Add(_) => add_into(ga, &gout),
                         ScalarOp::Mul(c) => ga.iter_mut().zip(&gout).for_each(|(d, g)| *d += g * c),
@@ -1489,12 +1798,16 @@ impl<'t> Graph<'t> {
                 }
                 Op::Unary { a, f } => {
                     if nodes[a.i()].rg {
-                        unary_backward(f, val(a), y, &gout, &mut gbufs[a.i()]);
+                        let w = first(fresh, a);
+                        unary_backward(f, val(a), y, &gout, &mut gbufs[a.i()], w);
                     }
                 }
                 Op::Clamp { a, lo, hi } => {
                     let av = val(a);
                     let ga = &mut gbufs[a.i()];
+                    if first(fresh, a) {
+                        ga.fill(0.0);
+                    }
                     for ((d, g), &x) in ga.iter_mut().zip(&gout).zip(av) {
                         if x >= lo && x <= hi {
                             *d += g;
@@ -1505,6 +1818,9 @@ impl<'t> Graph<'t> {
                     let sa = nodes[a.i()].shape;
                     let c = sa.cols();
                     let ga = &mut gbufs[a.i()];
+                    if first(fresh, a) {
+                        ga.fill(0.0);
+                    }
                     match axis {
                         Axis::All => {
                             let g = gout[0] * scale;
@@ -1531,11 +1847,13 @@ impl<'t> Graph<'t> {
                     for &p in &vars[start as usize..(start + count) as usize] {
                         let c = nodes[p.i()].shape.cols();
                         if nodes[p.i()].rg {
+                            let w = first(fresh, p);
                             let gp = &mut gbufs[p.i()];
                             for i in 0..r {
-                                add_into(
+                                put_into(
                                     &mut gp[i * c..(i + 1) * c],
                                     &gout[i * cols + off..i * cols + off + c],
+                                    w,
                                 );
                             }
                         }
@@ -1546,21 +1864,32 @@ impl<'t> Graph<'t> {
                     let c = nodes[a.i()].shape.cols();
                     let len = node.shape.cols();
                     let ga = &mut gbufs[a.i()];
+                    if first(fresh, a) {
+                        ga.fill(0.0);
+                    }
                     for (i, g) in gout.chunks_exact(len.max(1)).enumerate() {
                         add_into(&mut ga[i * c + start..i * c + start + len], g);
                     }
                 }
-                Op::Copy { a } => add_into(&mut gbufs[a.i()], &gout),
+                Op::Copy { a } => {
+                    let w = first(fresh, a);
+                    put_into(&mut gbufs[a.i()], &gout, w);
+                }
                 Op::SliceRows { a, start } => {
                     let c = node.shape.cols();
-                    add_into(&mut gbufs[a.i()][start * c..start * c + gout.len()], &gout);
+                    let ga = &mut gbufs[a.i()];
+                    if first(fresh, a) {
+                        ga.fill(0.0);
+                    }
+                    add_into(&mut ga[start * c..start * c + gout.len()], &gout);
                 }
                 Op::ConcatRows { start, count } => {
                     let mut off = 0;
                     for &p in &vars[start as usize..(start + count) as usize] {
                         let n = nodes[p.i()].shape.numel();
                         if nodes[p.i()].rg {
-                            add_into(&mut gbufs[p.i()], &gout[off..off + n]);
+                            let w = first(fresh, p);
+                            put_into(&mut gbufs[p.i()], &gout[off..off + n], w);
                         }
                         off += n;
                     }
@@ -1569,6 +1898,9 @@ impl<'t> Graph<'t> {
                     let c = node.shape.cols();
                     let n = node.shape.rows();
                     let ga = &mut gbufs[a.i()];
+                    if first(fresh, a) {
+                        ga.fill(0.0);
+                    }
                     for (g, &row) in gout
                         .chunks_exact(c.max(1))
                         .zip(&idx[start as usize..start as usize + n])

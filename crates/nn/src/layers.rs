@@ -65,6 +65,27 @@ impl Linear {
         let b = self.bias.map(|b| g.param_frozen(b));
         g.linear(x, w, b)
     }
+
+    /// `activation(x · wᵀ + b)` as one fused node ([`Graph::linear_act`]); the same values and
+    /// gradients as [`Linear::forward`] followed by [`Activation::apply`].
+    pub fn forward_act(&self, g: &mut Graph, x: Var, activation: Activation) -> Var {
+        let w = g.param(self.weight);
+        let b = self.bias.map(|b| g.param(b));
+        match activation.unary() {
+            Some(f) => g.linear_act(x, w, b, f),
+            None => g.linear(x, w, b),
+        }
+    }
+
+    /// As [`Linear::forward_act`], with the parameters frozen.
+    pub fn forward_act_frozen(&self, g: &mut Graph, x: Var, activation: Activation) -> Var {
+        let w = g.param_frozen(self.weight);
+        let b = self.bias.map(|b| g.param_frozen(b));
+        match activation.unary() {
+            Some(f) => g.linear_act(x, w, b, f),
+            None => g.linear(x, w, b),
+        }
+    }
 }
 
 /// Activation functions of an [`Mlp`].
@@ -88,33 +109,43 @@ pub enum Activation {
 impl Activation {
     /// Apply the activation.
     pub fn apply(self, g: &mut Graph, x: Var) -> Var {
+        match self.unary() {
+            Some(f) => g.unary(x, f),
+            None => x,
+        }
+    }
+
+    /// The elementwise function of the activation (`None` for the identity).
+    pub fn unary(self) -> Option<Unary> {
         match self {
-            Activation::Elu => g.unary(x, Unary::Elu(1.0)),
-            Activation::Relu => g.relu(x),
-            Activation::Tanh => g.tanh(x),
-            Activation::LeakyRelu => g.leaky_relu(x, 0.01),
-            Activation::Sigmoid => g.sigmoid(x),
-            Activation::Identity => x,
+            Activation::Elu => Some(Unary::Elu(1.0)),
+            Activation::Relu => Some(Unary::Relu),
+            Activation::Tanh => Some(Unary::Tanh),
+            Activation::LeakyRelu => Some(Unary::LeakyRelu(0.01)),
+            Activation::Sigmoid => Some(Unary::Sigmoid),
+            Activation::Identity => None,
         }
     }
 }
 
 /// Run `layers` in order with `activation` and then `hook(g, i, h)` after every hidden layer `i`
 /// (none after the last): the body shared by [`Mlp`] and [`EnsembleMlp`].
+/// `layer(l, g, h, Some(activation))` must apply the activation after the layer (fused or not).
 fn chain<L>(
     g: &mut Graph,
     x: Var,
     layers: &[L],
     activation: Activation,
-    layer: impl Fn(&L, &mut Graph, Var) -> Var,
+    layer: impl Fn(&L, &mut Graph, Var, Option<Activation>) -> Var,
     mut hook: impl FnMut(&mut Graph, usize, Var) -> Var,
 ) -> Var {
     let mut h = x;
     for (i, l) in layers.iter().enumerate() {
-        h = layer(l, g, h);
         if i + 1 < layers.len() {
-            h = activation.apply(g, h);
+            h = layer(l, g, h, Some(activation));
             h = hook(g, i, h);
+        } else {
+            h = layer(l, g, h, None);
         }
     }
     h
@@ -195,7 +226,10 @@ impl Mlp {
             x,
             &self.layers,
             self.activation,
-            |l, g, h| l.forward(g, h),
+            |l, g, h, act| match act {
+                Some(a) => l.forward_act(g, h, a),
+                None => l.forward(g, h),
+            },
             hook,
         )
     }
@@ -207,7 +241,10 @@ impl Mlp {
             x,
             &self.layers,
             self.activation,
-            |l, g, h| l.forward_frozen(g, h),
+            |l, g, h, act| match act {
+                Some(a) => l.forward_act_frozen(g, h, a),
+                None => l.forward_frozen(g, h),
+            },
             |_, _, h| h,
         )
     }
@@ -564,7 +601,10 @@ impl EnsembleMlp {
             x,
             &self.layers,
             self.activation,
-            |l, g, h| l.forward(g, h),
+            |l, g, h, act| {
+                let y = l.forward(g, h);
+                act.map_or(y, |a| a.apply(g, y))
+            },
             hook,
         )
     }

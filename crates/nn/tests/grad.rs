@@ -349,3 +349,93 @@ fn frozen_parameters_receive_no_gradient() {
     assert!(grads.get(a.weight).data().iter().all(|&d| d == 0.0));
     assert!(grads.get(b.weight).data().iter().any(|&d| d != 0.0));
 }
+
+/// Gradients of `f` with respect to its input and the store, from one recorded pass on `tape`.
+fn grads_of(
+    tape: &mut Tape,
+    store: &ParamStore,
+    x: &Tensor,
+    f: impl Fn(&mut Graph, Var) -> Var,
+) -> (f32, Vec<f32>, Grads) {
+    let mut grads = Grads::zeros_like(store);
+    let mut g = tape.graph(store);
+    let v = g.leaf(x);
+    let loss = f(&mut g, v);
+    g.backward(loss, &mut grads);
+    (g.scalar(loss), g.grad(v).to_vec(), grads)
+}
+
+#[test]
+fn fused_linear_activation_matches_linear_then_unary() {
+    let mut r = rng();
+    let mut store = ParamStore::new();
+    let lin = Linear::new(&mut store, "lin", 6, 5, Init::TorchDefault, &mut r);
+    let x = Tensor::uniform([7, 6], -2.0, 2.0, &mut r);
+    let fs = [
+        Unary::Elu(1.0),
+        Unary::Elu(0.5),
+        Unary::Relu,
+        Unary::LeakyRelu(0.1),
+        Unary::Tanh,
+        Unary::Sigmoid,
+        Unary::Exp,
+        Unary::Softplus, // not fusable: falls back to linear + unary
+    ];
+    for f in fs {
+        let (w, b) = (lin.weight, lin.bias.unwrap());
+        // the input is used twice (its gradient accumulates) and a side branch gets no gradient
+        let fused = |g: &mut Graph, v: Var| {
+            let (wv, bv) = (g.param(w), g.param(b));
+            let y = g.linear_act(v, wv, Some(bv), f);
+            let _unused = g.linear_act(v, wv, None, f);
+            let s = weighted_sum(g, y);
+            let t = g.sum(v);
+            g.add(s, t)
+        };
+        let plain = |g: &mut Graph, v: Var| {
+            let (wv, bv) = (g.param(w), g.param(b));
+            let z = g.linear(v, wv, Some(bv));
+            let y = g.unary(z, f);
+            let s = weighted_sum(g, y);
+            let t = g.sum(v);
+            g.add(s, t)
+        };
+        let mut tape = Tape::new();
+        let want = grads_of(&mut tape, &store, &x, plain);
+        // twice on the same tape: the second pass reuses (stale) gradient buffers
+        for pass in 0..2 {
+            let got = grads_of(&mut tape, &store, &x, fused);
+            let close = |a: &[f32], b: &[f32]| {
+                a.iter()
+                    .zip(b)
+                    .all(|(p, q)| (p - q).abs() <= 1e-5 * (1.0 + q.abs()))
+            };
+            assert!(
+                (got.0 - want.0).abs() <= 1e-5 * (1.0 + want.0.abs()),
+                "{f:?} loss"
+            );
+            assert!(
+                close(&got.1, &want.1),
+                "{f:?} pass {pass}: input grad {:?} vs {:?}",
+                got.1,
+                want.1
+            );
+            for id in store.ids() {
+                assert!(
+                    close(got.2.get(id).data(), want.2.get(id).data()),
+                    "{f:?} pass {pass}: grad of {}",
+                    store.name(id)
+                );
+            }
+        }
+        // finite differences only for the smooth ones (a pre-activation may sit on a kink)
+        if !matches!(f, Unary::Relu | Unary::LeakyRelu(_)) {
+            assert_gradients(
+                &mut store.clone(),
+                std::slice::from_ref(&x),
+                GradCheck::default(),
+                |g, v| fused(g, v[0]),
+            );
+        }
+    }
+}
