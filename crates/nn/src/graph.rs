@@ -262,6 +262,8 @@ fn node_value<'a>(
 ) -> &'a [f32] {
     match nodes[v.i()].op {
         Op::Param(id) => params.get(id).data(),
+        // a reshape shares its operand's buffer
+        Op::Copy { a } => node_value(nodes, values, params, a),
         _ => &values[v.i()],
     }
 }
@@ -833,7 +835,7 @@ impl<'t> Graph<'t> {
             t.grads.push(Vec::new());
         }
         let mut buf = std::mem::take(&mut t.values[i]);
-        let n = if matches!(op, Op::Param(_)) {
+        let n = if matches!(op, Op::Param(_) | Op::Copy { .. }) {
             0
         } else {
             shape.numel()
@@ -1518,7 +1520,7 @@ impl<'t> Graph<'t> {
         self.put(v, buf)
     }
 
-    /// The same values under a new shape.
+    /// The same values under a new shape (no copy: the node reads its operand's buffer).
     ///
     /// # Panics
     /// If the element counts differ.
@@ -1532,8 +1534,7 @@ impl<'t> Graph<'t> {
             "reshape: {sa:?} -> {shape:?} changes the element count"
         );
         let rg = self.rg(a);
-        let (v, mut buf) = self.alloc(Op::Copy { a }, shape, rg);
-        buf.copy_from_slice(self.value(a));
+        let (v, buf) = self.alloc(Op::Copy { a }, shape, rg);
         self.put(v, buf)
     }
 
