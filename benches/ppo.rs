@@ -66,12 +66,10 @@ impl Branch {
         let p = g.slice(obs, 0, PROPRIO);
         let h = g.slice(obs, PROPRIO, HEIGHTS);
         let h = g.reshape(h, [4 * b, 52]);
-        let e = self.extero.forward(g, h);
-        let e = g.elu(e);
+        let e = self.extero.forward_out(g, h, Activation::Elu);
         let e = g.reshape(e, [b, 240]);
         let s = g.slice(obs, PROPRIO + HEIGHTS, PRIV);
-        let s = self.privileged.forward(g, s);
-        let s = g.elu(s);
+        let s = self.privileged.forward_out(g, s, Activation::Elu);
         let x = g.concat(&[p, e, s]);
         self.trunk.forward(g, x)
     }

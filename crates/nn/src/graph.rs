@@ -1699,21 +1699,25 @@ impl<'t> Graph<'t> {
                     let sw = nodes[w.i()].shape;
                     let (n, k) = (sw.dims()[0], sw.dims()[1]);
                     let rows = node.shape.rows();
-                    scratch.resize(gout.len(), 0.0);
+                    // grow only (a shrinking resize followed by a growing one would zero-fill)
+                    if scratch.len() < gout.len() {
+                        scratch.resize(gout.len(), 0.0);
+                    }
                     let mut gz = std::mem::take(scratch);
+                    let gzs = &mut gz[..gout.len()];
                     match b.filter(|b| nodes[b.i()].rg) {
                         Some(b) => {
                             let mut gb = std::mem::take(&mut gbufs[b.i()]);
                             if first(fresh, b) {
                                 gb.fill(0.0);
                             }
-                            act_backward(f, &gout, y, &mut gz, Some(&mut gb), n);
+                            act_backward(f, &gout, y, gzs, Some(&mut gb), n);
                             gbufs[b.i()] = gb;
                         }
-                        None => act_backward(f, &gout, y, &mut gz, None, n),
+                        None => act_backward(f, &gout, y, gzs, None, n),
                     }
                     linear_backward(
-                        nodes, values, params, gbufs, fresh, &gz, x, w, rows, n, k, par,
+                        nodes, values, params, gbufs, fresh, gzs, x, w, rows, n, k, par,
                     );
                     *scratch = gz;
                 }

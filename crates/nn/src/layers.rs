@@ -131,11 +131,13 @@ impl Activation {
 /// Run `layers` in order with `activation` and then `hook(g, i, h)` after every hidden layer `i`
 /// (none after the last): the body shared by [`Mlp`] and [`EnsembleMlp`].
 /// `layer(l, g, h, Some(activation))` must apply the activation after the layer (fused or not).
+/// `out` is applied after the last layer (usually `None`).
 fn chain<L>(
     g: &mut Graph,
     x: Var,
     layers: &[L],
     activation: Activation,
+    out: Option<Activation>,
     layer: impl Fn(&L, &mut Graph, Var, Option<Activation>) -> Var,
     mut hook: impl FnMut(&mut Graph, usize, Var) -> Var,
 ) -> Var {
@@ -145,7 +147,7 @@ fn chain<L>(
             h = layer(l, g, h, Some(activation));
             h = hook(g, i, h);
         } else {
-            h = layer(l, g, h, None);
+            h = layer(l, g, h, out);
         }
     }
     h
@@ -213,6 +215,23 @@ impl Mlp {
         self.forward_with(g, x, |_, _, h| h)
     }
 
+    /// `out(mlp(x))`: [`Mlp::forward`] followed by an output activation, fused into the last layer
+    /// (the same values and gradients as applying [`Activation::apply`] to the output).
+    pub fn forward_out(&self, g: &mut Graph, x: Var, out: Activation) -> Var {
+        chain(
+            g,
+            x,
+            &self.layers,
+            self.activation,
+            Some(out),
+            |l, g, h, act| match act {
+                Some(a) => l.forward_act(g, h, a),
+                None => l.forward(g, h),
+            },
+            |_, _, h| h,
+        )
+    }
+
     /// As [`Mlp::forward`], with `hook(g, i, h)` applied to the output of hidden layer `i` after its
     /// activation (e.g. dropout).
     pub fn forward_with(
@@ -226,6 +245,7 @@ impl Mlp {
             x,
             &self.layers,
             self.activation,
+            None,
             |l, g, h, act| match act {
                 Some(a) => l.forward_act(g, h, a),
                 None => l.forward(g, h),
@@ -241,6 +261,7 @@ impl Mlp {
             x,
             &self.layers,
             self.activation,
+            None,
             |l, g, h, act| match act {
                 Some(a) => l.forward_act_frozen(g, h, a),
                 None => l.forward_frozen(g, h),
@@ -601,6 +622,7 @@ impl EnsembleMlp {
             x,
             &self.layers,
             self.activation,
+            None,
             |l, g, h, act| {
                 let y = l.forward(g, h);
                 act.map_or(y, |a| a.apply(g, y))

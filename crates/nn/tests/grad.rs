@@ -439,3 +439,41 @@ fn fused_linear_activation_matches_linear_then_unary() {
         }
     }
 }
+
+#[test]
+fn mlp_output_activation_is_fused_with_the_same_gradients() {
+    let mut r = rng();
+    let mut store = ParamStore::new();
+    let mlp = Mlp::new(
+        &mut store,
+        "mlp",
+        &[5, 8, 3],
+        Activation::Elu,
+        Init::TorchDefault,
+        Init::TorchDefault,
+        &mut r,
+    );
+    let x = Tensor::uniform([4, 5], -1.0, 1.0, &mut r);
+    let mut tape = Tape::new();
+    let plain = grads_of(&mut tape, &store, &x, |g, v| {
+        let y = mlp.forward(g, v);
+        let y = g.elu(y);
+        weighted_sum(g, y)
+    });
+    let fused = grads_of(&mut tape, &store, &x, |g, v| {
+        let y = mlp.forward_out(g, v, Activation::Elu);
+        weighted_sum(g, y)
+    });
+    assert!((plain.0 - fused.0).abs() < 1e-6);
+    for (a, b) in plain.1.iter().zip(&fused.1) {
+        assert!((a - b).abs() < 1e-6, "input grad {a} vs {b}");
+    }
+    for id in store.ids() {
+        let (a, b) = (plain.2.get(id).data(), fused.2.get(id).data());
+        assert!(
+            a.iter().zip(b).all(|(p, q)| (p - q).abs() < 1e-6),
+            "grad of {}",
+            store.name(id)
+        );
+    }
+}
