@@ -702,14 +702,24 @@ fn act_back_rows(
 ) {
     let len = gz.len();
     let (gy, y) = (&gy[..len], &y[..len]);
-    for i in 0..len {
-        gz[i] = gy[i] * d(y[i]);
-    }
-    if let Some(gb) = gb {
-        let gb = &mut gb[..n];
-        for row in gz.chunks_exact(n) {
-            for j in 0..n {
-                gb[j] += row[j];
+    match gb {
+        // row by row, so that the bias sums read each row while it is still in L1
+        Some(gb) => {
+            let gb = &mut gb[..n];
+            for ((z, g), v) in gz
+                .chunks_exact_mut(n)
+                .zip(gy.chunks_exact(n))
+                .zip(y.chunks_exact(n))
+            {
+                for j in 0..n {
+                    z[j] = g[j] * d(v[j]);
+                    gb[j] += z[j];
+                }
+            }
+        }
+        None => {
+            for i in 0..len {
+                gz[i] = gy[i] * d(y[i]);
             }
         }
     }
