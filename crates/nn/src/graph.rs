@@ -8,7 +8,9 @@
 //! - [`Tape::no_grad`]: computes values only (no gradient bookkeeping), for rollouts and inference.
 //!
 //! In both modes the tape keeps its buffers between passes: a pass that creates the same sequence of
-//! nodes as the previous one reuses every buffer and allocates nothing.
+//! nodes as the previous one reuses every buffer and allocates nothing. Gradient buffers are not
+//! zero-filled before backward: the first contribution to a node's gradient writes it (a GEMM with
+//! `Accum::Replace`, a copy), later ones add, and a node that receives nothing reads as zero.
 //!
 //! Every op reads its operands through their 2-D view (`rows` = product of all but the last axis,
 //! `cols` = last axis) unless documented otherwise.

@@ -3,6 +3,13 @@
 //! A hand-written one-row kernel (eight FMA accumulators, four weight rows per pass, runtime AVX2
 //! dispatch) was measured against faer for batch-1 products and lost (256×256: 32 µs vs faer's 11 µs on
 //! the same loaded machine), so every product, batch 1 included, goes through faer.
+//!
+//! For the large-batch training products the same holds: a packed AVX-512 GEMM in safe Rust (pulp
+//! `V4`, 12×32 register tile, A read in place or packed `[k][12]`, B packed `[k][32]`, k blocks of 256)
+//! was measured on every forward/backward shape of the teacher network at batch 4096 (best of 40
+//! calls each, one thread): 80–86 ms summed over the network against faer's 70–75 ms, with faer at
+//! 120–147 GFLOP/s on the 4096-row shapes. It was not kept; faer (its `private-gemm-x86` AVX-512
+//! kernels) is the one GEMM.
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};

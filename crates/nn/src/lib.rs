@@ -36,7 +36,8 @@
 //! ```
 //!
 //! ## Features
-//! - [`Graph`] ops with gradients: matmul (with transposed operands), [`Graph::linear`] and
+//! - [`Graph`] ops with gradients: matmul (with transposed operands), [`Graph::linear`],
+//!   [`Graph::linear_act`] (affine map and activation fused into one node; [`Mlp`] uses it) and
 //!   [`Graph::ensemble_linear`], add/sub/mul/div/min/max with row, column and scalar broadcasting,
 //!   scalar ops, exp, log, sqrt, square, pow, abs, neg, tanh, sigmoid, relu, elu, leaky_relu, softplus,
 //!   clamp, sum/mean (all or along an axis), concat/slice along features and rows, reshape, row gather,
