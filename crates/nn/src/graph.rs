@@ -17,7 +17,7 @@
 
 use faer::Par;
 
-use crate::kernels::gemm;
+use crate::kernels::{gemm, gemm_cols};
 use crate::params::{Grads, ParamId, ParamStore};
 use crate::simd;
 use crate::tensor::{Shape, Tensor};
@@ -753,6 +753,7 @@ fn linear_backward(
     params: &ParamStore,
     gbufs: &mut [Vec<f32>],
     fresh: &mut [bool],
+    vars: &[Var],
     gz: &[f32],
     x: Var,
     w: Var,
@@ -763,19 +764,34 @@ fn linear_backward(
 ) {
     let val = |v: Var| node_value(nodes, values, params, v);
     if nodes[x.i()].rg {
-        let acc = !std::mem::replace(&mut fresh[x.i()], false);
-        gemm(
-            &mut gbufs[x.i()],
-            gz,
-            val(w),
-            rows,
-            n,
-            k,
-            false,
-            false,
-            acc,
-            par,
-        );
+        if let Op::Concat { start, count } = nodes[x.i()].op {
+            // Input of concatenated features: each part that needs a gradient gets its block of
+            // `gz · w` directly (parts without one, e.g. observations, cost nothing), and the concat
+            // node's own buffer is bypassed.
+            let mut off = 0;
+            for &p in &vars[start as usize..(start + count) as usize] {
+                let c = nodes[p.i()].shape.cols();
+                if nodes[p.i()].rg {
+                    let acc = !std::mem::replace(&mut fresh[p.i()], false);
+                    gemm_cols(&mut gbufs[p.i()], gz, val(w), rows, n, k, off, c, acc, par);
+                }
+                off += c;
+            }
+        } else {
+            let acc = !std::mem::replace(&mut fresh[x.i()], false);
+            gemm(
+                &mut gbufs[x.i()],
+                gz,
+                val(w),
+                rows,
+                n,
+                k,
+                false,
+                false,
+                acc,
+                par,
+            );
+        }
     }
     if nodes[w.i()].rg {
         let acc = !std::mem::replace(&mut fresh[w.i()], false);
@@ -1704,7 +1720,7 @@ impl<'t> Graph<'t> {
                         gbufs[b.i()] = gbv;
                     }
                     linear_backward(
-                        nodes, values, params, gbufs, fresh, &gout, x, w, rows, n, k, par,
+                        nodes, values, params, gbufs, fresh, vars, &gout, x, w, rows, n, k, par,
                     );
                 }
                 Op::LinearAct { x, w, b, f } => {
@@ -1729,7 +1745,7 @@ impl<'t> Graph<'t> {
                         None => act_backward(f, &gout, y, gzs, None, n),
                     }
                     linear_backward(
-                        nodes, values, params, gbufs, fresh, gzs, x, w, rows, n, k, par,
+                        nodes, values, params, gbufs, fresh, vars, gzs, x, w, rows, n, k, par,
                     );
                     *scratch = gz;
                 }
@@ -1932,6 +1948,9 @@ impl<'t> Graph<'t> {
     }
 
     /// The gradient of a node after [`Graph::backward`] (of a [`Graph::leaf`], typically).
+    ///
+    /// Leaves and parameters always hold their full gradient; an intermediate concat that feeds a
+    /// linear layer passes that layer's share straight to its parts and does not hold it itself.
     ///
     /// # Panics
     /// If the node carries no gradient.

@@ -81,6 +81,68 @@ pub fn gemm(
     matmul(out, beta, lhs, rhs, 1.0f32, par);
 }
 
+/// `dst[m, cols] (+)= a[m, k] · b[:, col0..col0 + cols]` where `b` is stored row-major `[k, n]`: the
+/// product with a block of columns of `b`, without copying the block.
+///
+/// # Panics
+/// If a slice length does not match its dimensions or the column block is out of range.
+#[track_caller]
+#[allow(clippy::too_many_arguments)] // a GEMM signature: operands, dimensions, flags
+pub fn gemm_cols(
+    dst: &mut [f32],
+    a: &[f32],
+    b: &[f32],
+    m: usize,
+    k: usize,
+    n: usize,
+    col0: usize,
+    cols: usize,
+    accumulate: bool,
+    par: Par,
+) {
+    assert!(
+        col0 + cols <= n,
+        "gemm_cols: columns {col0}..{} of {n}",
+        col0 + cols
+    );
+    assert_eq!(
+        dst.len(),
+        m * cols,
+        "gemm_cols: dst has {} elements for [{m}, {cols}]",
+        dst.len()
+    );
+    assert_eq!(
+        a.len(),
+        m * k,
+        "gemm_cols: lhs has {} elements for [{m}, {k}]",
+        a.len()
+    );
+    assert_eq!(
+        b.len(),
+        k * n,
+        "gemm_cols: rhs has {} elements for [{k}, {n}]",
+        b.len()
+    );
+    if m == 0 || cols == 0 {
+        return;
+    }
+    if k == 0 {
+        if !accumulate {
+            dst.fill(0.0);
+        }
+        return;
+    }
+    let lhs = MatRef::from_row_major_slice(a, m, k);
+    let rhs = MatRef::from_row_major_slice(b, k, n).subcols(col0, cols);
+    let out = MatMut::from_row_major_slice_mut(dst, m, cols);
+    let beta = if accumulate {
+        Accum::Add
+    } else {
+        Accum::Replace
+    };
+    matmul(out, beta, lhs, rhs, 1.0f32, par);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -99,6 +161,29 @@ mod tests {
             }
         }
         c
+    }
+
+    #[test]
+    fn gemm_cols_is_the_product_with_a_column_block() {
+        let (m, k, n) = (5, 7, 11);
+        let a: Vec<f32> = (0..m * k).map(|i| (i as f32 * 0.37).sin()).collect();
+        let b: Vec<f32> = (0..k * n).map(|i| (i as f32 * 0.11).cos()).collect();
+        let full = naive(&a, &b, m, k, n, false, false);
+        for (c0, c) in [(0, 4), (3, 5), (6, 5), (0, 11)] {
+            let mut got = vec![f32::NAN; m * c];
+            gemm_cols(&mut got, &a, &b, m, k, n, c0, c, false, Par::Seq);
+            for i in 0..m {
+                for j in 0..c {
+                    assert!((got[i * c + j] - full[i * n + c0 + j]).abs() < 1e-4);
+                }
+            }
+            gemm_cols(&mut got, &a, &b, m, k, n, c0, c, true, Par::Seq);
+            for i in 0..m {
+                for j in 0..c {
+                    assert!((got[i * c + j] - 2.0 * full[i * n + c0 + j]).abs() < 2e-4);
+                }
+            }
+        }
     }
 
     #[test]

@@ -477,3 +477,39 @@ fn mlp_output_activation_is_fused_with_the_same_gradients() {
         );
     }
 }
+
+#[test]
+fn concat_feeding_linear_layers_passes_gradients_to_its_parts() {
+    // x = [constant | leaf | tanh layer] feeds two linear layers and an elementwise consumer: the
+    // linear layers write their input gradient straight into the parts that need one.
+    let mut r = rng();
+    let mut store = ParamStore::new();
+    let enc = Linear::new(&mut store, "enc", 3, 4, Init::TorchDefault, &mut r);
+    let a = Linear::new(&mut store, "a", 2 + 3 + 4, 5, Init::TorchDefault, &mut r);
+    let b = Linear::new(&mut store, "b", 2 + 3 + 4, 2, Init::TorchDefault, &mut r);
+    let obs = Tensor::uniform([6, 2], -1.0, 1.0, &mut r);
+    let leaf = Tensor::uniform([6, 3], -1.0, 1.0, &mut r);
+    for with_elementwise in [false, true] {
+        assert_gradients(
+            &mut store,
+            std::slice::from_ref(&leaf),
+            GradCheck::default(),
+            |g, v| {
+                let o = g.input(&obs);
+                let e = enc.forward_act(g, v[0], Activation::Tanh);
+                let x = g.concat(&[o, v[0], e]);
+                let ya = a.forward_act(g, x, Activation::Tanh);
+                let yb = b.forward(g, x);
+                let sa = weighted_sum(g, ya);
+                let sb = weighted_sum(g, yb);
+                let s = g.add(sa, sb);
+                if with_elementwise {
+                    let sx = weighted_sum(g, x);
+                    g.add(s, sx)
+                } else {
+                    s
+                }
+            },
+        );
+    }
+}
