@@ -14,10 +14,14 @@
 //! `seed ^ 0xE7A1`, the same 20 at every evaluation of a run; the last line reports **the final
 //! policy** (after the last update). No checkpoint is chosen by its evaluation result.
 //!
-//! Measured with this config (`--seed 0..19`, 99,328 env steps each): every seed ≥ −200; seeds 0–4
-//! gave −169.4, −196.9, −149.2, −160.0, −150.0. Seed 1's 20 start states are a hard set (10 of
-//! them within 0.9 rad of hanging down), so that seed has little slack: final policies of these runs
-//! that score −130 to −185 on the other seeds' start states score −196 to −238 on seed 1's.
+//! Measured with this config (`--seed 0..19`, 99,328 env steps each) on the current `main`: 17 of
+//! 20 seeds reach ≥ −200; seeds 0–4 gave −175.3, −223.6, −156.8, −198.7, −145.2, and seeds 9 and 13
+//! also miss (−296.6, −201.0). Before wary-nn's fused kernels changed the float rounding, the same
+//! config passed all 20 (seed 1 at −196.9): training is chaotic in the last bits, and seed 1 has
+//! little slack. Its 20 start states are a hard set (10 of them within 0.9 rad of hanging down);
+//! final policies that score −130 to −185 on the other seeds' start states score −196 to −238 on
+//! seed 1's, and a dynamic-programming controller reaches about −181 there. Variants tried on `main`
+//! (γ 0.97, grad clip 0.5, 16 envs × 64 steps, λ 0.9) passed 16–19 of 20 and all missed seed 1.
 //!
 //! Trains for at most `--steps` env steps (default 100k), evaluating every `--eval-every`
 //! iterations and after the last one, and writes `config.toml`, `metrics.csv`, `eval.csv`,

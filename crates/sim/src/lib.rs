@@ -142,6 +142,11 @@
 //!   joints per robot rebuilt every substep, a sixth of them on rapier's scalar path), the rest of the
 //!   solver ~12%, contact constraints ~6%, memset/memcpy/malloc inside rapier ~8%, scans and noise ~5%,
 //!   the broad phase ~3%, this crate's task and world code ~1.6%.
+//!   A later sitting on the otherwise idle machine (10:35 UTC, load ~1, but in one of the machine's slow
+//!   phases: the PyTorch nn anchor took 144–166 ms there against 86 ms at 09:52) gave, from
+//!   `cargo bench -p wary --bench sim -- policy_step`: 2,490 per CPU-second with 64 envs on one
+//!   thread, 2,430 per core on two, 2,480 with one env; wall 2,250 (64 envs, 1 thread) and 4,370
+//!   (2 threads, 1.94×).
 
 //! ## Cost
 //! `cargo bench -p wary --bench scan` (release, 2 shared vCPUs, load average 2.2–2.7 while measured;
@@ -163,6 +168,9 @@
 //! the one-robot figure is borderline; the instruction counts are the stable comparison. With 256
 //! robots spread over the 20 MB map the four-sample gathers of the two grid reads per point (true and
 //! jittered position) miss the cache (they double their share of the profile, to ~12 %).
+//! A later sitting on the idle machine in a slow phase (10:32 UTC, load ~1; the PyTorch nn anchor
+//! was 1.7–1.9× slower than in a fast phase) gave 6.0 µs (1 robot) and 6.5 µs (256 robots) of CPU per
+//! robot for true + noisy, and 1.1 / 1.5 µs for the true scan alone.
 //! Per point the noise takes two SplitMix64 words (vectorized), three table normals, and a second
 //! grid read where the region jitters; every pass is a plain loop compiled for AVX2 through `pulp`'s
 //! runtime dispatch ([`terrain::HeightGrid::heights_at`] uses the same kernel).
