@@ -97,11 +97,20 @@ fn task(envs: usize, threads: usize, cfg: TaskConfig) -> (rayon::ThreadPool, Loc
     (pool, task)
 }
 
-fn bench(c: &mut Criterion) {
-    let mut group = c.benchmark_group("policy_step");
+/// A group of few, short samples: one sample steps whole batches of robots.
+fn short_group<'a>(
+    c: &'a mut Criterion,
+    name: &str,
+) -> criterion::BenchmarkGroup<'a, criterion::measurement::WallTime> {
+    let mut group = c.benchmark_group(name);
     group.sample_size(10);
     group.warm_up_time(Duration::from_secs(1));
     group.measurement_time(Duration::from_secs(4));
+    group
+}
+
+fn bench(c: &mut Criterion) {
+    let mut group = short_group(c, "policy_step");
     for envs in [1usize, 64] {
         for threads in [1usize, 2] {
             let (pool, mut task) = task(envs, threads, TaskConfig::default());
@@ -119,10 +128,7 @@ fn bench(c: &mut Criterion) {
     group.finish();
 
     // CPU time instead of wall time: env steps per CPU-second.
-    let mut group = c.benchmark_group("policy_step_cpu");
-    group.sample_size(10);
-    group.warm_up_time(Duration::from_secs(1));
-    group.measurement_time(Duration::from_secs(4));
+    let mut group = short_group(c, "policy_step_cpu");
     for envs in [1usize, 64] {
         for threads in [1usize, 2] {
             let (pool, mut task) = task(envs, threads, TaskConfig::default());
@@ -147,10 +153,7 @@ fn bench(c: &mut Criterion) {
     group.finish();
 
     // Solver settings at 64 envs on one thread: iterations × internal PGS iterations, stabilisation.
-    let mut group = c.benchmark_group("solver");
-    group.sample_size(10);
-    group.warm_up_time(Duration::from_secs(1));
-    group.measurement_time(Duration::from_secs(4));
+    let mut group = short_group(c, "solver");
     for (iters, pgs, stab) in [(4, 1, 1), (3, 2, 1), (8, 1, 1), (2, 4, 0)] {
         let mut cfg = TaskConfig::default();
         cfg.physics.solver_iterations = iters;

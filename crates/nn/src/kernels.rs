@@ -35,33 +35,9 @@ pub fn gemm(
     accumulate: bool,
     par: Par,
 ) {
-    assert_eq!(
-        dst.len(),
-        m * n,
-        "gemm: dst has {} elements for [{m}, {n}]",
-        dst.len()
-    );
-    assert_eq!(
-        a.len(),
-        m * k,
-        "gemm: lhs has {} elements for [{m}, {k}]",
-        a.len()
-    );
-    assert_eq!(
-        b.len(),
-        k * n,
-        "gemm: rhs has {} elements for [{k}, {n}]",
-        b.len()
-    );
-    if m == 0 || n == 0 {
-        return;
-    }
-    if k == 0 {
-        if !accumulate {
-            dst.fill(0.0);
-        }
-        return;
-    }
+    check_len("gemm", "dst", dst, m, n);
+    check_len("gemm", "lhs", a, m, k);
+    check_len("gemm", "rhs", b, k, n);
     let lhs = if ta {
         MatRef::from_row_major_slice(a, k, m).transpose()
     } else {
@@ -72,13 +48,13 @@ pub fn gemm(
     } else {
         MatRef::from_row_major_slice(b, k, n)
     };
-    let out = MatMut::from_row_major_slice_mut(dst, m, n);
-    let beta = if accumulate {
-        Accum::Add
-    } else {
-        Accum::Replace
-    };
-    matmul(out, beta, lhs, rhs, 1.0f32, par);
+    product(
+        MatMut::from_row_major_slice_mut(dst, m, n),
+        lhs,
+        rhs,
+        accumulate,
+        par,
+    );
 }
 
 /// `dst[m, cols] (+)= a[m, k] · b[:, col0..col0 + cols]` where `b` is stored row-major `[k, n]`: the
@@ -105,36 +81,48 @@ pub fn gemm_cols(
         "gemm_cols: columns {col0}..{} of {n}",
         col0 + cols
     );
-    assert_eq!(
-        dst.len(),
-        m * cols,
-        "gemm_cols: dst has {} elements for [{m}, {cols}]",
-        dst.len()
+    check_len("gemm_cols", "dst", dst, m, cols);
+    check_len("gemm_cols", "lhs", a, m, k);
+    check_len("gemm_cols", "rhs", b, k, n);
+    let lhs = MatRef::from_row_major_slice(a, m, k);
+    let rhs = MatRef::from_row_major_slice(b, k, n).subcols(col0, cols);
+    product(
+        MatMut::from_row_major_slice_mut(dst, m, cols),
+        lhs,
+        rhs,
+        accumulate,
+        par,
     );
+}
+
+/// Panics unless `x` holds the `rows × cols` elements its role in `op` needs.
+#[track_caller]
+fn check_len(op: &str, role: &str, x: &[f32], rows: usize, cols: usize) {
     assert_eq!(
-        a.len(),
-        m * k,
-        "gemm_cols: lhs has {} elements for [{m}, {k}]",
-        a.len()
+        x.len(),
+        rows * cols,
+        "{op}: {role} has {} elements for [{rows}, {cols}]",
+        x.len()
     );
-    assert_eq!(
-        b.len(),
-        k * n,
-        "gemm_cols: rhs has {} elements for [{k}, {n}]",
-        b.len()
-    );
-    if m == 0 || cols == 0 {
+}
+
+/// `out (+)= lhs · rhs` through faer; an empty inner dimension gives zeros (or leaves `out`).
+fn product(
+    mut out: MatMut<'_, f32>,
+    lhs: MatRef<'_, f32>,
+    rhs: MatRef<'_, f32>,
+    accumulate: bool,
+    par: Par,
+) {
+    if out.nrows() == 0 || out.ncols() == 0 {
         return;
     }
-    if k == 0 {
+    if lhs.ncols() == 0 {
         if !accumulate {
-            dst.fill(0.0);
+            out.fill(0.0);
         }
         return;
     }
-    let lhs = MatRef::from_row_major_slice(a, m, k);
-    let rhs = MatRef::from_row_major_slice(b, k, n).subcols(col0, cols);
-    let out = MatMut::from_row_major_slice_mut(dst, m, cols);
     let beta = if accumulate {
         Accum::Add
     } else {
