@@ -31,8 +31,8 @@ step (dt 0.005) and written to `ctrl` of 12 motor actuators (ctrlrange +-80 clam
 `--pd actuator` the same law is MuJoCo's own position actuator (kp 80, kv 2, forcerange +-80),
 evaluated inside mj_step, the target written once per policy step and `mj_step(nstep=4)`: this
 shows what the Python loop costs. Default integrator (Euler) and solver settings, reported in the
-JSON; `implicitfast` is timed as well (it treats the actuator kv implicitly; the Python PD is an
-explicit force under either integrator).
+JSON; `--integrators default,implicitfast` times `implicitfast` as well (it treats the actuator kv
+implicitly; the Python PD is an explicit force under either integrator).
 
 Cases: (a) `hold`: targets = the standing pose (wary's default pose HFE +-0.4, KFE -+0.8 rad, base
 0.6 m above the terrain at reset); (b) `random`: targets = standing pose + uniform +-0.3 rad offsets
@@ -470,10 +470,10 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="runs/mujoco_anymal")
     ap.add_argument("--runs", type=int, default=5, help="timed runs per configuration (median)")
-    ap.add_argument("--steps", type=int, default=20_000, help="physics steps per run, over all robots")
+    ap.add_argument("--steps", type=int, default=10_000, help="physics steps per run, over all robots")
     ap.add_argument("--envs", default="1,64", help="robot counts, comma-separated")
     ap.add_argument("--pd", default="python,actuator", help="python (explicit, ctrl) and/or actuator")
-    ap.add_argument("--integrators", default="default,implicitfast", help="default and/or MuJoCo names")
+    ap.add_argument("--integrators", default="default", help="default and/or MuJoCo names")
     ap.add_argument("--cylinders", action="store_true", help="keep the URDF cylinders (no capsules)")
     args = ap.parse_args()
     os.makedirs(args.out, exist_ok=True)
@@ -524,7 +524,7 @@ def main():
                         f"({md['physics_steps_per_s_cpu']:>8.0f} CPU), "
                         f"{r['policy_steps_per_s_wall']:>7.0f} policy steps/s wall "
                         f"({r['policy_steps_per_s_cpu']:>7.0f} CPU); contacts {md['mean_contacts']:.1f}, "
-                        f"solver iters {md['mean_solver_iterations']:.1f}, falls {r['falls_in_timed_runs']}, "
+                        f"solver iterations (island 0) {md['mean_solver_iterations']:.1f}, falls {r['falls_in_timed_runs']}, "
                         f"min upright {r['min_upright_z_timed']:.3f}",
                         flush=True,
                     )
