@@ -50,6 +50,9 @@ struct Args {
     /// Speculative contact (prediction) distance, m.
     #[arg(long)]
     pred: Option<f32>,
+    /// Robot-terrain contacts through `wary_sim::contact::GroundContacts` (default: the task default).
+    #[arg(long)]
+    ground_contacts: Option<bool>,
     /// Flat terrain instead of the mixed curriculum map.
     #[arg(long)]
     flat: bool,
@@ -95,6 +98,9 @@ fn main() -> anyhow::Result<()> {
     }
     if let Some(v) = args.pred {
         cfg.physics.prediction_distance = v;
+    }
+    if let Some(v) = args.ground_contacts {
+        cfg.physics.ground_contacts = v;
     }
     if args.small {
         cfg.terrain.levels = 2;

@@ -62,6 +62,9 @@ struct Args {
     /// Override the contact prediction distance (m).
     #[arg(long)]
     pred: Option<f32>,
+    /// Robot-terrain contacts through `wary_sim::contact::GroundContacts` (default: true).
+    #[arg(long)]
+    ground_contacts: Option<bool>,
 }
 
 struct Trace {
@@ -400,6 +403,9 @@ fn main() -> anyhow::Result<()> {
     }
     if let Some(v) = args.pred {
         physics.prediction_distance = v;
+    }
+    if let Some(v) = args.ground_contacts {
+        physics.ground_contacts = v;
     }
     let model = RobotModel::anymal_d();
     let mut rng = ChaCha8Rng::seed_from_u64(args.run.seed);

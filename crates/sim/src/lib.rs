@@ -203,6 +203,7 @@
 //! - Drift is in z only; the xy jitter is independent per point (no correlated map deformation).
 
 pub mod config;
+pub mod contact;
 mod error;
 pub mod gait;
 mod gauss;

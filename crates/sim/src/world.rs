@@ -44,6 +44,9 @@ pub struct PhysicsConfig {
     /// rapier's default of 0.02 m doubles the triangles a foot sphere is tested against; 0.005 m (the
     /// distance a foot falling at 1 m/s covers in one step) costs ~23% fewer instructions per env step.
     pub prediction_distance: f32,
+    /// Robot–terrain contacts from [`crate::contact::GroundContacts`] (balls over the grid directly,
+    /// shapes far above the terrain skipped) instead of parry's generic heightfield path.
+    pub ground_contacts: bool,
 }
 
 impl Default for PhysicsConfig {
@@ -56,6 +59,7 @@ impl Default for PhysicsConfig {
             warmstart_joints: true,
             stabilization_iterations: 1,
             prediction_distance: 0.005,
+            ground_contacts: true,
         }
     }
 }
@@ -299,6 +303,12 @@ impl RobotWorld {
         base_positions: &[Vec3],
     ) -> RobotWorld {
         let mut world = PhysicsWorld::new();
+        if physics.ground_contacts {
+            use rapier3d::parry::query::{DefaultQueryDispatcher, QueryDispatcher};
+            world.narrow_phase = rapier3d::geometry::NarrowPhase::with_query_dispatcher(
+                crate::contact::GroundContacts.chain(DefaultQueryDispatcher),
+            );
+        }
         world.gravity = Vec3::new(0.0, 0.0, -9.81);
         world.integration_parameters.dt = physics.dt;
         world.integration_parameters.num_solver_iterations = physics.solver_iterations;
