@@ -76,7 +76,12 @@ impl QueryDispatcher for GroundContacts {
         Err(Unsupported)
     }
 
-    fn distance(&self, _: &Pose, _: &dyn Shape, _: &dyn Shape) -> Result<ShapeDistance, Unsupported> {
+    fn distance(
+        &self,
+        _: &Pose,
+        _: &dyn Shape,
+        _: &dyn Shape,
+    ) -> Result<ShapeDistance, Unsupported> {
         Err(Unsupported)
     }
 
@@ -172,9 +177,8 @@ impl PersistentQueryDispatcher<ContactManifoldData, ContactData> for GroundConta
                 manifolds.clear();
                 *workspace = None;
             }
-            return DefaultQueryDispatcher.contact_manifolds(
-                pos12, g1, g2, prediction, manifolds, workspace,
-            );
+            return DefaultQueryDispatcher
+                .contact_manifolds(pos12, g1, g2, prediction, manifolds, workspace);
         }
         let radius = other.as_ball().map_or(0.0, |b| b.radius);
         let mut found = [BallContact::default(); MAX_CONTACTS];
@@ -192,8 +196,16 @@ impl PersistentQueryDispatcher<ContactManifoldData, ContactData> for GroundConta
                 flipped,
             );
             if k == manifolds.len() {
-                let (s1, s2) = if flipped { (0, c.triangle) } else { (c.triangle, 0) };
-                manifolds.push(ContactManifold::with_data(s1, s2, ContactManifoldData::default()));
+                let (s1, s2) = if flipped {
+                    (0, c.triangle)
+                } else {
+                    (c.triangle, 0)
+                };
+                manifolds.push(ContactManifold::with_data(
+                    s1,
+                    s2,
+                    ContactManifoldData::default(),
+                ));
             }
             let m = &mut manifolds[k];
             if flipped {
@@ -295,8 +307,7 @@ impl CellRange {
 
     /// No cell has a status flag (removed triangles, zig-zag split): the plain triangulation.
     fn plain_cells(&self, hf: &HeightField) -> bool {
-        (self.j0..=self.j1)
-            .all(|j| (self.i0..=self.i1).all(|i| hf.cell_status(i, j).is_empty()))
+        (self.j0..=self.j1).all(|j| (self.i0..=self.i1).all(|i| hf.cell_status(i, j).is_empty()))
     }
 }
 
@@ -603,7 +614,11 @@ mod tests {
     /// (point on shape 1, normal in shape 1's frame, distance) of every contact point.
     fn points(m: &[Manifold]) -> Vec<(Vector, Vector, Real)> {
         m.iter()
-            .flat_map(|m| m.points.iter().map(move |p| (p.local_p1, m.local_n1, p.dist)))
+            .flat_map(|m| {
+                m.points
+                    .iter()
+                    .map(move |p| (p.local_p1, m.local_n1, p.dist))
+            })
             .collect()
     }
 
@@ -662,7 +677,11 @@ mod tests {
                     v.iter().map(|p| p.2).fold(Real::INFINITY, Real::min)
                 };
                 let within = expect.iter().any(|e| e.2 <= prediction);
-                assert_eq!(!got.is_empty(), within, "{ctx}: ours {got:?} parry {expect:?}");
+                assert_eq!(
+                    !got.is_empty(),
+                    within,
+                    "{ctx}: ours {got:?} parry {expect:?}"
+                );
                 if within {
                     assert!(
                         (min(&got) - min(&expect)).abs() < 1e-5,
@@ -728,7 +747,10 @@ mod tests {
         let (m, _) = ours(&pose, &hf, &ball, 0.005);
         let p = points(&m);
         assert_eq!(p.len(), 1, "{p:?}");
-        assert!((p[0].1 - Vector::Y).length() < 1e-6 && (p[0].2 + 0.04).abs() < 1e-6, "{p:?}");
+        assert!(
+            (p[0].1 - Vector::Y).length() < 1e-6 && (p[0].2 + 0.04).abs() < 1e-6,
+            "{p:?}"
+        );
     }
 
     /// A ball in the inner corner of a step touches both the floor and the riser.
@@ -748,9 +770,15 @@ mod tests {
         let (m, w) = ours(&pose, &hf, &ball, 0.005);
         let p = points(&m);
         assert_eq!(p.len(), 2, "{p:?}");
-        assert!(w.is_some(), "two manifolds: rapier must treat the pair as composite");
+        assert!(
+            w.is_some(),
+            "two manifolds: rapier must treat the pair as composite"
+        );
         assert!(p.iter().any(|c| (c.1 - Vector::Y).length() < 1e-5));
-        assert!(p.iter().any(|c| (c.1 - riser_n).length() < 1e-5 && (c.2 + 0.001).abs() < 1e-5));
+        assert!(
+            p.iter()
+                .any(|c| (c.1 - riser_n).length() < 1e-5 && (c.2 + 0.001).abs() < 1e-5)
+        );
     }
 
     /// Shapes above the terrain get nothing without parry's path (no workspace); boxes and capsules

@@ -120,7 +120,13 @@
 //! On this 2-core machine kind under load from other jobs (load average 4–7), so per-CPU-second and
 //! instruction figures are the ones to compare:
 //! - instructions per env step (callgrind on `sim_speed --envs 16 --threads 1 --steps 40 --small`: random
-//!   actions, mixed terrain, observations included): 2.74 M before the speed work, **1.50 M** now —
+//!   actions, mixed terrain, observations included; program total / 640): 2.74 M before the speed
+//!   work, 1.50 M after the first round, **1.13 M** now (1.45 M → 1.08 M counting only
+//!   `LocomotionTask::step` + `observe`) with [`contact::GroundContacts`]: the robot–terrain
+//!   contacts computed directly on the grid instead of through parry's generic heightfield path
+//!   (rapier's narrow phase: 299 M of the run's 961 M instructions before, 150 M of 725 M now, of
+//!   which the ball contacts are 48 M and parry's path for capsules and boxes near the ground 21 M;
+//!   per-triangle manifolds, their clustering and bookkeeping are gone). The first round:
 //!   capsules and balls instead of cylinders (2.32 M), a 5 mm contact prediction distance instead of
 //!   rapier's 20 mm (1.78 M), no constraint rows for the ±3π HFE/KFE limits that can never bind
 //!   (1.69 M), 2 solver iterations × 4 PGS iterations instead of 4 × 1 at the same joint accuracy
@@ -176,6 +182,18 @@
 //! runtime dispatch ([`terrain::HeightGrid::heights_at`] uses the same kernel).
 //!
 //! ## Limitations
+//! - Ball–terrain contacts ([`contact::GroundContacts`], on by default,
+//!   [`world::PhysicsConfig::ground_contacts`]) keep only the genuine local minima of the distance to
+//!   the surface: one contact per foot on open ground, an edge contact only on convex edges. parry's
+//!   generic path (the heightfield has no internal-edge fix) also reports the tilted "ghost" contacts
+//!   on the internal edges next to the deepest face. That changes how the robot meets terrain edges:
+//!   walking blind with the FTG (`examples/walk.rs`, 20 s, forward 0.14), parry's contacts leave it
+//!   stuck at the first stair (0.15 m, 0 falls, seeds 0 and 1) and on a rough slope (0.2–0.3 m),
+//!   ours climb 9–12 m of stairs (6 and 11 falls) and cross 2–5 m of rough slope (0 and 1 falls);
+//!   on discrete obstacles (d 0.3) seeds 1–5 give 0 falls either way (0.6–4.4 m), seed 0 1.6 m /
+//!   0 falls with parry and 3.4 m / 5 falls with ours. Flat ground (a cuboid, not the heightfield)
+//!   is unchanged. PhysX, which the paper's Isaac Gym runs, filters internal-edge contacts too.
+//!   Capsules and boxes near the terrain still go through parry.
 //! - Speed is below the 5,000 policy steps/s per core target (see above).
 //! - Joints are rapier impulse joints: at the default 2 × 4 solver iterations (joint warm start on) the
 //!   largest joint error over 20 s is ~4 mm trotting in place and ~5–7 mm walking on flat ground or
