@@ -97,6 +97,8 @@ enum Axis {
 #[derive(Clone, Copy, Debug)]
 enum Op {
     Input,
+    /// A constant read in place from the pass's borrowed slices ([`Graph::input_ref`]).
+    Borrowed(u32),
     Param(ParamId),
     MatMul {
         a: Var,
@@ -180,6 +182,9 @@ struct Node {
     rg: bool,
 }
 
+/// How many [`Graph::input_ref`] inputs per pass are read in place (later ones are copied).
+pub const MAX_BORROWED_INPUTS: usize = 8;
+
 /// The buffers of a computation graph, reused from one pass to the next.
 #[derive(Default)]
 pub struct Tape {
@@ -211,6 +216,8 @@ impl Tape {
             params,
             record: true,
             par: Par::Seq,
+            borrowed: [&[]; MAX_BORROWED_INPUTS],
+            n_borrowed: 0,
         }
     }
 
@@ -222,6 +229,8 @@ impl Tape {
             params,
             record: false,
             par: Par::Seq,
+            borrowed: [&[]; MAX_BORROWED_INPUTS],
+            n_borrowed: 0,
         }
     }
 
@@ -254,18 +263,23 @@ pub struct Graph<'t> {
     params: &'t ParamStore,
     record: bool,
     par: Par,
+    /// The slices of this pass's [`Graph::input_ref`] inputs.
+    borrowed: [&'t [f32]; MAX_BORROWED_INPUTS],
+    n_borrowed: usize,
 }
 
 fn node_value<'a>(
     nodes: &[Node],
     values: &'a [Vec<f32>],
     params: &'a ParamStore,
+    ext: &[&'a [f32]],
     v: Var,
 ) -> &'a [f32] {
     match nodes[v.i()].op {
         Op::Param(id) => params.get(id).data(),
+        Op::Borrowed(slot) => ext[slot as usize],
         // a reshape shares its operand's buffer
-        Op::Copy { a } => node_value(nodes, values, params, a),
+        Op::Copy { a } => node_value(nodes, values, params, ext, a),
         _ => &values[v.i()],
     }
 }
@@ -751,6 +765,7 @@ fn linear_backward(
     nodes: &[Node],
     values: &[Vec<f32>],
     params: &ParamStore,
+    ext: &[&[f32]],
     gbufs: &mut [Vec<f32>],
     fresh: &mut [bool],
     vars: &[Var],
@@ -762,7 +777,7 @@ fn linear_backward(
     k: usize,
     par: Par,
 ) {
-    let val = |v: Var| node_value(nodes, values, params, v);
+    let val = |v: Var| node_value(nodes, values, params, ext, v);
     if nodes[x.i()].rg {
         if let Op::Concat { start, count } = nodes[x.i()].op {
             // Input of concatenated features: each part that needs a gradient gets its block of
@@ -863,7 +878,7 @@ impl<'t> Graph<'t> {
             t.grads.push(Vec::new());
         }
         let mut buf = std::mem::take(&mut t.values[i]);
-        let n = if matches!(op, Op::Param(_) | Op::Copy { .. }) {
+        let n = if matches!(op, Op::Param(_) | Op::Copy { .. } | Op::Borrowed(_)) {
             0
         } else {
             shape.numel()
@@ -891,7 +906,13 @@ impl<'t> Graph<'t> {
 
     /// The value of a node, row-major.
     pub fn value(&self, v: Var) -> &[f32] {
-        node_value(&self.tape.nodes, &self.tape.values, self.params, v)
+        node_value(
+            &self.tape.nodes,
+            &self.tape.values,
+            self.params,
+            &self.borrowed,
+            v,
+        )
     }
 
     /// The value of a single-element node.
@@ -936,6 +957,31 @@ impl<'t> Graph<'t> {
         );
         let (v, mut buf) = self.alloc(Op::Input, shape, false);
         buf.copy_from_slice(data);
+        self.put(v, buf)
+    }
+
+    /// A constant input read in place from `data` for the duration of the pass (no copy: e.g. a
+    /// minibatch's observations). The first [`MAX_BORROWED_INPUTS`] of a pass are borrowed, later
+    /// ones are copied as [`Graph::input_slice`] does; either way the values are the same.
+    ///
+    /// # Panics
+    /// If `data.len()` does not match `shape`.
+    #[track_caller]
+    pub fn input_ref(&mut self, data: &'t [f32], shape: impl Into<Shape>) -> Var {
+        if self.n_borrowed == MAX_BORROWED_INPUTS {
+            return self.input_slice(data, shape);
+        }
+        let shape = shape.into();
+        assert_eq!(
+            data.len(),
+            shape.numel(),
+            "Graph::input_ref: {} values for shape {shape:?}",
+            data.len()
+        );
+        let slot = self.n_borrowed;
+        self.borrowed[slot] = data;
+        self.n_borrowed += 1;
+        let (v, buf) = self.alloc(Op::Borrowed(slot as u32), shape, false);
         self.put(v, buf)
     }
 
@@ -1624,6 +1670,7 @@ impl<'t> Graph<'t> {
         );
         let par = self.par;
         let params = self.params;
+        let ext = &self.borrowed[..];
         let Tape {
             nodes,
             values,
@@ -1652,7 +1699,7 @@ impl<'t> Graph<'t> {
         }
         gbufs[last][0] = 1.0;
         fresh[last] = false;
-        let val = |v: Var| node_value(nodes, values, params, v);
+        let val = |v: Var| node_value(nodes, values, params, ext, v);
         // Whether `v`'s gradient is still unwritten (then this contribution overwrites it); marks it
         // written.
         let first = |fresh: &mut Vec<bool>, v: Var| std::mem::replace(&mut fresh[v.i()], false);
@@ -1670,7 +1717,7 @@ impl<'t> Graph<'t> {
             let gout = std::mem::take(&mut gbufs[i]);
             let y = &values[i];
             match node.op {
-                Op::Input => {}
+                Op::Input | Op::Borrowed(_) => {}
                 Op::Param(id) => add_into(grads.get_mut(id).data_mut(), &gout),
                 Op::MatMul { a, b, ta, tb } => {
                     let (sa, sb) = (nodes[a.i()].shape, nodes[b.i()].shape);
@@ -1720,7 +1767,8 @@ impl<'t> Graph<'t> {
                         gbufs[b.i()] = gbv;
                     }
                     linear_backward(
-                        nodes, values, params, gbufs, fresh, vars, &gout, x, w, rows, n, k, par,
+                        nodes, values, params, ext, gbufs, fresh, vars, &gout, x, w, rows, n, k,
+                        par,
                     );
                 }
                 Op::LinearAct { x, w, b, f } => {
@@ -1745,7 +1793,7 @@ impl<'t> Graph<'t> {
                         None => act_backward(f, &gout, y, gzs, None, n),
                     }
                     linear_backward(
-                        nodes, values, params, gbufs, fresh, vars, gzs, x, w, rows, n, k, par,
+                        nodes, values, params, ext, gbufs, fresh, vars, gzs, x, w, rows, n, k, par,
                     );
                     *scratch = gz;
                 }
@@ -1905,8 +1953,16 @@ impl<'t> Graph<'t> {
                     }
                 }
                 Op::Copy { a } => {
-                    let w = first(fresh, a);
-                    put_into(&mut gbufs[a.i()], &gout, w);
+                    if first(fresh, a) {
+                        // the operand's gradient is this one: hand the buffer over instead of
+                        // copying it (the reshape's own gradient buffer is stale afterwards)
+                        let mut gout = gout;
+                        std::mem::swap(&mut gbufs[a.i()], &mut gout);
+                        gbufs[i] = gout;
+                        continue;
+                    } else {
+                        add_into(&mut gbufs[a.i()], &gout);
+                    }
                 }
                 Op::SliceRows { a, start } => {
                     let c = node.shape.cols();
@@ -1950,7 +2006,8 @@ impl<'t> Graph<'t> {
     /// The gradient of a node after [`Graph::backward`] (of a [`Graph::leaf`], typically).
     ///
     /// Leaves and parameters always hold their full gradient; an intermediate concat that feeds a
-    /// linear layer passes that layer's share straight to its parts and does not hold it itself.
+    /// linear layer passes that layer's share straight to its parts and does not hold it itself, and
+    /// a reshape hands its gradient buffer to its operand.
     ///
     /// # Panics
     /// If the node carries no gradient.

@@ -74,7 +74,7 @@ pub use checkpoint::{Checkpoint, load_params, save_params};
 pub use dist::{gaussian_entropy, gaussian_log_prob, mse};
 pub use error::{Error, Result};
 pub use faer::Par;
-pub use graph::{Graph, Tape, Unary, Var};
+pub use graph::{Graph, MAX_BORROWED_INPUTS, Tape, Unary, Var};
 pub use init::Init;
 pub use layers::{
     Activation, Dropout, DropoutMode, EnsembleLinear, EnsembleMlp, GruCell, Linear, Mlp,

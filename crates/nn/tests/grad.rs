@@ -513,3 +513,77 @@ fn concat_feeding_linear_layers_passes_gradients_to_its_parts() {
         );
     }
 }
+
+#[test]
+fn reshape_passes_its_gradient_whether_its_operand_has_one_yet_or_not() {
+    // Backward reaches the later consumer of `h` first. A reshape created after the other consumer
+    // makes the first contribution (it hands its gradient buffer over); one created before it adds.
+    let x = away_from_zero(&[4, 6], 0.2, 1.5, 3);
+    let mut r = rng();
+    let mut store = ParamStore::new();
+    let lin = Linear::new(&mut store, "l", 3, 2, Init::TorchDefault, &mut r);
+    for reshape_first in [false, true] {
+        assert_gradients(
+            &mut store,
+            std::slice::from_ref(&x),
+            GradCheck::default(),
+            |g, v| {
+                let h = g.tanh(v[0]);
+                let (y, z) = if reshape_first {
+                    let rr = g.reshape(h, [8, 3]);
+                    let y = lin.forward_act(g, rr, Activation::Tanh);
+                    (y, g.square(h))
+                } else {
+                    let z = g.square(h);
+                    // a reshape of a reshape: the buffer is handed on twice
+                    let r1 = g.reshape(h, [2, 12]);
+                    let rr = g.reshape(r1, [8, 3]);
+                    (lin.forward_act(g, rr, Activation::Tanh), z)
+                };
+                let sy = weighted_sum(g, y);
+                let sz = weighted_sum(g, z);
+                g.add(sy, sz)
+            },
+        );
+    }
+}
+
+#[test]
+fn borrowed_inputs_read_in_place_and_match_copied_ones() {
+    // More inputs than are borrowed per pass: the later ones are copied; values and gradients are
+    // those of copied inputs either way.
+    let mut r = rng();
+    let mut store = ParamStore::new();
+    let lin = Linear::new(&mut store, "l", 3, 2, Init::TorchDefault, &mut r);
+    let n = MAX_BORROWED_INPUTS + 2;
+    let data: Vec<Tensor> = (0..n)
+        .map(|_| Tensor::uniform([4, 3], -1.0, 1.0, &mut r))
+        .collect();
+    let run = |borrow: bool| {
+        let mut tape = Tape::new();
+        let mut grads = Grads::zeros_like(&store);
+        let mut g = tape.graph(&store);
+        let mut total = None;
+        for t in &data {
+            let x = if borrow {
+                g.input_ref(t.data(), t.shape())
+            } else {
+                g.input(t)
+            };
+            assert_eq!(g.value(x), t.data());
+            let y = lin.forward_act(&mut g, x, Activation::Elu);
+            let s = weighted_sum(&mut g, y);
+            total = Some(match total {
+                Some(a) => g.add(a, s),
+                None => s,
+            });
+        }
+        let loss = total.expect("inputs");
+        g.backward(loss, &mut grads);
+        let l = g.scalar(loss);
+        (l, grads.get(lin.weight).data().to_vec())
+    };
+    let (a, b) = (run(true), run(false));
+    assert_eq!(a.0, b.0);
+    assert_eq!(a.1, b.1);
+}

@@ -62,6 +62,39 @@ pub trait Policy {
     fn actor(&self, g: &mut Graph, obs: Var, mem: Option<Memory<'_>>) -> ActorOut;
     /// `obs: [R, critic_dim]` → the value.
     fn critic(&self, g: &mut Graph, obs: Var, mem: Option<Memory<'_>>) -> CriticOut;
+    /// Both heads on the same batch: the actor on `actor_obs` (`[R, actor_dim]`) and the critic on
+    /// `critic_obs` (`[R, critic_dim]`). PPO's loss and the runner's rollout call this.
+    ///
+    /// The default is [`evaluate_separately`] ([`Policy::actor`], then [`Policy::critic`]). A network
+    /// whose critic reads features the actor computes anyway (e.g. shared observation encoders)
+    /// overrides it to compute them once; the override must give the values and gradients of the
+    /// default for the observations it is used with, and document what it assumes about the two
+    /// groups.
+    fn evaluate(
+        &self,
+        g: &mut Graph,
+        actor_obs: Var,
+        critic_obs: Var,
+        actor_mem: Option<Memory<'_>>,
+        critic_mem: Option<Memory<'_>>,
+    ) -> (ActorOut, CriticOut) {
+        evaluate_separately(self, g, actor_obs, critic_obs, actor_mem, critic_mem)
+    }
+}
+
+/// [`Policy::actor`] on `actor_obs`, then [`Policy::critic`] on `critic_obs`: the default of
+/// [`Policy::evaluate`], callable on any policy (e.g. to check an override against it).
+pub fn evaluate_separately<P: Policy + ?Sized>(
+    policy: &P,
+    g: &mut Graph,
+    actor_obs: Var,
+    critic_obs: Var,
+    actor_mem: Option<Memory<'_>>,
+    critic_mem: Option<Memory<'_>>,
+) -> (ActorOut, CriticOut) {
+    let a = policy.actor(g, actor_obs, actor_mem);
+    let c = policy.critic(g, critic_obs, critic_mem);
+    (a, c)
 }
 
 /// How hidden layers are initialised.

@@ -215,7 +215,8 @@ pub struct LossTerms {
     pub kl: f32,
 }
 
-/// Build the PPO loss of `batch` on graph `g` (rsl_rl's `PPO.update` body).
+/// Build the PPO loss of `batch` on graph `g` (rsl_rl's `PPO.update` body), copying the batch into
+/// the graph. Both heads come from one [`Policy::evaluate`] call.
 ///
 /// # Panics
 /// If the batch does not fit the policy's sizes.
@@ -226,10 +227,41 @@ pub fn ppo_loss<P: Policy + ?Sized>(
     cfg: &PpoConfig,
     batch: &Minibatch,
 ) -> LossTerms {
+    loss_with(g, policy, cfg, batch, &mut |g, data, shape| {
+        g.input_slice(data, shape)
+    })
+}
+
+/// [`ppo_loss`] with the observations and actions read in place from `batch`
+/// ([`Graph::input_ref`]), which must then outlive the pass: the same values and gradients without
+/// the copies. [`Ppo::step_minibatch`] uses it.
+///
+/// # Panics
+/// If the batch does not fit the policy's sizes.
+#[track_caller]
+pub fn ppo_loss_borrowed<'t, P: Policy + ?Sized>(
+    g: &mut Graph<'t>,
+    policy: &P,
+    cfg: &PpoConfig,
+    batch: &'t Minibatch,
+) -> LossTerms {
+    loss_with(g, policy, cfg, batch, &mut |g, data, shape| {
+        g.input_ref(data, shape)
+    })
+}
+
+#[track_caller]
+fn loss_with<'t, 'd, P: Policy + ?Sized>(
+    g: &mut Graph<'t>,
+    policy: &P,
+    cfg: &PpoConfig,
+    batch: &'d Minibatch,
+    input: &mut dyn FnMut(&mut Graph<'t>, &'d [f32], [usize; 2]) -> Var,
+) -> LossTerms {
     let r = batch.len();
     let (da, dc, na) = (policy.actor_dim(), policy.critic_dim(), policy.action_dim());
-    let ao = g.input_slice(&batch.actor_obs, [r, da]);
-    let co = g.input_slice(&batch.critic_obs, [r, dc]);
+    let ao = input(g, &batch.actor_obs, [r, da]);
+    let co = input(g, &batch.critic_obs, [r, dc]);
     let (am, cm) = match &batch.seq {
         Some(s) => {
             let b = s.envs.len();
@@ -251,8 +283,8 @@ pub fn ppo_loss<P: Policy + ?Sized>(
         }
         None => (None, None),
     };
-    let act = policy.actor(g, ao, am);
-    let value = policy.critic(g, co, cm).value;
+    let (act, crit) = policy.evaluate(g, ao, co, am, cm);
+    let value = crit.value;
     // KL between the old and the current policy (values only).
     let kl = {
         let mu = g.value(act.mean);
@@ -273,23 +305,23 @@ pub fn ppo_loss<P: Policy + ?Sized>(
         }
         (total / r.max(1) as f64) as f32
     };
-    let actions = g.input_slice(&batch.actions, [r, na]);
+    let actions = input(g, &batch.actions, [r, na]);
     let logp = gaussian_log_prob(g, act.mean, act.log_std, actions);
     let ent = gaussian_entropy(g, act.log_std);
     let entropy = g.mean(ent);
-    let old_logp = g.input_slice(&batch.old_log_probs, [r, 1]);
+    let old_logp = input(g, &batch.old_log_probs, [r, 1]);
     let d = g.sub(logp, old_logp);
     let ratio = g.exp(d);
-    let adv = g.input_slice(&batch.advantages, [r, 1]);
+    let adv = input(g, &batch.advantages, [r, 1]);
     let neg_adv = g.neg(adv);
     let s1 = g.mul(ratio, neg_adv);
     let clipped = g.clamp(ratio, 1.0 - cfg.clip_param, 1.0 + cfg.clip_param);
     let s2 = g.mul(clipped, neg_adv);
     let smax = g.maximum(s1, s2);
     let surrogate = g.mean(smax);
-    let ret = g.input_slice(&batch.returns, [r, 1]);
+    let ret = input(g, &batch.returns, [r, 1]);
     let vl = if cfg.use_clipped_value_loss {
-        let tv = g.input_slice(&batch.target_values, [r, 1]);
+        let tv = input(g, &batch.target_values, [r, 1]);
         let dv = g.sub(value, tv);
         let dv = g.clamp(dv, -cfg.clip_param, cfg.clip_param);
         let vc = g.add(dv, tv);
@@ -390,7 +422,7 @@ impl Ppo {
         self.grads.zero();
         let (terms, vals) = {
             let mut g = self.tape.graph(policy.params());
-            let t = ppo_loss(&mut g, policy, &self.cfg, batch);
+            let t = ppo_loss_borrowed(&mut g, policy, &self.cfg, batch);
             let vals = [
                 g.scalar(t.surrogate),
                 g.scalar(t.value),

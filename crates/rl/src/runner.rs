@@ -275,9 +275,8 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
                 let ao = g.input_slice(&self.buf.actor, [n, da]);
                 let co = g.input_slice(&self.buf.critic, [n, dc]);
                 let am = Self::mem(&mut g, &self.actor_h, &self.episode_start, hd);
-                let a = self.policy.actor(&mut g, ao, am);
                 let cm = Self::mem(&mut g, &self.critic_h, &self.episode_start, hd);
-                let c = self.policy.critic(&mut g, co, cm);
+                let (a, c) = self.policy.evaluate(&mut g, ao, co, am, cm);
                 let mean = g.value(a.mean);
                 let ls = g.value(a.log_std);
                 let value = g.value(c.value);
