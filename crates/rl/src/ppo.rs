@@ -250,13 +250,16 @@ pub fn ppo_loss_borrowed<'t, P: Policy + ?Sized>(
     })
 }
 
+/// How [`loss_with`] puts a batch field into the graph (copied or borrowed).
+type InputFn<'a, 't, 'd> = dyn FnMut(&mut Graph<'t>, &'d [f32], [usize; 2]) -> Var + 'a;
+
 #[track_caller]
 fn loss_with<'t, 'd, P: Policy + ?Sized>(
     g: &mut Graph<'t>,
     policy: &P,
     cfg: &PpoConfig,
     batch: &'d Minibatch,
-    input: &mut dyn FnMut(&mut Graph<'t>, &'d [f32], [usize; 2]) -> Var,
+    input: &mut InputFn<'_, 't, 'd>,
 ) -> LossTerms {
     let r = batch.len();
     let (da, dc, na) = (policy.actor_dim(), policy.critic_dim(), policy.action_dim());
