@@ -69,6 +69,28 @@ pub(crate) fn table() -> &'static Table {
     })
 }
 
+/// [`Table`] split into its two halves, for vectorized gathers of 32-bit lanes: `q[j]` and
+/// `d[j] = q_{j+1} − q_j` (bit-identical to [`unpack`] of the packed entry).
+pub(crate) struct SplitTable {
+    pub(crate) q: [f32; BINS],
+    pub(crate) d: [f32; BINS],
+}
+
+/// The [`SplitTable`] of [`table`], built once.
+pub(crate) fn split_table() -> &'static SplitTable {
+    static T: OnceLock<SplitTable> = OnceLock::new();
+    T.get_or_init(|| {
+        let mut s = SplitTable {
+            q: [0.0; BINS],
+            d: [0.0; BINS],
+        };
+        for (j, &e) in table().iter().enumerate() {
+            (s.q[j], s.d[j]) = unpack(e);
+        }
+        s
+    })
+}
+
 /// The body part of one standard normal from the 21 low bits of `bits`: the signed in-bin value, and
 /// whether the bin is the tail bin (then the value is `±q_511` and must be replaced by [`tail`] with the
 /// same sign).

@@ -16,11 +16,14 @@
 //! resample. The episode key comes from the field's own `ChaCha8Rng` stream `(seed, env)`.
 //!
 //! Per-point noise is counter-based: the `i`-th point corrupted in an episode (counting every point of
-//! every scan and every [`NoiseField::corrupt`] call, in order) takes words `2i` and `2i + 1` of the
-//! SplitMix64 sequence seeded by the episode's point key, i.e. `mix(key + (2i + 1)·γ)` and
-//! `mix(key + (2i + 2)·γ)` with SplitMix64's finaliser `mix` and increment `γ`. Any point's words are
-//! computed directly from its index, so the batched scan path needs no sequential generator, and a
-//! batch of points gives bit for bit what the same points corrupted one by one give.
+//! every scan and every [`NoiseField::corrupt`] call, in order) takes four 32-bit words,
+//! word `j ∈ 0..4` being `mix32((4i + j)·m + a)` in wrapping 32-bit arithmetic, where `mix32` is the
+//! `lowbias32` integer finaliser and `m` (odd) and `a` come from the episode's point key. Any point's
+//! words are computed directly from its index, so the batched scan path needs no sequential generator
+//! and a batch of points gives bit for bit what the same points corrupted one by one give. Words 0 and 1
+//! decide missing and outliers, words 2 and 3 hold the bits of the three normals. Only 32-bit
+//! multiplies are involved, which vectorize on every SIMD instruction set. The index is taken modulo
+//! 2³² (the words repeat after 2³² points in one episode: 4.8 days of 208-point scans at 50 Hz).
 
 use glam::Vec2;
 use rand::{Rng, RngExt, SeedableRng};
@@ -500,14 +503,51 @@ fn floor_small(v: f32) -> i32 {
     (t.to_bits() as i32 - MAGIC.to_bits() as i32) - down
 }
 
-/// SplitMix64's increment.
-const GAMMA: u64 = 0x9e37_79b9_7f4a_7c15;
+/// The 32-bit finaliser of the per-point words (Wellons' `lowbias32`: two multiplies, three
+/// xorshifts; a bijection on `u32` with low avalanche bias). Only 32-bit multiplies, which every SIMD
+/// instruction set has (AVX2 has no 64-bit multiply).
+#[inline(always)]
+fn mix32(mut x: u32) -> u32 {
+    x ^= x >> 16;
+    x = x.wrapping_mul(0x21f0_aaad);
+    x ^= x >> 15;
+    x = x.wrapping_mul(0x735a_2d97);
+    x ^ (x >> 15)
+}
 
-/// The two words of point `index` of the per-point sequence seeded by `key` (see the module docs).
+/// The episode's keys of the per-point words: word `j ∈ 0..4` of point `i` is
+/// `mix32((4i + j)·mul + add)` in wrapping `u32` arithmetic (`mul` odd), see the module docs.
+#[derive(Debug, Clone, Copy)]
+struct WordKeys {
+    mul: u32,
+    add: u32,
+}
+
+impl WordKeys {
+    #[inline(always)]
+    fn new(point_key: u64) -> Self {
+        WordKeys {
+            mul: point_key as u32 | 1,
+            add: (point_key >> 32) as u32,
+        }
+    }
+
+    /// The argument of `mix32` for word 0 of point `i` (word `j` adds `j·mul`).
+    #[inline(always)]
+    fn base(self, i: u32) -> u32 {
+        i.wrapping_mul(self.mul.wrapping_mul(4))
+            .wrapping_add(self.add)
+    }
+}
+
+/// The two 64-bit words of point `index` (see the module docs): `w0 = word₀·2³² + word₁` (missing and
+/// outlier bits), `w1 = word₃·2³² + word₂` (the 63 bits of the three normals).
 #[inline(always)]
 fn point_words(key: u64, index: u64) -> (u64, u64) {
-    let s = key.wrapping_add(index.wrapping_mul(GAMMA.wrapping_mul(2)));
-    (splitmix(s), splitmix(s.wrapping_add(GAMMA)))
+    let k = WordKeys::new(key);
+    let b = k.base(index as u32);
+    let w = |j: u32| mix32(b.wrapping_add(j.wrapping_mul(k.mul))) as u64;
+    (w(0) << 32 | w(1), w(3) << 32 | w(2))
 }
 
 /// The largest `f32` below 1.
@@ -562,139 +602,176 @@ fn kernel(p: &Prepared, w0: u64, w1: u64, t: &crate::gauss::Table) -> Outcome {
     }
 }
 
-/// The outcome pass of [`NoiseField::corrupt_many`] over `np` points: normals from the gathered table
-/// entries and the words, missing flags, jittered positions and z changes, tail-bin flags; `param(k)`
-/// is point `k`'s region configuration. The same operations as [`kernel`], so bit-identical to it.
+/// Points per chunk of the fused noise kernel of [`NoiseField::corrupt_many`] (two AVX2 vectors or one
+/// AVX-512 vector of `f32`); 208 foot points are 13 chunks.
+const CHUNK: usize = 16;
+
+/// The region configuration of every point of a chunk (struct of arrays of [`Prepared`]).
+#[derive(Debug, Clone, Copy)]
+struct LaneParams {
+    missing_below: [u32; CHUNK],
+    outlier_below: [u32; CHUNK],
+    inv_outlier_below: [f32; CHUNK],
+    shift: [f32; CHUNK],
+    z_sigma: [f32; CHUNK],
+    xy_sigma: [f32; CHUNK],
+    outlier_magnitude: [f32; CHUNK],
+}
+
+impl LaneParams {
+    /// Every lane with the configuration `p`.
+    #[inline(always)]
+    fn splat(p: &Prepared) -> Self {
+        LaneParams {
+            missing_below: [p.missing_below; CHUNK],
+            outlier_below: [p.outlier_below; CHUNK],
+            inv_outlier_below: [p.inv_outlier_below; CHUNK],
+            shift: [p.shift; CHUNK],
+            z_sigma: [p.z_sigma; CHUNK],
+            xy_sigma: [p.xy_sigma; CHUNK],
+            outlier_magnitude: [p.outlier_magnitude; CHUNK],
+        }
+    }
+
+    /// Lane `k` as a [`Prepared`].
+    #[inline(always)]
+    fn lane(&self, k: usize) -> Prepared {
+        Prepared {
+            none: false,
+            missing_below: self.missing_below[k],
+            outlier_below: self.outlier_below[k],
+            inv_outlier_below: self.inv_outlier_below[k],
+            shift: self.shift[k],
+            z_sigma: self.z_sigma[k],
+            xy_sigma: self.xy_sigma[k],
+            outlier_magnitude: self.outlier_magnitude[k],
+        }
+    }
+
+    /// Set the lanes whose slot is `j` to `p` (bit-mask selects, which vectorize).
+    #[inline(always)]
+    fn blend(&mut self, slots: &[u32; CHUNK], j: u32, p: &Prepared) {
+        let mut mask = [0u32; CHUNK];
+        for k in 0..CHUNK {
+            mask[k] = 0u32.wrapping_sub((slots[k] == j) as u32);
+        }
+        let pick = |old: u32, new: u32, m: u32| (old & !m) | (new & m);
+        let pickf =
+            |old: f32, new: f32, m: u32| f32::from_bits(pick(old.to_bits(), new.to_bits(), m));
+        for k in 0..CHUNK {
+            let m = mask[k];
+            self.missing_below[k] = pick(self.missing_below[k], p.missing_below, m);
+            self.outlier_below[k] = pick(self.outlier_below[k], p.outlier_below, m);
+            self.inv_outlier_below[k] = pickf(self.inv_outlier_below[k], p.inv_outlier_below, m);
+            self.shift[k] = pickf(self.shift[k], p.shift, m);
+            self.z_sigma[k] = pickf(self.z_sigma[k], p.z_sigma, m);
+            self.xy_sigma[k] = pickf(self.xy_sigma[k], p.xy_sigma, m);
+            self.outlier_magnitude[k] = pickf(self.outlier_magnitude[k], p.outlier_magnitude, m);
+        }
+    }
+}
+
+/// One chunk of [`NoiseField::corrupt_many`]: `CHUNK` points (padding lanes repeat a real point) with
+/// point indices `first, first + 1, ...`. Returns the noisy heights and the missing flags. The same
+/// operations as [`kernel`] and [`NoiseField::corrupt_prepared`], so bit-identical to them.
 #[inline(always)]
-fn outcomes(
-    np: usize,
-    (ms, os): (&[u32], &[u32]),
-    normal_bits: &[Vec<u32>; 3],
-    entries: &[Vec<u64>; 3],
-    (px, py): (&[f32], &[f32]),
-    tails: &mut [u8],
-    (jx, jy, dz): (&mut [f32], &mut [f32], &mut [f32]),
-    miss: &mut [bool],
-    param: impl Fn(usize) -> Prepared,
-) {
-    let (ms, os, px, py) = (&ms[..np], &os[..np], &px[..np], &py[..np]);
-    let (b0, b1, b2) = (
-        &normal_bits[0][..np],
-        &normal_bits[1][..np],
-        &normal_bits[2][..np],
-    );
-    let (e0, e1, e2) = (&entries[0][..np], &entries[1][..np], &entries[2][..np]);
-    let (tails, miss) = (&mut tails[..np], &mut miss[..np]);
-    let (jx, jy, dz) = (&mut jx[..np], &mut jy[..np], &mut dz[..np]);
+fn noise_chunk(
+    grid: &HeightGrid,
+    (t, split): (&crate::gauss::Table, &crate::gauss::SplitTable),
+    point_key: u64,
+    first: u64,
+    (x, y, truth): (&[f32; CHUNK], &[f32; CHUNK], &[f32; CHUNK]),
+    p: &LaneParams,
+    jitter: bool,
+) -> ([f32; CHUNK], [bool; CHUNK]) {
+    let keys = WordKeys::new(point_key);
+    let base0 = keys.base(first as u32);
+    let (step, mul) = (keys.mul.wrapping_mul(4), keys.mul);
+    // Words and their fields (vectorized 32-bit arithmetic).
+    let (mut mb, mut ob) = ([0u32; CHUNK], [0u32; CHUNK]);
+    let mut nb = [[0u32; CHUNK]; 3];
+    for k in 0..CHUNK {
+        let b = base0.wrapping_add((k as u32).wrapping_mul(step));
+        let w0 = mix32(b);
+        let w1 = mix32(b.wrapping_add(mul));
+        let w2 = mix32(b.wrapping_add(mul.wrapping_mul(2)));
+        let w3 = mix32(b.wrapping_add(mul.wrapping_mul(3)));
+        // As `discrete_bits` and `gauss::three` on the 64-bit words of `point_words`.
+        mb[k] = w0 >> 1;
+        ob[k] = w1 & 0x7fff_ffff;
+        nb[0][k] = w2 & 0x1f_ffff;
+        nb[1][k] = ((w2 >> 21) | (w3 << 11)) & 0x1f_ffff;
+        nb[2][k] = (w3 >> 10) & 0x1f_ffff;
+    }
+    // `q_j` and `q_{j+1} − q_j` of each normal's bin (gathers of 32-bit lanes).
+    let (mut q, mut d) = ([[0.0f32; CHUNK]; 3], [[0.0f32; CHUNK]; 3]);
+    for i in 0..3 {
+        for k in 0..CHUNK {
+            let j = (nb[i][k] >> 1) as usize & (crate::gauss::BINS - 1);
+            (q[i][k], d[i][k]) = (split.q[j], split.d[j]);
+        }
+    }
+    // Outcomes (vectorized): `gauss::body` on the fetched entries, `discrete_from`, the kernel.
     let last = crate::gauss::BINS as u32 - 1;
-    // `gauss::body` on the entry already fetched for these bits.
-    let normal = |e: u64, bits: u32| {
-        let (q, d) = crate::gauss::unpack(e);
+    let normal = |q: f32, d: f32, bits: u32| {
         let f = ((((bits >> 10) & 0x7ff) as i32) as f32 + 0.5) * (1.0 / 2048.0);
         let sign = (bits & 1) << 31;
         f32::from_bits((q + f * d).to_bits() ^ sign)
     };
-    for k in 0..np {
-        let p = param(k);
-        let nx = normal(e0[k], b0[k]);
-        let ny = normal(e1[k], b1[k]);
-        let nz = normal(e2[k], b2[k]);
-        tails[k] = (((b0[k] >> 1) & last) == last) as u8
-            | ((((b1[k] >> 1) & last) == last) as u8) << 1
-            | ((((b2[k] >> 1) & last) == last) as u8) << 2;
-        let (m, shift) = discrete_from(&p, ms[k], os[k]);
-        miss[k] = m;
-        jx[k] = px[k] + p.xy_sigma * nx;
-        jy[k] = py[k] + p.xy_sigma * ny;
-        dz[k] = shift + p.z_sigma * nz;
+    let (mut jx, mut jy, mut dz) = ([0.0f32; CHUNK], [0.0f32; CHUNK], [0.0f32; CHUNK]);
+    let mut miss = [false; CHUNK];
+    let mut tails = 0u32;
+    for k in 0..CHUNK {
+        let nx = normal(q[0][k], d[0][k], nb[0][k]);
+        let ny = normal(q[1][k], d[1][k], nb[1][k]);
+        let nz = normal(q[2][k], d[2][k], nb[2][k]);
+        let tail = (((nb[0][k] >> 1) & last) == last)
+            | (((nb[1][k] >> 1) & last) == last)
+            | (((nb[2][k] >> 1) & last) == last);
+        tails |= (tail as u32) << k;
+        let u = ((ob[k] as i32) as f32 * p.inv_outlier_below[k]).min(BELOW_ONE);
+        let outlier = if ob[k] < p.outlier_below[k] {
+            p.outlier_magnitude[k] * (2.0 * u - 1.0)
+        } else {
+            0.0
+        };
+        miss[k] = mb[k] < p.missing_below[k];
+        jx[k] = x[k] + p.xy_sigma[k] * nx;
+        jy[k] = y[k] + p.xy_sigma[k] * ny;
+        dz[k] = (p.shift[k] + outlier) + p.z_sigma[k] * nz;
     }
+    // About one point in 170 has a normal in the tail bin: redo those exactly.
+    while tails != 0 {
+        let k = tails.trailing_zeros() as usize;
+        tails &= tails - 1;
+        let (w0, w1) = point_words(point_key, first.wrapping_add(k as u64));
+        let o = kernel(&p.lane(k), w0, w1, t);
+        jx[k] = x[k] + o.dx;
+        jy[k] = y[k] + o.dy;
+        dz[k] = o.dz;
+    }
+    let mut out = [0.0f32; CHUNK];
+    if jitter {
+        let jh = grid.heights_lanes(&jx, &jy);
+        for k in 0..CHUNK {
+            out[k] = if p.xy_sigma[k] > 0.0 { jh[k] } else { truth[k] } + dz[k];
+        }
+    } else {
+        for k in 0..CHUNK {
+            out[k] = truth[k] + dz[k];
+        }
+    }
+    (out, miss)
 }
 
-/// Reusable buffers of [`NoiseField::corrupt_many`] (struct of arrays over one batch of points).
+/// Reusable buffers of [`NoiseField::corrupt_many`]'s region assignment.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct NoiseScratch {
     regions: Vec<(RegionId, Prepared)>,
     slot: Vec<u32>,
     cx: Vec<i32>,
     cy: Vec<i32>,
-    local: Vec<u32>,
-    /// The packed table entry of each bin (`q_j`, `q_{j+1} − q_j`).
-    entry: [Vec<u64>; 3],
-    /// The missing bits and outlier bits of `w0`, the 21 bits of each normal in `w1`.
-    mbits: Vec<u32>,
-    obits: Vec<u32>,
-    nbits: [Vec<u32>; 3],
-    /// The point's region configuration, spread over the points.
-    missing_below: Vec<u32>,
-    outlier_below: Vec<u32>,
-    inv_outlier_below: Vec<f32>,
-    shift: Vec<f32>,
-    z_sigma: Vec<f32>,
-    xy_sigma: Vec<f32>,
-    outlier_magnitude: Vec<f32>,
-    tails: Vec<u8>,
-    jx: Vec<f32>,
-    jy: Vec<f32>,
-    jh: Vec<f32>,
-    dz: Vec<f32>,
-    /// The inputs, padded to a multiple of [`LANES`].
-    px: Vec<f32>,
-    py: Vec<f32>,
-    pt: Vec<f32>,
-    /// The outputs, padded.
-    out: Vec<f32>,
-    miss: Vec<bool>,
-    /// The padded length the buffers hold.
-    len: usize,
-    lookup: crate::terrain::LookupBlock,
-}
-
-/// The batched passes run over a multiple of this many points (8 `f32` lanes of AVX2); 208 foot points
-/// need no padding.
-const LANES: usize = 8;
-
-impl NoiseScratch {
-    /// Size every per-point buffer to `np` points (a no-op when it already is).
-    #[inline(always)]
-    fn fit(&mut self, np: usize) {
-        if self.len == np {
-            return;
-        }
-        self.len = np;
-        for v in self.entry.iter_mut() {
-            v.resize(np, 0);
-        }
-        for v in [
-            &mut self.missing_below,
-            &mut self.outlier_below,
-            &mut self.mbits,
-            &mut self.obits,
-        ]
-        .into_iter()
-        .chain(self.nbits.iter_mut())
-        {
-            v.resize(np, 0);
-        }
-        for v in [
-            &mut self.inv_outlier_below,
-            &mut self.shift,
-            &mut self.z_sigma,
-            &mut self.xy_sigma,
-            &mut self.outlier_magnitude,
-            &mut self.jx,
-            &mut self.jy,
-            &mut self.jh,
-            &mut self.dz,
-            &mut self.px,
-            &mut self.py,
-            &mut self.pt,
-            &mut self.out,
-        ] {
-            v.resize(np, 0.0);
-        }
-        self.tails.resize(np, 0);
-        self.miss.resize(np, false);
-    }
+    used: Vec<u32>,
 }
 
 /// The last Voronoi cell looked up and its 3 × 3 neighbouring sites (cell units), for the scanner.
@@ -972,23 +1049,25 @@ impl NoiseField {
         Some(h + k.dz)
     }
 
-    /// The region slot of every point (`s.slot[k]` indexes `s.regions`, one entry per distinct region
-    /// with its prepared configuration).
+    /// The region slot of every point (`s.slot[k]` indexes `s.regions`, entries with their prepared
+    /// configurations; `s.used` lists the slots that occur).
     ///
     /// Rectangles without fixed regions (the training case) take an O(1) path: every point's cell index
-    /// in one vectorizable pass, then a small raster over the batch's bounding box of cells maps cells
-    /// to slots. Everything else (fixed regions, Voronoi cells, huge boxes, NaN positions) goes point by
+    /// in one vectorizable pass, and the slot is the cell's index in the raster over the batch's
+    /// bounding box of cells. Everything else (fixed regions, Voronoi cells, huge boxes, NaN positions) goes point by
     /// point through [`NoiseField::region_at_cached`].
     #[inline(always)]
     fn assign_regions(&self, xs: &[f32], ys: &[f32], s: &mut NoiseScratch) {
         let n = xs.len();
         s.regions.clear();
+        s.used.clear();
         s.slot.clear();
         s.slot.resize(n, 0);
         match &self.background {
             Background::Uniform(_) if self.fixed.is_empty() => {
                 let id = RegionId::Uniform;
                 s.regions.push((id, self.prepare(&self.region_config(id))));
+                s.used.push(0);
                 return;
             }
             Background::Regions(c)
@@ -998,6 +1077,7 @@ impl NoiseField {
                     return;
                 }
                 s.regions.clear();
+                s.used.clear();
             }
             _ => {}
         }
@@ -1021,6 +1101,7 @@ impl NoiseField {
             };
             s.slot[k] = slot;
         }
+        s.used.extend(0..s.regions.len() as u32);
     }
 
     /// The rectangle fast path of [`NoiseField::assign_regions`]; `false` if the batch's cells span more
@@ -1056,25 +1137,26 @@ impl NoiseField {
             // The whole batch in one region (`slot` is all 0 already).
             let id = RegionId::Cell(x0, y0);
             s.regions.push((id, self.prepare(&self.region_config(id))));
+            s.used.push(0);
             return true;
         }
-        s.local.clear();
-        s.local.resize(w * h, u32::MAX);
-        let (cxs, cys, slots) = (&mut s.cx[..n], &s.cy[..n], &mut s.slot[..n]);
-        // Raster index of every point's cell (vectorized), kept in `cx`.
+        // Slot = raster index of the point's cell (vectorized); `used` marks the cells that occur.
+        let (cxs, cys, slots) = (&s.cx[..n], &s.cy[..n], &mut s.slot[..n]);
+        let mut used = 0u64;
         for k in 0..n {
-            cxs[k] = (cxs[k] - x0) + w as i32 * (cys[k] - y0);
+            let c = (cxs[k] - x0) as u32 + w as u32 * (cys[k] - y0) as u32;
+            slots[k] = c;
+            used |= 1u64 << (c & 63);
         }
-        for k in 0..n {
-            let c = cxs[k] as usize;
-            let mut slot = s.local[c];
-            if slot == u32::MAX {
-                let id = RegionId::Cell(x0 + (c % w) as i32, y0 + (c / w) as i32);
-                slot = s.regions.len() as u32;
-                s.regions.push((id, self.prepare(&self.region_config(id))));
-                s.local[c] = slot;
-            }
-            slots[k] = slot;
+        // Every raster cell gets an entry (unused ones a no-noise placeholder that no point refers to).
+        let idle = self.prepare(&NoiseConfig::NONE);
+        s.regions.resize(w * h, (RegionId::Uniform, idle));
+        while used != 0 {
+            let c = used.trailing_zeros() as usize;
+            used &= used - 1;
+            let id = RegionId::Cell(x0 + (c % w) as i32, y0 + (c / w) as i32);
+            s.regions[c] = (id, self.prepare(&self.region_config(id)));
+            s.used.push(c as u32);
         }
         true
     }
@@ -1085,9 +1167,9 @@ impl NoiseField {
     /// `xs, ys`: world positions; `truth`: their true heights; on return `noisy[k]` is the noisy height
     /// and `missing[k]` whether the point is missing (its `noisy[k]` is then meaningless).
     ///
-    /// Branch-free passes over the points (the compiler vectorizes them when this is inlined into a
-    /// SIMD-dispatched caller): regions, words, normals and outcomes, then the re-read at the jittered
-    /// positions only if some region jitters, and a scalar patch for the rare Gaussian tail samples.
+    /// Regions first, then one fused, branch-free kernel per chunk of [`CHUNK`] points (words, normals,
+    /// outcomes, the re-read at the jittered positions), which the compiler vectorizes when this is
+    /// inlined into a SIMD-dispatched caller; a scalar patch for the rare Gaussian tail samples.
     #[inline(always)]
     pub(crate) fn corrupt_many(
         &mut self,
@@ -1110,153 +1192,54 @@ impl NoiseField {
         let first = self.draws;
         self.draws += n as u64;
         self.assign_regions(xs, ys, s);
-        if s.regions.iter().all(|(_, p)| p.none) {
+        let (regions, used) = (&s.regions, &s.used[..]);
+        if used.iter().all(|&j| regions[j as usize].1.none) {
             noisy.copy_from_slice(truth);
             missing.fill(false);
             return;
         }
-        let jitter = s.regions.iter().any(|(_, p)| p.xy_sigma > 0.0);
-        let t = self.gauss;
-        // Every pass runs over `np`, a multiple of the vector width, so the vectorized loops have no
-        // scalar remainder; the padding repeats the last point and is dropped at the end.
-        let np = n.next_multiple_of(LANES);
-        s.fit(np);
-        let last_slot = s.slot[n - 1];
-        s.slot.resize(np, last_slot);
-        let padded = np != n;
-        if padded {
-            for (dst, src) in [(&mut s.px, xs), (&mut s.py, ys), (&mut s.pt, truth)] {
-                dst[..n].copy_from_slice(src);
-                dst[n..np].fill(src[n - 1]);
-            }
-        }
-        let (px, py, pt): (&[f32], &[f32], &[f32]) = if padded {
-            (&s.px, &s.py, &s.pt)
-        } else {
-            (xs, ys, truth)
-        };
-        let (miss, out): (&mut [bool], &mut [f32]) = if padded {
-            (&mut s.miss[..np], &mut s.out[..np])
-        } else {
-            (&mut *missing, &mut *noisy)
-        };
-
-        // Words (vectorized 64-bit arithmetic).
-        // `point_words` with the sequence state carried from point to point (an add instead of a
-        // multiply per point).
-        let mut state = self
-            .point_key
-            .wrapping_add(first.wrapping_mul(GAMMA.wrapping_mul(2)));
-        // The words, stored as their fields in 32-bit lanes (vectorized): missing and outlier bits of
-        // `w0`, the 21 bits of each normal in `w1`.
-        {
-            let (mb, ob) = (&mut s.mbits[..np], &mut s.obits[..np]);
-            let [nb0, nb1, nb2] = &mut s.nbits;
-            let (nb0, nb1, nb2) = (&mut nb0[..np], &mut nb1[..np], &mut nb2[..np]);
-            for k in 0..np {
-                let (w0, w1) = (splitmix(state), splitmix(state.wrapping_add(GAMMA)));
-                state = state.wrapping_add(GAMMA.wrapping_mul(2));
-                (mb[k], ob[k]) = discrete_bits(w0);
-                nb0[k] = w1 as u32 & 0x1f_ffff;
-                nb1[k] = (w1 >> 21) as u32 & 0x1f_ffff;
-                nb2[k] = (w1 >> 42) as u32 & 0x1f_ffff;
-            }
-        }
-        // Table gather (one 64-bit load per normal; the rest of `gauss::body` is in the outcome pass).
-        for i in 0..3 {
-            let (nb, e) = (&s.nbits[i][..np], &mut s.entry[i][..np]);
-            for k in 0..np {
-                e[k] = t[(nb[k] >> 1) as usize & (crate::gauss::BINS - 1)];
-            }
-        }
-        // Outcomes (vectorized; the same operations as `kernel`, so bit-identical to it), with the
-        // region configuration either the same for all points or spread over them.
-        if s.regions.len() == 1 {
-            let p = s.regions[0].1;
-            s.xy_sigma.fill(p.xy_sigma);
-            outcomes(
-                np,
-                (&s.mbits, &s.obits),
-                &s.nbits,
-                &s.entry,
-                (px, py),
-                &mut s.tails,
-                (&mut s.jx, &mut s.jy, &mut s.dz),
-                miss,
-                #[inline(always)]
-                |_| p,
-            );
-        } else {
-            let mut k = 0;
-            let slots = &s.slot[..np];
-            while k < np {
-                let slot = slots[k];
-                let e = k + 1 + slots[k + 1..].iter().take_while(|&&l| l == slot).count();
-                let p = &s.regions[slot as usize].1;
-                s.missing_below[k..e].fill(p.missing_below);
-                s.outlier_below[k..e].fill(p.outlier_below);
-                s.inv_outlier_below[k..e].fill(p.inv_outlier_below);
-                s.shift[k..e].fill(p.shift);
-                s.z_sigma[k..e].fill(p.z_sigma);
-                s.xy_sigma[k..e].fill(p.xy_sigma);
-                s.outlier_magnitude[k..e].fill(p.outlier_magnitude);
-                k = e;
-            }
-            let (mb, ob) = (&s.missing_below[..np], &s.outlier_below[..np]);
-            let (inv, mag) = (&s.inv_outlier_below[..np], &s.outlier_magnitude[..np]);
-            let (shift, zs, xys) = (&s.shift[..np], &s.z_sigma[..np], &s.xy_sigma[..np]);
-            outcomes(
-                np,
-                (&s.mbits, &s.obits),
-                &s.nbits,
-                &s.entry,
-                (px, py),
-                &mut s.tails,
-                (&mut s.jx, &mut s.jy, &mut s.dz),
-                miss,
-                #[inline(always)]
-                |k| Prepared {
-                    none: false,
-                    missing_below: mb[k],
-                    outlier_below: ob[k],
-                    inv_outlier_below: inv[k],
-                    shift: shift[k],
-                    z_sigma: zs[k],
-                    xy_sigma: xys[k],
-                    outlier_magnitude: mag[k],
-                },
-            );
-        }
-        // About one point in 170 has a normal in the tail bin: redo those exactly.
-        for (c, chunk) in s.tails[..n].chunks(8).enumerate() {
-            if chunk.iter().all(|&t| t == 0) {
-                continue;
-            }
-            for k in (8 * c..).take(chunk.len()) {
-                if s.tails[k] != 0 {
-                    let (w0, w1) = point_words(self.point_key, first + k as u64);
-                    let o = kernel(&s.regions[s.slot[k] as usize].1, w0, w1, t);
-                    s.jx[k] = xs[k] + o.dx;
-                    s.jy[k] = ys[k] + o.dy;
-                    s.dz[k] = o.dz;
+        let jitter = used.iter().any(|&j| regions[j as usize].1.xy_sigma > 0.0);
+        let first_params = LaneParams::splat(&regions[used[0] as usize].1);
+        let (t, key) = (self.gauss, self.point_key);
+        let split = crate::gauss::split_table();
+        for c0 in (0..n).step_by(CHUNK) {
+            let m = (n - c0).min(CHUNK);
+            // The chunk's inputs; a short last chunk repeats its last point.
+            let (mut x, mut y, mut h) = ([0.0f32; CHUNK], [0.0f32; CHUNK], [0.0f32; CHUNK]);
+            let mut sl = [0u32; CHUNK];
+            if m == CHUNK {
+                x.copy_from_slice(&xs[c0..c0 + CHUNK]);
+                y.copy_from_slice(&ys[c0..c0 + CHUNK]);
+                h.copy_from_slice(&truth[c0..c0 + CHUNK]);
+                sl.copy_from_slice(&s.slot[c0..c0 + CHUNK]);
+            } else {
+                for (dst, src) in [(&mut x, xs), (&mut y, ys), (&mut h, truth)] {
+                    dst[..m].copy_from_slice(&src[c0..n]);
+                    dst[m..].fill(src[n - 1]);
                 }
+                sl[..m].copy_from_slice(&s.slot[c0..n]);
+                sl[m..].fill(s.slot[n - 1]);
             }
-        }
-        let (pt, dz) = (&pt[..np], &s.dz[..np]);
-        if jitter {
-            grid.heights_block(&s.jx[..np], &s.jy[..np], &mut s.jh[..np], &mut s.lookup);
-            let (jh, xys) = (&s.jh[..np], &s.xy_sigma[..np]);
-            for k in 0..np {
-                out[k] = if xys[k] > 0.0 { jh[k] } else { pt[k] } + dz[k];
+            // Lanes start with the first used region's configuration; every other region present in
+            // the chunk is blended in (vectorized selects).
+            let mut p = first_params;
+            for &j in &used[1..] {
+                if !sl.iter().fold(false, |a, &l| a | (l == j)) {
+                    continue;
+                }
+                p.blend(&sl, j, &regions[j as usize].1);
             }
-        } else {
-            for k in 0..np {
-                out[k] = pt[k] + dz[k];
-            }
-        }
-        if padded {
-            noisy.copy_from_slice(&s.out[..n]);
-            missing.copy_from_slice(&s.miss[..n]);
+            let (out, miss) = noise_chunk(
+                grid,
+                (t, split),
+                key,
+                first.wrapping_add(c0 as u64),
+                (&x, &y, &h),
+                &p,
+                jitter,
+            );
+            noisy[c0..c0 + m].copy_from_slice(&out[..m]);
+            missing[c0..c0 + m].copy_from_slice(&miss[..m]);
         }
     }
 

@@ -172,7 +172,6 @@ struct Scratch {
     y: Vec<f32>,
     h: Vec<f32>,
     missing: Vec<bool>,
-    lookup: crate::terrain::LookupBlock,
     noise: NoiseScratch,
 }
 
@@ -313,7 +312,7 @@ impl Scanner {
     fn heights(&self, grid: &HeightGrid, s: &mut Scratch) {
         s.h.resize(s.x.len(), 0.0);
         match self.interpolation {
-            Interpolation::Triangles => grid.heights_block(&s.x, &s.y, &mut s.h, &mut s.lookup),
+            Interpolation::Triangles => grid.heights_block(&s.x, &s.y, &mut s.h),
             Interpolation::Bilinear => {
                 for i in 0..s.x.len() {
                     s.h[i] = grid.height_bilinear(s.x[i], s.y[i]);

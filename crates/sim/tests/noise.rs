@@ -414,7 +414,7 @@ fn seed_0_noise_samples_are_frozen() {
         }
         f.advance(0.02);
     }
-    assert_eq!(h, 3_624_976_144_299_790_528, "seed-0 noise stream changed");
+    assert_eq!(h, 5_618_756_458_755_384_984, "seed-0 noise stream changed");
 }
 
 #[test]

@@ -520,7 +520,7 @@ fn seeded_scan_values_are_frozen() {
         "seeded true scan values changed"
     );
     assert_eq!(
-        noise, 1_048_299_154_012_837_945,
+        noise, 6_443_966_462_295_593_619,
         "seeded noisy scan values changed"
     );
 }

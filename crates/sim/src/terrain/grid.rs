@@ -58,33 +58,6 @@ pub struct ParryLayout {
     pub rotation_xyzw: [f32; 4],
 }
 
-/// Working arrays of one 64-point block of [`HeightGrid::heights_at`], kept by the caller so that they
-/// are not zeroed for every block.
-#[derive(Debug, Clone)]
-pub(crate) struct LookupBlock {
-    idx: [u32; 64],
-    us: [f32; 64],
-    vs: [f32; 64],
-    h00: [f32; 64],
-    h10: [f32; 64],
-    h01: [f32; 64],
-    h11: [f32; 64],
-}
-
-impl Default for LookupBlock {
-    fn default() -> Self {
-        LookupBlock {
-            idx: [0; 64],
-            us: [0.0; 64],
-            vs: [0.0; 64],
-            h00: [0.0; 64],
-            h10: [0.0; 64],
-            h01: [0.0; 64],
-            h11: [0.0; 64],
-        }
-    }
-}
-
 /// `v` truncated, as a float and as an integer, for `0 <= v < 2²²` (not NaN): `(v as i32) as f32` and
 /// `v as i32`, with plain float and integer operations that vectorize (Rust's saturating `as` does not).
 #[inline(always)]
@@ -95,6 +68,27 @@ fn trunc_small(v: f32) -> (f32, u32) {
     let down = (r - MAGIC > v) as u32;
     let i = (r.to_bits() - MAGIC.to_bits()) - down;
     (r - MAGIC - down as f32, i)
+}
+
+/// Pass 3 of the batched lookups (vectorized): interpolate on parry's triangles, as
+/// [`HeightGrid::height`] does.
+#[inline(always)]
+fn triangles<const B: usize>(
+    h00: &[f32; B],
+    h10: &[f32; B],
+    h01: &[f32; B],
+    h11: &[f32; B],
+    us: &[f32; B],
+    vs: &[f32; B],
+    out: &mut [f32; B],
+) {
+    for k in 0..B {
+        let (h00, h10, h01, h11) = (h00[k], h10[k], h01[k], h11[k]);
+        let (u, v) = (us[k], vs[k]);
+        let lower = h00 + u * (h10 - h00) + v * (h01 - h00);
+        let upper = h11 + (1.0 - u) * (h01 - h11) + (1.0 - v) * (h10 - h11);
+        out[k] = if u + v <= 1.0 { lower } else { upper };
+    }
 }
 
 impl HeightGrid {
@@ -269,7 +263,7 @@ impl HeightGrid {
     }
 
     /// [`HeightGrid::height`] at many points: `out[k] = height(xs[k], ys[k])`, bit-identical to the
-    /// one-point lookup. Processes blocks of 64 points in passes the compiler vectorizes (cell and
+    /// one-point lookup. Processes blocks of 16 points in passes the compiler vectorizes (cell and
     /// in-cell coordinates, then the four-sample gather, then the triangle select), compiled for the
     /// CPU's best instruction set (runtime dispatch); the scanner uses the same kernel.
     ///
@@ -277,23 +271,16 @@ impl HeightGrid {
     /// If `xs`, `ys` and `out` differ in length.
     #[track_caller]
     pub fn heights_at(&self, xs: &[f32], ys: &[f32], out: &mut [f32]) {
-        let mut block = LookupBlock::default();
         crate::simd::dispatch(
             #[inline(always)]
-            || self.heights_block(xs, ys, out, &mut block),
+            || self.heights_block(xs, ys, out),
         )
     }
 
     /// The kernel of [`HeightGrid::heights_at`], to be inlined into a SIMD-dispatched caller.
     #[track_caller]
     #[inline(always)]
-    pub(crate) fn heights_block(
-        &self,
-        xs: &[f32],
-        ys: &[f32],
-        out: &mut [f32],
-        block: &mut LookupBlock,
-    ) {
+    pub(crate) fn heights_block(&self, xs: &[f32], ys: &[f32], out: &mut [f32]) {
         assert!(
             xs.len() == ys.len() && xs.len() == out.len(),
             "HeightGrid::heights_at: {} xs, {} ys and {} outputs",
@@ -301,7 +288,7 @@ impl HeightGrid {
             ys.len(),
             out.len()
         );
-        const B: usize = 64;
+        const B: usize = 16;
         let n = xs.len();
         let full = n / B * B;
         for ((bx, by), bo) in xs[..full]
@@ -309,53 +296,56 @@ impl HeightGrid {
             .zip(ys[..full].chunks_exact(B))
             .zip(out[..full].chunks_exact_mut(B))
         {
-            self.block(
-                bx.try_into().unwrap(),
-                by.try_into().unwrap(),
-                B,
-                bo.try_into().unwrap(),
-                block,
-            );
+            let h = self.heights_lanes::<B>(bx.try_into().unwrap(), by.try_into().unwrap());
+            bo.copy_from_slice(&h);
         }
         let m = n - full;
         if m > 0 {
             // The tail, padded with its last point, through the same fixed-size passes.
-            let (mut bx, mut by, mut bo) = ([xs[n - 1]; B], [ys[n - 1]; B], [0.0f32; B]);
+            let (mut bx, mut by) = ([xs[n - 1]; B], [ys[n - 1]; B]);
             bx[..m].copy_from_slice(&xs[full..]);
             by[..m].copy_from_slice(&ys[full..]);
-            self.block(&bx, &by, m, &mut bo, block);
-            out[full..].copy_from_slice(&bo[..m]);
+            let h = self.heights_lanes::<B>(&bx, &by);
+            out[full..].copy_from_slice(&h[..m]);
         }
     }
 
-    /// The first `m` of 64 points (the rest are padding): fixed-size passes, so the vectorized loops
-    /// have no scalar remainder.
+    /// [`HeightGrid::height`] at `B` points held in arrays (the noise kernel's jittered re-read), with
+    /// the same operations as the batched lookup, so bit-identical to it. Every lane is read, so padding
+    /// lanes must hold real coordinates (e.g. copies of the last point).
     #[inline(always)]
-    fn block(
+    pub(crate) fn heights_lanes<const B: usize>(&self, bx: &[f32; B], by: &[f32; B]) -> [f32; B] {
+        let (mut idx, mut us, mut vs) = ([0u32; B], [0.0f32; B], [0.0f32; B]);
+        self.cells(bx, by, &mut idx, &mut us, &mut vs);
+        // Gather the four samples: one bounds check per point (the index is in range by construction;
+        // `nx` and the index fit in 32 bits, so the check needs no overflow test).
+        let (h, nx) = (&self.heights[..], self.nx as u32 as usize);
+        let (mut h00, mut h10, mut h01, mut h11) = ([0.0f32; B], [0.0; B], [0.0; B], [0.0; B]);
+        for k in 0..B {
+            let i = idx[k] as usize;
+            let cell = &h[i..i + nx + 2];
+            (h00[k], h10[k], h01[k], h11[k]) = (cell[0], cell[1], cell[nx], cell[nx + 1]);
+        }
+        let mut out = [0.0f32; B];
+        triangles(&h00, &h10, &h01, &h11, &us, &vs, &mut out);
+        out
+    }
+
+    /// Pass 1 of the batched lookups (vectorized): cell index and in-cell coordinates. As in `locate`,
+    /// a NaN coordinate keeps NaN in `u`/`v` (so the height is NaN) while the cell index stays valid.
+    #[inline(always)]
+    fn cells<const B: usize>(
         &self,
-        bx: &[f32; 64],
-        by: &[f32; 64],
-        m: usize,
-        bo: &mut [f32; 64],
-        block: &mut LookupBlock,
+        bx: &[f32; B],
+        by: &[f32; B],
+        idx: &mut [u32; B],
+        us: &mut [f32; B],
+        vs: &mut [f32; B],
     ) {
-        const B: usize = 64;
-        let LookupBlock {
-            idx,
-            us,
-            vs,
-            h00,
-            h10,
-            h01,
-            h11,
-        } = block;
         let (ox, oy, inv) = (self.origin.x, self.origin.y, self.inv_resolution);
         let (max_x, max_y) = ((self.nx - 1) as f32, (self.ny - 1) as f32);
         let (lim_x, lim_y) = ((self.nx - 2) as f32, (self.ny - 2) as f32);
-        let (h, nx) = (&self.heights[..], self.nx);
-        let last = h.len() - nx - 2;
-        // Pass 1 (vectorized): cell and in-cell coordinates. As in `locate`, a NaN coordinate keeps
-        // NaN in `u`/`v` (so the height is NaN) while the cell index stays valid.
+        let nx = self.nx;
         for k in 0..B {
             let fx = ((bx[k] - ox) * inv).clamp(0.0, max_x);
             let fy = ((by[k] - oy) * inv).clamp(0.0, max_y);
@@ -364,20 +354,6 @@ impl HeightGrid {
             idx[k] = iy.wrapping_mul(nx as u32).wrapping_add(ix);
             us[k] = fx - cx;
             vs[k] = fy - cy;
-        }
-        // Pass 2: gather the four samples (one bounds check per point).
-        for k in 0..m.min(B) {
-            let i = (idx[k] as usize).min(last);
-            let cell = &h[i..i + nx + 2];
-            (h00[k], h10[k], h01[k], h11[k]) = (cell[0], cell[1], cell[nx], cell[nx + 1]);
-        }
-        // Pass 3 (vectorized): interpolate on parry's triangles.
-        for k in 0..B {
-            let (h00, h10, h01, h11) = (h00[k], h10[k], h01[k], h11[k]);
-            let (u, v) = (us[k], vs[k]);
-            let lower = h00 + u * (h10 - h00) + v * (h01 - h00);
-            let upper = h11 + (1.0 - u) * (h01 - h11) + (1.0 - v) * (h10 - h11);
-            bo[k] = if u + v <= 1.0 { lower } else { upper };
         }
     }
 

@@ -41,7 +41,6 @@ use crate::config::{Validate, non_negative, positive};
 
 pub use curriculum::{difficulty, next_level};
 pub use generators::TerrainKind;
-pub(crate) use grid::LookupBlock;
 pub use grid::{HeightGrid, ParryLayout};
 
 /// Default sample spacing of the map (m); see the module docs for the measured choice.
