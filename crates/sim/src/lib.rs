@@ -149,32 +149,38 @@
 //!   (2 threads, 1.94×).
 
 //! ## Cost
-//! `cargo bench -p wary --bench scan` (release, 2 shared vCPUs, load average 2.2–2.7 while measured;
-//! the `scan_cpu` group counts the benchmarking thread's CPU time, the `scan` group wall time),
-//! criterion medians, 208 foot points per robot on the default map under the default region noise:
+//! 208 foot points per robot on the default map under the default region noise. Instructions per
+//! robot from callgrind (`examples/scan_cost.rs`, recipe in its docs; valgrind has no AVX-512, so these
+//! count the AVX2 path), CPU time per robot from `cargo bench -p wary --bench scan -- --noplot
+//! scan_cpu` (criterion medians of the benchmarking thread's CPU time; this CPU takes the AVX-512
+//! path):
 //!
-//! | case | CPU time per robot | wall time per robot | instructions per robot (callgrind) |
-//! |---|---|---|---|
-//! | true + noisy, 1 robot | 2.90 µs | 3.64 µs | 46.4 k |
-//! | true + noisy, 256 robots | 3.68 µs | 4.23 µs | 44.1 k |
-//! | true only, 1 robot | 0.51 µs | 0.53 µs | 8.9 k |
-//! | true only, 256 robots | 0.67 µs | 0.63 µs | 8.8 k |
+//! | case | instructions, before → now | CPU time now (12:38 UTC, load 6.6–6.9) |
+//! |---|---|---|
+//! | true + noisy, 1 robot | 46.4 k → **27.0 k** | 5.27 µs |
+//! | true + noisy, 256 robots | 44.1 k → **26.2 k** | 4.90 µs |
+//! | true only, 1 robot | 8.9 k → 6.6 k | 1.11 µs |
+//! | true only, 256 robots | 8.7 k → 6.4 k | 1.64 µs |
 //!
-//! (Before the counter-based noise and the vectorized passes: 90 k / 90 k / 18 k / 17 k instructions,
-//! 7.2 / 8.0 / 1.1 / 1.5 µs of CPU measured back to back with `examples/scan_cost.rs`.) The issue's
-//! target, ≤ 3 µs per robot including the noise, is met for one robot in that run and **not** for 256
-//! (3.7 µs). CPU time on this shared machine moves with what runs on the sibling hyperthread: the same
-//! binaries measured 3.3–6.5 µs (and the old code 7.2–12.6 µs) at other moments of the same session, so
-//! the one-robot figure is borderline; the instruction counts are the stable comparison. With 256
-//! robots spread over the 20 MB map the four-sample gathers of the two grid reads per point (true and
-//! jittered position) miss the cache (they double their share of the profile, to ~12 %).
-//! A later sitting on the idle machine in a slow phase (10:32 UTC, load ~1; the PyTorch nn anchor
-//! was 1.7–1.9× slower than in a fast phase) gave 6.0 µs (1 robot) and 6.5 µs (256 robots) of CPU per
-//! robot for true + noisy, and 1.1 / 1.5 µs for the true scan alone.
-//! Per point the noise takes two SplitMix64 words (vectorized), three table normals, and a second
-//! grid read where the region jitters; every pass is a plain loop compiled for AVX2 through `pulp`'s
-//! runtime dispatch ([`terrain::HeightGrid::heights_at`] uses the same kernel).
+//! "Before" is the code with SplitMix64 words and separate passes over the whole batch. Measured back
+//! to back with `scan_cost` in the same sitting (load 6.4–6.6, a slow, busy phase of this shared
+//! machine), true + noisy took 9.7–10.7 µs (256 robots) and 7.9–9.0 µs (1 robot) of CPU per robot
+//! before and 6.1–6.7 µs and 5.4–5.7 µs now; the true scan alone did not change measurably
+//! (1.8–2.1 µs / 1.4–1.7 µs). The old code measured 2.90 µs (1 robot) and 3.68 µs (256) in an
+//! earlier fast phase; the new code has not been timed in one. The target, ≤ 3 µs per robot
+//! including the noise, is **not** met in the slow phase measured here (4.9–5.3 µs), and the
+//! instruction goal meant to meet it in every phase (≤ 18 k) is not reached (27 k).
 //!
+//! Per point the noise takes four 32-bit `mix32` words (only 32-bit multiplies, which AVX2 has),
+//! three table normals and a second grid read where the region jitters, fused into one kernel per
+//! 16 points (`noise::corrupt_many`); region configurations are blended into the lanes by bit masks,
+//! one region at a time. What is left is mostly gathers: on the AVX2 path the 4 + 4 grid samples and
+//! the 6 table values of every point are loaded one by one (a bounds check per grid cell; gathers
+//! cannot be written without `unsafe`), which with the register spills of the 16-point kernel is
+//! about half the instructions; on the AVX-512 path the compiler gathers the table (`vgatherdps`)
+//! but still loads the grid samples one by one, and with 256 robots over the 20 MB map those loads
+//! miss the cache.
+
 //! ## Limitations
 //! - Speed is below the 5,000 policy steps/s per core target (see above).
 //! - Joints are rapier impulse joints: at the default 2 × 4 solver iterations (joint warm start on) the
