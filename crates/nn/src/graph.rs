@@ -1072,10 +1072,31 @@ impl<'t> Graph<'t> {
     /// If `x`'s last axis is not `in` or `b` is not `[out]`.
     #[track_caller]
     pub fn linear(&mut self, x: Var, w: Var, b: Option<Var>) -> Var {
+        let (v, mut buf, n) = self.affine("linear", x, w, b, |x, w, b| Op::Linear { x, w, b });
+        if let Some(b) = b {
+            let bias = self.value(b);
+            for row in buf.chunks_exact_mut(n) {
+                add_into(row, bias);
+            }
+        }
+        self.put(v, buf)
+    }
+
+    /// The node of an affine map and its `x · wᵀ` product (bias not yet added), after checking the
+    /// shapes as [`Graph::linear`] documents; `n` is the output width.
+    #[track_caller]
+    fn affine(
+        &mut self,
+        name: &str,
+        x: Var,
+        w: Var,
+        b: Option<Var>,
+        op: impl FnOnce(Var, Var, Option<Var>) -> Op,
+    ) -> (Var, Vec<f32>, usize) {
         let (sx, sw) = (self.shape(x), self.shape(w));
         assert!(
             sw.rank() == 2 && sx.cols() == sw.dims()[1],
-            "linear: input {sx:?} does not fit weight {sw:?} ([out, in])"
+            "{name}: input {sx:?} does not fit weight {sw:?} ([out, in])"
         );
         let (rows, k, n) = (sx.rows(), sw.dims()[1], sw.dims()[0]);
         if let Some(b) = b {
@@ -1083,11 +1104,11 @@ impl<'t> Graph<'t> {
             assert_eq!(
                 sb.numel(),
                 n,
-                "linear: bias {sb:?} does not fit weight {sw:?}"
+                "{name}: bias {sb:?} does not fit weight {sw:?}"
             );
         }
         let rg = self.rg(x) || self.rg(w) || b.is_some_and(|b| self.rg(b));
-        let (v, mut buf) = self.alloc(Op::Linear { x, w, b }, sx.with_cols(n), rg);
+        let (v, mut buf) = self.alloc(op(x, w, b), sx.with_cols(n), rg);
         gemm(
             &mut buf,
             self.value(x),
@@ -1100,13 +1121,7 @@ impl<'t> Graph<'t> {
             false,
             self.par,
         );
-        if let Some(b) = b {
-            let bias = self.value(b);
-            for row in buf.chunks_exact_mut(n) {
-                add_into(row, bias);
-            }
-        }
-        self.put(v, buf)
+        (v, buf, n)
     }
 
     /// An affine map followed by an elementwise function, `f(x · wᵀ + b)`, as one node: the bias add
@@ -1123,34 +1138,12 @@ impl<'t> Graph<'t> {
             let y = self.linear(x, w, b);
             return self.unary(y, f);
         }
-        let (sx, sw) = (self.shape(x), self.shape(w));
-        assert!(
-            sw.rank() == 2 && sx.cols() == sw.dims()[1],
-            "linear_act: input {sx:?} does not fit weight {sw:?} ([out, in])"
-        );
-        let (rows, k, n) = (sx.rows(), sw.dims()[1], sw.dims()[0]);
-        if let Some(b) = b {
-            let sb = self.shape(b);
-            assert_eq!(
-                sb.numel(),
-                n,
-                "linear_act: bias {sb:?} does not fit weight {sw:?}"
-            );
-        }
-        let rg = self.rg(x) || self.rg(w) || b.is_some_and(|b| self.rg(b));
-        let (v, mut buf) = self.alloc(Op::LinearAct { x, w, b, f }, sx.with_cols(n), rg);
-        gemm(
-            &mut buf,
-            self.value(x),
-            self.value(w),
-            rows,
-            k,
-            n,
-            false,
-            true,
-            false,
-            self.par,
-        );
+        let (v, mut buf, n) = self.affine("linear_act", x, w, b, |x, w, b| Op::LinearAct {
+            x,
+            w,
+            b,
+            f,
+        });
         let bias = b.map(|b| self.value(b));
         bias_act_forward(f, &mut buf, bias, n);
         self.put(v, buf)

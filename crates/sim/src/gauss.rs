@@ -106,8 +106,9 @@ pub(crate) fn body(t: &Table, bits: u64) -> (f32, bool) {
     (x, j == BINS - 1)
 }
 
+/// The SplitMix64 finaliser (Steele, Lea and Flood 2014): one 64-bit word from a counter or key.
 #[inline(always)]
-fn splitmix(mut z: u64) -> u64 {
+pub(crate) fn splitmix(mut z: u64) -> u64 {
     z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
     z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);

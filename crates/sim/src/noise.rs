@@ -32,6 +32,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::SimError;
 use crate::config::{Validate, finite, non_negative, positive, probability};
+use crate::gauss::splitmix;
 use crate::terrain::HeightGrid;
 
 /// The value a missing point takes in the noisy scan: `0.0`, i.e. terrain at the anchor's (foot's)
@@ -792,14 +793,6 @@ impl Default for SiteCache {
 
 /// One corrupted point: its noisy height, or `None` if missing.
 pub type NoisyHeight = Option<f32>;
-
-#[inline(always)]
-fn splitmix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
-}
 
 /// A uniform in `[0, 1)` from the top 24 bits.
 #[inline(always)]

@@ -247,9 +247,9 @@ fn batch(n: usize) -> (Vec<[f32; 3]>, Vec<f32>, Vec<NoiseField>) {
     (feet, yaw, fields)
 }
 
-#[test]
-fn results_do_not_depend_on_batch_split_or_threads() {
-    let map = TerrainMap::generate(
+/// The 3-level, 8-column curriculum map of seed 1 that the batch tests scan.
+fn small_map() -> TerrainMap {
+    TerrainMap::generate(
         &TerrainConfig {
             levels: 3,
             columns: 8,
@@ -257,7 +257,12 @@ fn results_do_not_depend_on_batch_split_or_threads() {
         },
         1,
     )
-    .unwrap();
+    .unwrap()
+}
+
+#[test]
+fn results_do_not_depend_on_batch_split_or_threads() {
+    let map = small_map();
     let grid = map.grid();
     let scanner = Scanner::new(ScanPattern::foot_rings());
     let n = 12;
@@ -372,15 +377,7 @@ fn missing_anchors_panic_naming_the_sizes() {
 /// also cover the scanner.
 #[test]
 fn batched_noise_equals_point_by_point_noise() {
-    let map = TerrainMap::generate(
-        &TerrainConfig {
-            levels: 3,
-            columns: 8,
-            ..Default::default()
-        },
-        1,
-    )
-    .unwrap();
+    let map = small_map();
     let grid = map.grid();
     let n = 5;
     let (feet, yaw, _) = batch(n);
@@ -479,15 +476,7 @@ fn batched_noise_equals_point_by_point_noise() {
 /// Value stability: freezes the batched scan path (truth, noise and mask) for seed 7 on a seed-1 map.
 #[test]
 fn seeded_scan_values_are_frozen() {
-    let map = TerrainMap::generate(
-        &TerrainConfig {
-            levels: 3,
-            columns: 8,
-            ..Default::default()
-        },
-        1,
-    )
-    .unwrap();
+    let map = small_map();
     let scanner = Scanner::new(ScanPattern::foot_rings());
     let (feet, yaw, mut fields) = batch(6);
     let mut b = Buffers::new(6 * 208);
