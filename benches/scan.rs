@@ -7,6 +7,12 @@
 //! long samples), which stays meaningful on a shared, busy machine where wall time mostly measures the
 //! wait for a core.
 //!
+//! `scan_cpu/direct_208` is the issue's reference workload, "direct interpolation of 208 points": the
+//! plain per-point loop over the public API (rotate the offset by the robot's yaw, one
+//! [`HeightGrid::height`](wary_sim::terrain::HeightGrid::height) call per point, minus the foot
+//! height), no noise. Measured in the same sitting as the scanner, it calibrates the machine's speed
+//! for this memory-bound workload (the issue measured it at ~4.4 µs per robot).
+//!
 //! Run: `cargo bench -p wary --bench scan` (instruction counts: `examples/scan_cost.rs`).
 
 use std::hint::black_box;
@@ -129,6 +135,39 @@ fn bench_scan_cpu(c: &mut Criterion<ThreadCpu>) {
                     yaw: &b.yaw,
                 };
                 feet.scan_true(black_box(grid), input, &mut b.truth);
+                black_box(&b.truth);
+            })
+        });
+        let offsets = feet.pattern().offsets().to_vec();
+        let a = feet.pattern().anchors();
+        let direct = |b: &mut Batch| {
+            let grid = black_box(grid);
+            let mut out = b.truth.iter_mut();
+            for (r, &yaw) in b.yaw.iter().enumerate() {
+                let (s, c) = yaw.sin_cos();
+                for &[ax, ay, az] in &b.anchors[r * a..(r + 1) * a] {
+                    for o in &offsets {
+                        let (x, y) = (ax + (c * o.x - s * o.y), ay + (s * o.x + c * o.y));
+                        *out.next().expect("one value per point") = grid.height(x, y) - az;
+                    }
+                }
+            }
+        };
+        // The anchor does the scanner's work: the same true scan, bit for bit.
+        direct(&mut b);
+        let reference = b.truth.clone();
+        let input = ScanInput {
+            anchors: &b.anchors,
+            yaw: &b.yaw,
+        };
+        feet.scan_true(grid, input, &mut b.truth);
+        assert_eq!(
+            b.truth, reference,
+            "direct_208 differs from Scanner::scan_true"
+        );
+        g.bench_with_input(BenchmarkId::new("direct_208", n), &n, |bench, _| {
+            bench.iter(|| {
+                direct(&mut b);
                 black_box(&b.truth);
             })
         });
