@@ -319,16 +319,29 @@ impl HeightGrid {
         self.cells(bx, by, &mut idx, &mut us, &mut vs);
         // Gather the four samples: one bounds check per point (the index is in range by construction;
         // `nx` and the index fit in 32 bits, so the check needs no overflow test).
-        let (h, nx) = (&self.heights[..], self.nx as u32 as usize);
         let (mut h00, mut h10, mut h01, mut h11) = ([0.0f32; B], [0.0; B], [0.0; B], [0.0; B]);
+        let (rows0, rows1) = self.row_pairs();
         for k in 0..B {
-            let i = idx[k] as usize;
-            let cell = &h[i..i + nx + 2];
-            (h00[k], h10[k], h01[k], h11[k]) = (cell[0], cell[1], cell[nx], cell[nx + 1]);
+            // `idx < last` by construction (the clamp keeps it there and costs one vector min); with it
+            // the compiler sees every read in bounds and gathers the lanes.
+            let i = (idx[k] as usize).min(rows0.len() - 2);
+            (h00[k], h10[k]) = (rows0[i], rows0[i + 1]);
+            (h01[k], h11[k]) = (rows1[i], rows1[i + 1]);
         }
         let mut out = [0.0f32; B];
         triangles(&h00, &h10, &h01, &h11, &us, &vs, &mut out);
         out
+    }
+
+    /// The heights without the last row and without the first row (the lower and the upper samples of
+    /// every cell at the same index), equally long and at least 2 long.
+    #[inline(always)]
+    fn row_pairs(&self) -> (&[f32], &[f32]) {
+        let h = &self.heights[..];
+        let n = h.len() - self.nx;
+        // Holds for every grid (`ny >= 2` and `nx >= 2`); stated so the compiler knows it.
+        assert!(n >= 2 && n <= h.len());
+        (&h[..n], &h[h.len() - n..])
     }
 
     /// Pass 1 of the batched lookups (vectorized): cell index and in-cell coordinates. As in `locate`,
