@@ -678,7 +678,7 @@ impl LaneParams {
 #[inline(always)]
 fn noise_chunk(
     grid: &HeightGrid,
-    (t, split): (&crate::gauss::Table, &crate::gauss::SplitTable),
+    (t, avx512): (&crate::gauss::Table, Option<crate::simd::Avx512>),
     point_key: u64,
     first: u64,
     (x, y, truth): (&[f32; CHUNK], &[f32; CHUNK], &[f32; CHUNK]),
@@ -704,32 +704,30 @@ fn noise_chunk(
         nb[1][k] = ((w2 >> 21) | (w3 << 11)) & 0x1f_ffff;
         nb[2][k] = (w3 >> 10) & 0x1f_ffff;
     }
-    // `q_j` and `q_{j+1} − q_j` of each normal's bin (gathers of 32-bit lanes).
-    let (mut q, mut d) = ([[0.0f32; CHUNK]; 3], [[0.0f32; CHUNK]; 3]);
-    for i in 0..3 {
-        for k in 0..CHUNK {
-            let j = (nb[i][k] >> 1) as usize & (crate::gauss::BINS - 1);
-            (q[i][k], d[i][k]) = (split.q[j], split.d[j]);
+    // Bin and in-bin coordinate of each normal's magnitude (vectorized), and the lanes with a tail.
+    let (mut bin, mut fr) = ([[0u32; CHUNK]; 3], [[0.0f32; CHUNK]; 3]);
+    let mut tails = 0u32;
+    for k in 0..CHUNK {
+        let mut tail = false;
+        for i in 0..3 {
+            let r = nb[i][k] >> 1;
+            (bin[i][k], fr[i][k]) = crate::gauss::locate(r);
+            tail |= r < crate::gauss::TAIL_R;
         }
+        tails |= (tail as u32) << k;
     }
-    // Outcomes (vectorized): `gauss::body` on the fetched entries, `discrete_from`, the kernel.
-    let last = crate::gauss::BINS as u32 - 1;
-    let normal = |q: f32, d: f32, bits: u32| {
-        let f = ((((bits >> 10) & 0x7ff) as i32) as f32 + 0.5) * (1.0 / 2048.0);
-        let sign = (bits & 1) << 31;
-        f32::from_bits((q + f * d).to_bits() ^ sign)
+    // Each bin's cubic: in-register permutes on AVX-512, indexed loads elsewhere (the same values).
+    let c = crate::simd::lookup32(avx512, &t.c, &bin);
+    // Outcomes (vectorized): `gauss::body` on the fetched coefficients, `discrete_from`, the kernel.
+    let normal = |i: usize, k: usize| {
+        let [c0, c1, c2, c3] = [c[i][0][k], c[i][1][k], c[i][2][k], c[i][3][k]];
+        let m = crate::gauss::horner(c0, c1, c2, c3, fr[i][k]);
+        f32::from_bits(m.to_bits() ^ ((nb[i][k] & 1) << 31))
     };
     let (mut jx, mut jy, mut dz) = ([0.0f32; CHUNK], [0.0f32; CHUNK], [0.0f32; CHUNK]);
     let mut miss = [false; CHUNK];
-    let mut tails = 0u32;
     for k in 0..CHUNK {
-        let nx = normal(q[0][k], d[0][k], nb[0][k]);
-        let ny = normal(q[1][k], d[1][k], nb[1][k]);
-        let nz = normal(q[2][k], d[2][k], nb[2][k]);
-        let tail = (((nb[0][k] >> 1) & last) == last)
-            | (((nb[1][k] >> 1) & last) == last)
-            | (((nb[2][k] >> 1) & last) == last);
-        tails |= (tail as u32) << k;
+        let (nx, ny, nz) = (normal(0, k), normal(1, k), normal(2, k));
         let u = ((ob[k] as i32) as f32 * p.inv_outlier_below[k]).min(BELOW_ONE);
         let outlier = if ob[k] < p.outlier_below[k] {
             p.outlier_magnitude[k] * (2.0 * u - 1.0)
@@ -741,7 +739,7 @@ fn noise_chunk(
         jy[k] = y[k] + p.xy_sigma[k] * ny;
         dz[k] = (p.shift[k] + outlier) + p.z_sigma[k] * nz;
     }
-    // About one point in 170 has a normal in the tail bin: redo those exactly.
+    // About one point in 22,000 has a normal in the tail (`|x| > 4.32`): redo those exactly.
     while tails != 0 {
         let k = tails.trailing_zeros() as usize;
         tails &= tails - 1;
@@ -1194,7 +1192,7 @@ impl NoiseField {
         let jitter = used.iter().any(|&j| regions[j as usize].1.xy_sigma > 0.0);
         let first_params = LaneParams::splat(&regions[used[0] as usize].1);
         let (t, key) = (self.gauss, self.point_key);
-        let split = crate::gauss::split_table();
+        let avx512 = crate::simd::avx512();
         for c0 in (0..n).step_by(CHUNK) {
             let m = (n - c0).min(CHUNK);
             // The chunk's inputs; a short last chunk repeats its last point.
@@ -1224,7 +1222,7 @@ impl NoiseField {
             }
             let (out, miss) = noise_chunk(
                 grid,
-                (t, split),
+                (t, avx512),
                 key,
                 first.wrapping_add(c0 as u64),
                 (&x, &y, &h),

@@ -414,7 +414,8 @@ fn seed_0_noise_samples_are_frozen() {
         }
         f.advance(0.02);
     }
-    assert_eq!(h, 5_618_756_458_755_384_984, "seed-0 noise stream changed");
+    // Changed with the 32-bin cubic normal sampler (the uniform bits and the point words did not).
+    assert_eq!(h, 13_066_694_794_531_914_101, "seed-0 noise stream changed");
 }
 
 #[test]

@@ -508,8 +508,9 @@ fn seeded_scan_values_are_frozen() {
         truth, 2_182_743_997_903_710_331,
         "seeded true scan values changed"
     );
+    // Changed with the 32-bin cubic normal sampler (truth unchanged).
     assert_eq!(
-        noise, 6_443_966_462_295_593_619,
+        noise, 16_103_120_168_554_133_463,
         "seeded noisy scan values changed"
     );
 }
