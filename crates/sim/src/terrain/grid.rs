@@ -321,10 +321,12 @@ impl HeightGrid {
         // `nx` and the index fit in 32 bits, so the check needs no overflow test).
         let (mut h00, mut h10, mut h01, mut h11) = ([0.0f32; B], [0.0; B], [0.0; B], [0.0; B]);
         let (rows0, rows1) = self.row_pairs();
+        // Every index is below `rows0.len() - 1` by construction; clamping to that (and to 2³¹, which
+        // grids never reach) costs one vector min and lets the compiler see every read in bounds and
+        // gather the lanes with 32-bit indices.
+        let lim = (rows0.len() - 2).min(i32::MAX as usize) as u32;
         for k in 0..B {
-            // `idx < last` by construction (the clamp keeps it there and costs one vector min); with it
-            // the compiler sees every read in bounds and gathers the lanes.
-            let i = (idx[k] as usize).min(rows0.len() - 2);
+            let i = idx[k].min(lim) as usize;
             (h00[k], h10[k]) = (rows0[i], rows0[i + 1]);
             (h01[k], h11[k]) = (rows1[i], rows1[i + 1]);
         }
