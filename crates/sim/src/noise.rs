@@ -1229,8 +1229,14 @@ impl NoiseField {
                 &p,
                 jitter,
             );
-            noisy[c0..c0 + m].copy_from_slice(&out[..m]);
-            missing[c0..c0 + m].copy_from_slice(&miss[..m]);
+            if m == CHUNK {
+                // Fixed-size copies stay inline (a variable-length one is a `memcpy` call).
+                noisy[c0..c0 + CHUNK].copy_from_slice(&out);
+                missing[c0..c0 + CHUNK].copy_from_slice(&miss);
+            } else {
+                noisy[c0..n].copy_from_slice(&out[..m]);
+                missing[c0..n].copy_from_slice(&miss[..m]);
+            }
         }
     }
 
