@@ -325,10 +325,24 @@ impl HeightGrid {
         // grids never reach) costs one vector min and lets the compiler see every read in bounds and
         // gather the lanes with 32-bit indices.
         let lim = (rows0.len() - 2).min(i32::MAX as usize) as u32;
+        // Each row's two samples as one 8-byte read (half the gathered elements).
+        let (b0, b1) = (
+            pulp::bytemuck::cast_slice::<f32, u8>(rows0),
+            pulp::bytemuck::cast_slice::<f32, u8>(rows1),
+        );
+        let pair = |bytes: &[u8], i: usize| {
+            let w = u64::from_ne_bytes(bytes[4 * i..4 * i + 8].try_into().expect("8 bytes"));
+            let (first, second) = if cfg!(target_endian = "little") {
+                (w as u32, (w >> 32) as u32)
+            } else {
+                ((w >> 32) as u32, w as u32)
+            };
+            (f32::from_bits(first), f32::from_bits(second))
+        };
         for k in 0..B {
             let i = idx[k].min(lim) as usize;
-            (h00[k], h10[k]) = (rows0[i], rows0[i + 1]);
-            (h01[k], h11[k]) = (rows1[i], rows1[i + 1]);
+            (h00[k], h10[k]) = pair(b0, i);
+            (h01[k], h11[k]) = pair(b1, i);
         }
         let mut out = [0.0f32; B];
         triangles(&h00, &h10, &h01, &h11, &us, &vs, &mut out);
