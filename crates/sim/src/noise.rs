@@ -676,9 +676,9 @@ impl LaneParams {
 /// point indices `first, first + 1, ...`. Returns the noisy heights and the missing flags. The same
 /// operations as [`kernel`] and [`NoiseField::corrupt_prepared`], so bit-identical to them.
 #[inline(always)]
-fn noise_chunk(
+fn noise_chunk<const PAIRS: bool>(
     grid: &HeightGrid,
-    (t, avx512): (&crate::gauss::Table, Option<crate::simd::Avx512>),
+    (t, isa): (&crate::gauss::Table, crate::simd::Isa),
     point_key: u64,
     first: u64,
     (x, y, truth): (&[f32; CHUNK], &[f32; CHUNK], &[f32; CHUNK]),
@@ -716,8 +716,9 @@ fn noise_chunk(
         }
         tails |= (tail as u32) << k;
     }
-    // Each bin's cubic: in-register permutes on AVX-512, indexed loads elsewhere (the same values).
-    let c = crate::simd::lookup32(avx512, &t.c, &bin);
+    // Each bin's cubic: in-register permutes on AVX-512 and AVX2, indexed loads elsewhere (the same
+    // values).
+    let c = crate::simd::lookup32(isa, &t.c, &bin);
     // Outcomes (vectorized): `gauss::body` on the fetched coefficients, `discrete_from`, the kernel.
     let normal = |i: usize, k: usize| {
         let [c0, c1, c2, c3] = [c[i][0][k], c[i][1][k], c[i][2][k], c[i][3][k]];
@@ -751,7 +752,7 @@ fn noise_chunk(
     }
     let mut out = [0.0f32; CHUNK];
     if jitter {
-        let jh = grid.heights_lanes(&jx, &jy);
+        let jh = grid.heights_lanes::<CHUNK, PAIRS>(&jx, &jy);
         for k in 0..CHUNK {
             out[k] = if p.xy_sigma[k] > 0.0 { jh[k] } else { truth[k] } + dz[k];
         }
@@ -1160,9 +1161,10 @@ impl NoiseField {
     ///
     /// Regions first, then one fused, branch-free kernel per chunk of [`CHUNK`] points (words, normals,
     /// outcomes, the re-read at the jittered positions), which the compiler vectorizes when this is
-    /// inlined into a SIMD-dispatched caller; a scalar patch for the rare Gaussian tail samples.
+    /// inlined into a SIMD-dispatched caller; a scalar patch for the rare Gaussian tail samples. `PAIRS`
+    /// as in `HeightGrid::heights_lanes`.
     #[inline(always)]
-    pub(crate) fn corrupt_many(
+    pub(crate) fn corrupt_many<const PAIRS: bool>(
         &mut self,
         grid: &HeightGrid,
         xs: &[f32],
@@ -1192,7 +1194,7 @@ impl NoiseField {
         let jitter = used.iter().any(|&j| regions[j as usize].1.xy_sigma > 0.0);
         let first_params = LaneParams::splat(&regions[used[0] as usize].1);
         let (t, key) = (self.gauss, self.point_key);
-        let avx512 = crate::simd::avx512();
+        let isa = crate::simd::isa();
         for c0 in (0..n).step_by(CHUNK) {
             let m = (n - c0).min(CHUNK);
             // The chunk's inputs; a short last chunk repeats its last point.
@@ -1220,9 +1222,9 @@ impl NoiseField {
                 }
                 p.blend(&sl, j, &regions[j as usize].1);
             }
-            let (out, miss) = noise_chunk(
+            let (out, miss) = noise_chunk::<PAIRS>(
                 grid,
-                (t, avx512),
+                (t, isa),
                 key,
                 first.wrapping_add(c0 as u64),
                 (&x, &y, &h),

@@ -257,8 +257,14 @@ impl Scanner {
             crate::simd::dispatch(
                 #[inline(always)]
                 || {
+                    let pairs = crate::simd::isa().is_avx512();
                     for r in 0..n {
-                        self.robot_true(grid, &input, r, scratch, &mut truth[r * p..(r + 1) * p]);
+                        let out = &mut truth[r * p..(r + 1) * p];
+                        if pairs {
+                            self.robot_true::<true>(grid, &input, r, scratch, out);
+                        } else {
+                            self.robot_true::<false>(grid, &input, r, scratch, out);
+                        }
                     }
                 },
             )
@@ -266,7 +272,7 @@ impl Scanner {
     }
 
     #[inline(always)]
-    fn robot_true(
+    fn robot_true<const PAIRS: bool>(
         &self,
         grid: &HeightGrid,
         input: &ScanInput<'_>,
@@ -277,7 +283,7 @@ impl Scanner {
         let a = self.pattern.anchors;
         let k = self.pattern.offsets.len();
         self.positions(input, r, s);
-        self.heights(grid, s);
+        self.heights::<PAIRS>(grid, s);
         for j in 0..a {
             let az = input.anchors[r * a + j][2];
             for i in j * k..(j + 1) * k {
@@ -307,12 +313,13 @@ impl Scanner {
         }
     }
 
-    /// True heights at `s.x, s.y` into `s.h`.
+    /// True heights at `s.x, s.y` into `s.h` (`PAIRS` as in `HeightGrid::heights_lanes`: true where
+    /// AVX-512 gathers).
     #[inline(always)]
-    fn heights(&self, grid: &HeightGrid, s: &mut Scratch) {
+    fn heights<const PAIRS: bool>(&self, grid: &HeightGrid, s: &mut Scratch) {
         s.h.resize(s.x.len(), 0.0);
         match self.interpolation {
-            Interpolation::Triangles => grid.heights_block(&s.x, &s.y, &mut s.h),
+            Interpolation::Triangles => grid.heights_block::<PAIRS>(&s.x, &s.y, &mut s.h),
             Interpolation::Bilinear => {
                 for i in 0..s.x.len() {
                     s.h[i] = grid.height_bilinear(s.x[i], s.y[i]);
@@ -322,7 +329,7 @@ impl Scanner {
     }
 
     #[inline(always)]
-    fn robot_with(
+    fn robot_with<const PAIRS: bool>(
         &self,
         grid: &HeightGrid,
         input: &ScanInput<'_>,
@@ -336,9 +343,9 @@ impl Scanner {
         let a = self.pattern.anchors;
         let k = self.pattern.offsets.len();
         self.positions(input, r, s);
-        self.heights(grid, s);
+        self.heights::<PAIRS>(grid, s);
         s.missing.resize(a * k, false);
-        field.corrupt_many(grid, &s.x, &s.y, &s.h, noisy, &mut s.missing, &mut s.noise);
+        field.corrupt_many::<PAIRS>(grid, &s.x, &s.y, &s.h, noisy, &mut s.missing, &mut s.noise);
         for j in 0..a {
             let az = input.anchors[r * a + j][2];
             let span = j * k..(j + 1) * k;
@@ -386,18 +393,16 @@ impl Scanner {
             crate::simd::dispatch(
                 #[inline(always)]
                 || {
+                    let pairs = crate::simd::isa().is_avx512();
                     for r in 0..n {
                         let s = r * p..(r + 1) * p;
-                        self.robot_with(
-                            grid,
-                            &input,
-                            r,
-                            &mut fields[r],
-                            scratch,
-                            &mut out.truth[s.clone()],
-                            &mut out.noisy[s.clone()],
-                            &mut out.missing[s],
-                        );
+                        let (field, t) = (&mut fields[r], &mut out.truth[s.clone()]);
+                        let (nz, m) = (&mut out.noisy[s.clone()], &mut out.missing[s]);
+                        if pairs {
+                            self.robot_with::<true>(grid, &input, r, field, scratch, t, nz, m);
+                        } else {
+                            self.robot_with::<false>(grid, &input, r, field, scratch, t, nz, m);
+                        }
                     }
                 },
             )
@@ -436,7 +441,13 @@ impl Scanner {
                 SCRATCH.with_borrow_mut(|s| {
                     crate::simd::dispatch(
                         #[inline(always)]
-                        || self.robot_with(grid, &input, r, f, s, t, nz, m),
+                        || {
+                            if crate::simd::isa().is_avx512() {
+                                self.robot_with::<true>(grid, &input, r, f, s, t, nz, m)
+                            } else {
+                                self.robot_with::<false>(grid, &input, r, f, s, t, nz, m)
+                            }
+                        },
                     )
                 })
             });

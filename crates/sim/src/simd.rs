@@ -16,62 +16,122 @@ pub(crate) fn dispatch<R>(f: impl FnOnce() -> R) -> R {
     ARCH.get_or_init(pulp::Arch::new).dispatch(f)
 }
 
-/// The AVX-512 token of `pulp` (x86-64 only): its intrinsics without pointers are safe methods.
-#[cfg(target_arch = "x86_64")]
-pub(crate) use pulp::x86::V4 as Avx512;
-
-/// No AVX-512 off x86-64 (never constructed).
-#[cfg(not(target_arch = "x86_64"))]
+/// The instruction set the scanner's explicit SIMD steps use (detected once, see [`isa`]). The
+/// results never depend on it.
 #[derive(Debug, Clone, Copy)]
-pub(crate) struct Avx512;
+pub(crate) enum Isa {
+    /// AVX-512 (F, BW, CD, DQ, VL): `pulp`'s x86-v4 token, whose pointer-free intrinsics are safe methods.
+    #[cfg(target_arch = "x86_64")]
+    Avx512(pulp::x86::V4),
+    /// AVX2 and FMA: `pulp`'s x86-v3 token.
+    #[cfg(target_arch = "x86_64")]
+    Avx2(pulp::x86::V3),
+    /// Anything else: plain code.
+    Plain,
+}
 
-/// The AVX-512 token if this CPU has AVX-512 (F, BW, CD, DQ, VL), detected once.
+impl Isa {
+    /// Whether this is [`Isa::Avx512`].
+    #[inline(always)]
+    pub(crate) fn is_avx512(self) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        if let Isa::Avx512(_) = self {
+            return true;
+        }
+        false
+    }
+}
+
+/// The best [`Isa`] of this CPU, detected once.
 #[inline(always)]
-pub(crate) fn avx512() -> Option<Avx512> {
+pub(crate) fn isa() -> Isa {
     #[cfg(target_arch = "x86_64")]
     {
-        static HAS: OnceLock<bool> = OnceLock::new();
-        if *HAS.get_or_init(|| Avx512::try_new().is_some()) {
-            return Avx512::try_new();
+        static BEST: OnceLock<u8> = OnceLock::new();
+        let best = *BEST.get_or_init(|| {
+            if pulp::x86::V4::try_new().is_some() {
+                2
+            } else {
+                pulp::x86::V3::try_new().is_some() as u8
+            }
+        });
+        match best {
+            2 => {
+                if let Some(v4) = pulp::x86::V4::try_new() {
+                    return Isa::Avx512(v4);
+                }
+            }
+            1 => {
+                if let Some(v3) = pulp::x86::V3::try_new() {
+                    return Isa::Avx2(v3);
+                }
+            }
+            _ => {}
         }
     }
-    None
+    Isa::Plain
 }
 
 /// Lanes per vector of [`lookup32`].
 pub(crate) const LANES: usize = 16;
 
 /// Table lookups of `L` index vectors into `C` tables of 32 `f32` each: `out[i][j][k] =
-/// tables[j][idx[i][k] & 31]`. With AVX-512 every 16-lane lookup is one two-register permute
-/// (`vpermt2ps`, the table held in two registers), otherwise an indexed load per lane; the values are
-/// the same.
+/// tables[j][idx[i][k] & 31]`, the same values on every [`Isa`]. With AVX-512 every 16-lane lookup is
+/// one two-register permute (`vpermt2ps`, the table held in two registers); with AVX2 four 8-entry
+/// permutes and three blends per 8 lanes; otherwise an indexed load per lane.
 #[inline(always)]
 pub(crate) fn lookup32<const C: usize, const L: usize>(
-    avx512: Option<Avx512>,
+    isa: Isa,
     tables: &[[f32; 32]; C],
     idx: &[[u32; LANES]; L],
 ) -> [[[f32; LANES]; C]; L] {
     let mut out = [[[0.0f32; LANES]; C]; L];
-    #[cfg(target_arch = "x86_64")]
-    if let Some(simd) = avx512 {
-        use std::arch::x86_64::{__m512, __m512i};
-        for j in 0..C {
-            let (lo, hi) = tables[j].split_at(LANES);
-            let lo: __m512 = pulp::cast(<[f32; LANES]>::try_from(lo).expect("16 lanes"));
-            let hi: __m512 = pulp::cast(<[f32; LANES]>::try_from(hi).expect("16 lanes"));
-            for i in 0..L {
-                let ix: __m512i = pulp::cast(idx[i]);
-                out[i][j] = pulp::cast(simd.avx512f._mm512_permutex2var_ps(lo, ix, hi));
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512(simd) => {
+            use std::arch::x86_64::{__m512, __m512i};
+            for j in 0..C {
+                let (lo, hi) = tables[j].split_at(LANES);
+                let lo: __m512 = pulp::cast(<[f32; LANES]>::try_from(lo).expect("16 lanes"));
+                let hi: __m512 = pulp::cast(<[f32; LANES]>::try_from(hi).expect("16 lanes"));
+                for i in 0..L {
+                    let ix: __m512i = pulp::cast(idx[i]);
+                    out[i][j] = pulp::cast(simd.avx512f._mm512_permutex2var_ps(lo, ix, hi));
+                }
             }
         }
-        return out;
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = avx512;
-    for i in 0..L {
-        for j in 0..C {
-            for k in 0..LANES {
-                out[i][j][k] = tables[j][(idx[i][k] & 31) as usize];
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2(simd) => {
+            use std::arch::x86_64::{__m256, __m256i};
+            // Per 8 lanes: bit 3 and bit 4 of the index moved to the sign bit select the blends.
+            let mut halves = [[[0u32; 8]; 2]; L];
+            for i in 0..L {
+                halves[i] = pulp::cast(idx[i]);
+            }
+            for j in 0..C {
+                let t: [__m256; 4] = pulp::cast(tables[j]);
+                for i in 0..L {
+                    let mut both = [[0.0f32; 8]; 2];
+                    for (h, half) in halves[i].iter().enumerate() {
+                        let ix: __m256i = pulp::cast(*half);
+                        let b3 = simd.avx._mm256_castsi256_ps(simd.avx2._mm256_slli_epi32::<28>(ix));
+                        let b4 = simd.avx._mm256_castsi256_ps(simd.avx2._mm256_slli_epi32::<27>(ix));
+                        let q: [__m256; 4] = t.map(|v| simd.avx2._mm256_permutevar8x32_ps(v, ix));
+                        let lo = simd.avx._mm256_blendv_ps(q[0], q[1], b3);
+                        let hi = simd.avx._mm256_blendv_ps(q[2], q[3], b3);
+                        both[h] = pulp::cast(simd.avx._mm256_blendv_ps(lo, hi, b4));
+                    }
+                    out[i][j] = pulp::cast(both);
+                }
+            }
+        }
+        Isa::Plain => {
+            for i in 0..L {
+                for j in 0..C {
+                    for k in 0..LANES {
+                        out[i][j][k] = tables[j][(idx[i][k] & 31) as usize];
+                    }
+                }
             }
         }
     }
@@ -93,7 +153,7 @@ mod tests {
         // Every index, and indices with high bits set (only the low 5 bits count).
         let idx: [[u32; LANES]; 4] =
             std::array::from_fn(|i| std::array::from_fn(|k| (i * 16 + k) as u32 * 0x0101_0001));
-        let plain = lookup32(None, &tables, &idx);
+        let plain = lookup32(Isa::Plain, &tables, &idx);
         for (i, row) in idx.iter().enumerate() {
             for j in 0..3 {
                 for k in 0..LANES {
@@ -101,9 +161,14 @@ mod tests {
                 }
             }
         }
-        match avx512() {
-            Some(simd) => assert_eq!(lookup32(Some(simd), &tables, &idx), plain),
-            None => eprintln!("no AVX-512 on this CPU: only the indexed lookup was checked"),
+        #[cfg(target_arch = "x86_64")]
+        {
+            if let Some(v3) = pulp::x86::V3::try_new() {
+                assert_eq!(lookup32(Isa::Avx2(v3), &tables, &idx), plain, "AVX2");
+            }
+            if let Some(v4) = pulp::x86::V4::try_new() {
+                assert_eq!(lookup32(Isa::Avx512(v4), &tables, &idx), plain, "AVX-512");
+            }
         }
     }
 }

@@ -273,14 +273,21 @@ impl HeightGrid {
     pub fn heights_at(&self, xs: &[f32], ys: &[f32], out: &mut [f32]) {
         crate::simd::dispatch(
             #[inline(always)]
-            || self.heights_block(xs, ys, out),
+            || {
+                if crate::simd::isa().is_avx512() {
+                    self.heights_block::<true>(xs, ys, out)
+                } else {
+                    self.heights_block::<false>(xs, ys, out)
+                }
+            },
         )
     }
 
-    /// The kernel of [`HeightGrid::heights_at`], to be inlined into a SIMD-dispatched caller.
+    /// The kernel of [`HeightGrid::heights_at`], to be inlined into a SIMD-dispatched caller. `PAIRS`:
+    /// read each cell row's two samples as one 8-byte word (see [`HeightGrid::heights_lanes`]).
     #[track_caller]
     #[inline(always)]
-    pub(crate) fn heights_block(&self, xs: &[f32], ys: &[f32], out: &mut [f32]) {
+    pub(crate) fn heights_block<const PAIRS: bool>(&self, xs: &[f32], ys: &[f32], out: &mut [f32]) {
         assert!(
             xs.len() == ys.len() && xs.len() == out.len(),
             "HeightGrid::heights_at: {} xs, {} ys and {} outputs",
@@ -296,7 +303,7 @@ impl HeightGrid {
             .zip(ys[..full].chunks_exact(B))
             .zip(out[..full].chunks_exact_mut(B))
         {
-            let h = self.heights_lanes::<B>(bx.try_into().unwrap(), by.try_into().unwrap());
+            let h = self.heights_lanes::<B, PAIRS>(bx.try_into().unwrap(), by.try_into().unwrap());
             bo.copy_from_slice(&h);
         }
         let m = n - full;
@@ -305,7 +312,7 @@ impl HeightGrid {
             let (mut bx, mut by) = ([xs[n - 1]; B], [ys[n - 1]; B]);
             bx[..m].copy_from_slice(&xs[full..]);
             by[..m].copy_from_slice(&ys[full..]);
-            let h = self.heights_lanes::<B>(&bx, &by);
+            let h = self.heights_lanes::<B, PAIRS>(&bx, &by);
             out[full..].copy_from_slice(&h[..m]);
         }
     }
@@ -313,8 +320,16 @@ impl HeightGrid {
     /// [`HeightGrid::height`] at `B` points held in arrays (the noise kernel's jittered re-read), with
     /// the same operations as the batched lookup, so bit-identical to it. Every lane is read, so padding
     /// lanes must hold real coordinates (e.g. copies of the last point).
+    ///
+    /// `PAIRS` reads each cell row's two samples as one 8-byte word, which halves the elements AVX-512
+    /// gathers (use it there; on AVX2, which the compiler does not gather with, splitting the words
+    /// costs more than it saves). The values are the same either way.
     #[inline(always)]
-    pub(crate) fn heights_lanes<const B: usize>(&self, bx: &[f32; B], by: &[f32; B]) -> [f32; B] {
+    pub(crate) fn heights_lanes<const B: usize, const PAIRS: bool>(
+        &self,
+        bx: &[f32; B],
+        by: &[f32; B],
+    ) -> [f32; B] {
         let (mut idx, mut us, mut vs) = ([0u32; B], [0.0f32; B], [0.0f32; B]);
         self.cells(bx, by, &mut idx, &mut us, &mut vs);
         // Gather the four samples: one bounds check per point (the index is in range by construction;
@@ -325,24 +340,31 @@ impl HeightGrid {
         // grids never reach) costs one vector min and lets the compiler see every read in bounds and
         // gather the lanes with 32-bit indices.
         let lim = (rows0.len() - 2).min(i32::MAX as usize) as u32;
-        // Each row's two samples as one 8-byte read (half the gathered elements).
-        let (b0, b1) = (
-            pulp::bytemuck::cast_slice::<f32, u8>(rows0),
-            pulp::bytemuck::cast_slice::<f32, u8>(rows1),
-        );
-        let pair = |bytes: &[u8], i: usize| {
-            let w = u64::from_ne_bytes(bytes[4 * i..4 * i + 8].try_into().expect("8 bytes"));
-            let (first, second) = if cfg!(target_endian = "little") {
-                (w as u32, (w >> 32) as u32)
-            } else {
-                ((w >> 32) as u32, w as u32)
+        if PAIRS {
+            let (b0, b1) = (
+                pulp::bytemuck::cast_slice::<f32, u8>(rows0),
+                pulp::bytemuck::cast_slice::<f32, u8>(rows1),
+            );
+            let pair = |bytes: &[u8], i: usize| {
+                let w = u64::from_ne_bytes(bytes[4 * i..4 * i + 8].try_into().expect("8 bytes"));
+                let (first, second) = if cfg!(target_endian = "little") {
+                    (w as u32, (w >> 32) as u32)
+                } else {
+                    ((w >> 32) as u32, w as u32)
+                };
+                (f32::from_bits(first), f32::from_bits(second))
             };
-            (f32::from_bits(first), f32::from_bits(second))
-        };
-        for k in 0..B {
-            let i = idx[k].min(lim) as usize;
-            (h00[k], h10[k]) = pair(b0, i);
-            (h01[k], h11[k]) = pair(b1, i);
+            for k in 0..B {
+                let i = idx[k].min(lim) as usize;
+                (h00[k], h10[k]) = pair(b0, i);
+                (h01[k], h11[k]) = pair(b1, i);
+            }
+        } else {
+            for k in 0..B {
+                let i = idx[k].min(lim) as usize;
+                (h00[k], h10[k]) = (rows0[i], rows0[i + 1]);
+                (h01[k], h11[k]) = (rows1[i], rows1[i + 1]);
+            }
         }
         let mut out = [0.0f32; B];
         triangles(&h00, &h10, &h01, &h11, &us, &vs, &mut out);
