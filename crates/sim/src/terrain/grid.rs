@@ -547,14 +547,19 @@ mod tests {
             .collect();
         ys[7] = f32::NAN;
         ys[8] = 0.3 + 0.05 * 3.0;
-        let mut out = vec![0.0; 150];
+        // The dispatched lookup, and both ways of reading the samples (one per instruction set).
+        let (mut out, mut plain, mut pairs) = (vec![0.0; 150], vec![0.0; 150], vec![0.0; 150]);
         g.heights_at(&xs, &ys, &mut out);
+        g.heights_block::<false>(&xs, &ys, &mut plain);
+        g.heights_block::<true>(&xs, &ys, &mut pairs);
         for k in 0..150 {
             let want = g.height(xs[k], ys[k]);
-            assert!(
-                want.to_bits() == out[k].to_bits() || (want.is_nan() && out[k].is_nan()),
-                "point {k}"
-            );
+            for got in [out[k], plain[k], pairs[k]] {
+                assert!(
+                    want.to_bits() == got.to_bits() || (want.is_nan() && got.is_nan()),
+                    "point {k}"
+                );
+            }
         }
         assert!(out[7].is_nan());
     }
