@@ -11,9 +11,10 @@
 //! `r` with `p < 2⁻¹⁶` (`|x| > 4.325`, probability 2⁻¹⁶ per normal) are the tail: sampled exactly
 //! with Marsaglia's tail method from further SplitMix64 words derived from the point's word.
 //!
-//! The table is 4 coefficients × 32 bins: on AVX-512 each coefficient of 16 lanes is one in-register
-//! two-table permute (`vpermt2ps`) instead of a memory gather, elsewhere an indexed load of the same
-//! values. It replaced a 512-bin piecewise-linear table (gathered from memory) and, before that,
+//! The table is 4 coefficients × 32 bins, small enough to stay in registers: on AVX-512 each
+//! coefficient of 16 lanes is one two-register permute (`vpermt2ps`) instead of a memory gather, on
+//! AVX2 four 8-entry permutes and three blends per 8 lanes, elsewhere an indexed load of the same
+//! values (`simd::lookup32`). It replaced a 512-bin piecewise-linear table (gathered from memory) and, before that,
 //! `rand_distr`'s (f64) ziggurat in the scan's per-point loop, where three normals per point
 //! dominated the cost. The tests check the fit against exact quantiles, moments, kurtosis and tails.
 //!
@@ -222,7 +223,10 @@ mod tests {
             (2f64.powi(-16), 4.324_919_040_826_044),
         ] {
             let x = abs_quantile(p);
-            assert!((x - want).abs() < 1e-10, "quantile of {p}: {x}, want {want}");
+            assert!(
+                (x - want).abs() < 1e-10,
+                "quantile of {p}: {x}, want {want}"
+            );
         }
         assert!((tail_start() - 4.324_919_040_826_044).abs() < 1e-9);
     }
@@ -238,7 +242,10 @@ mod tests {
             let want = abs_quantile((2 * r + 1) as f64 / (1u64 << (RBITS + 1)) as f64);
             worst = worst.max((x as f64 - want).abs());
             // Monotone up to the fit error (adjacent bins' cubics meet to within it).
-            assert!(x <= last + 1e-5, "not monotone at r = {r}: {x} after {last}");
+            assert!(
+                x <= last + 1e-5,
+                "not monotone at r = {r}: {x} after {last}"
+            );
             last = x;
         }
         // At most 2.6e-5 σ (at ~4 σ in the last octaves, ~6e-6 relative): far below anything a

@@ -157,35 +157,39 @@
 //! ## Cost
 //! 208 foot points per robot on the default map under the default region noise. Instructions per
 //! robot from callgrind (`examples/scan_cost.rs`, recipe in its docs; valgrind has no AVX-512, so these
-//! count the AVX2 path), CPU time per robot from `cargo bench -p wary --bench scan -- --noplot
-//! scan_cpu` (criterion medians of the benchmarking thread's CPU time; this CPU takes the AVX-512
-//! path):
+//! count the AVX2 path). On this shared machine, whose speed swings ~3× with the other tenants, the
+//! speed criterion is a same-sitting ratio: the issue measured "direct interpolation of 208 points"
+//! at ~4.4 µs and asks for ≤ 3 µs including the noise, i.e. true + noisy ≤ 0.68 × `direct_208` (the
+//! plain per-point `HeightGrid::height` loop, bit-equal to the true scan) in the same run of
+//! `cargo bench -p wary --bench scan -- --noplot 'scan_cpu/(direct_208|feet_208_true_noisy)/'`
+//! (criterion medians of the benchmarking thread's CPU time; this CPU takes the AVX-512 path).
 //!
-//! | case | instructions, before → now | CPU time now (12:38 UTC, load 6.6–6.9) |
+//! | case | instructions (AVX2), before → now | noisy / direct, 3 runs (16:30 UTC, load 2.2–2.8) |
 //! |---|---|---|
-//! | true + noisy, 1 robot | 46.4 k → **27.0 k** | 5.27 µs |
-//! | true + noisy, 256 robots | 44.1 k → **26.2 k** | 4.90 µs |
-//! | true only, 1 robot | 8.9 k → 6.6 k | 1.11 µs |
-//! | true only, 256 robots | 8.7 k → 6.4 k | 1.64 µs |
+//! | true + noisy, 1 robot | 27.0 k → **26.6 k** | **0.675, 0.663, 0.622** (1.73–2.13 µs vs 2.57–3.43 µs) |
+//! | true + noisy, 256 robots | 26.2 k → **25.9 k** | **0.605, 0.523, 0.642** (1.95–2.37 µs vs 3.38–3.73 µs) |
+//! | true only, 1 robot | 6.6 k → 6.1 k | |
+//! | true only, 256 robots | 6.4 k → 5.9 k | |
 //!
-//! "Before" is the code with SplitMix64 words and separate passes over the whole batch. Measured back
-//! to back with `scan_cost` in the same sitting (load 6.4–6.6, a slow, busy phase of this shared
-//! machine), true + noisy took 9.7–10.7 µs (256 robots) and 7.9–9.0 µs (1 robot) of CPU per robot
-//! before and 6.1–6.7 µs and 5.4–5.7 µs now; the true scan alone did not change measurably
-//! (1.8–2.1 µs / 1.4–1.7 µs). The old code measured 2.90 µs (1 robot) and 3.68 µs (256) in an
-//! earlier fast phase; the new code has not been timed in one. The issue's target, ≤ 3 µs per robot
-//! including the noise, is **not** met in the slow phase measured here (4.9–5.3 µs), and the
-//! instruction goal meant to meet it in every phase (≤ 18 k) is not reached (27 k).
+//! "Before" is the fused 32-bit kernel with the 512-bin piecewise-linear normal table, which in the
+//! same kind of run gave ratios 0.81–0.91 (1 robot) and 0.75–0.83 (256). The target ratio is met in
+//! every run, narrowly for one robot. The AVX2 instruction count barely moved: the gains are in what
+//! AVX-512 does with the same work.
 //!
 //! Per point the noise takes four 32-bit `mix32` words (only 32-bit multiplies, which AVX2 has),
-//! three table normals and a second grid read where the region jitters, fused into one kernel per
-//! 16 points (`noise::corrupt_many`); region configurations are blended into the lanes by bit masks,
-//! one region at a time. What is left is mostly gathers: on the AVX2 path the 4 + 4 grid samples and
-//! the 6 table values of every point are loaded one by one (a bounds check per grid cell; gathers
-//! cannot be written without `unsafe`), which with the register spills of the 16-point kernel is
-//! about half the instructions; on the AVX-512 path the compiler gathers the table (`vgatherdps`)
-//! but still loads the grid samples one by one, and with 256 robots over the 20 MB map those loads
-//! miss the cache.
+//! three normals and a second grid read where the region jitters, fused into one kernel per 16
+//! points (`noise::corrupt_many`); region configurations are blended into the lanes by bit masks, one
+//! region at a time. The normals are a 32-bin cubic inverse CDF whose coefficients (4 × 32 `f32`)
+//! stay in registers: one `vpermt2ps` per coefficient and 16 lanes on AVX-512, four 8-entry permutes
+//! and three blends per 8 lanes on AVX2, where the old table needed a memory gather (AVX-512) or 96
+//! scalar loads (AVX2) per 16 points. Grid reads clamp the cell index (a no-op: it is in range by
+//! construction) so the compiler sees them in bounds and gathers them (`vgatherdps`, or on AVX-512
+//! `vpgatherdq` of each cell row's two samples as one 8-byte word); the AVX2 path still loads the
+//! samples one by one (the compiler does not use AVX2 gathers, and writing them needs `unsafe`).
+//! What is left on AVX-512 (`perf`): the eight grid gathers per 16 points (the truth read and the
+//! jittered re-read, ~25% of the cycles, most of it waiting for the map's cache lines), the
+//! region configurations (`region_config`, ~3.5%, recomputed per scan) and the vector arithmetic of
+//! the words, normals and triangles.
 
 //! ## Limitations
 //! - Ball–terrain contacts ([`contact::GroundContacts`], on by default,
@@ -220,8 +224,9 @@
 //!   everywhere), not a random rectangle packing; Voronoi regions are ~2.5× slower to look up.
 //! - Region configurations depend on the region's cell index and the episode key only, so two robots
 //!   with the same field seed and stream see the same regions; give every environment its own stream.
-//! - Gaussian noise uses a table sampler (exact bin masses, exact tails beyond 3.1 σ, piecewise
-//!   constant density in between), not `rand_distr`'s ziggurat; probabilities are resolved to 2⁻³¹.
+//! - Gaussian noise uses a table sampler (a 32-bin cubic inverse CDF within 2.6e-5 σ of the exact
+//!   quantiles, exact tails beyond 4.32 σ; 20 random bits per magnitude, so |x| is quantized, to
+//!   ~0.01 σ at 4.3 σ), not `rand_distr`'s ziggurat; probabilities are resolved to 2⁻³¹.
 //! - The frozen fingerprints hold on x86-64 Linux; `tan`/`cos` come from the platform's libm, so
 //!   another platform may need its own values.
 //! - Drift is in z only; the xy jitter is independent per point (no correlated map deformation).

@@ -985,7 +985,8 @@ impl NoiseField {
     /// field's stream. Returns the noisy height, or `None` if the point is missing.
     ///
     /// Probabilities are resolved to 2⁻³¹; the Gaussian draws use the fast sampler described in the
-    /// crate docs (exact bin masses, exact tails beyond 3.1 σ).
+    /// crate docs (a 32-bin cubic inverse CDF within 2.6e-5 σ of the exact one, exact tails beyond
+    /// 4.32 σ).
     #[inline]
     pub fn corrupt(
         &mut self,

@@ -1,5 +1,7 @@
-//! Runtime SIMD dispatch through `pulp` (AVX2/FMA where the CPU has them, without `target-cpu` flags)
-//! for the scanner's per-point passes, which are written as plain loops the compiler vectorizes.
+//! Runtime SIMD dispatch through `pulp` (AVX-512 or AVX2/FMA where the CPU has them, without
+//! `target-cpu` flags) for the scanner's per-point passes, which are written as plain loops the
+//! compiler vectorizes, plus the few steps the compiler cannot find on its own ([`lookup32`]: 32-entry
+//! table lookups as in-register permutes, through `pulp`'s safe intrinsics).
 //!
 //! Only integer and separately rounded float operations are used inside (no fused multiply-adds, which
 //! Rust never forms on its own), so every instruction set gives bit-identical results.
@@ -114,8 +116,12 @@ pub(crate) fn lookup32<const C: usize, const L: usize>(
                     let mut both = [[0.0f32; 8]; 2];
                     for (h, half) in halves[i].iter().enumerate() {
                         let ix: __m256i = pulp::cast(*half);
-                        let b3 = simd.avx._mm256_castsi256_ps(simd.avx2._mm256_slli_epi32::<28>(ix));
-                        let b4 = simd.avx._mm256_castsi256_ps(simd.avx2._mm256_slli_epi32::<27>(ix));
+                        let b3 = simd
+                            .avx
+                            ._mm256_castsi256_ps(simd.avx2._mm256_slli_epi32::<28>(ix));
+                        let b4 = simd
+                            .avx
+                            ._mm256_castsi256_ps(simd.avx2._mm256_slli_epi32::<27>(ix));
                         let q: [__m256; 4] = t.map(|v| simd.avx2._mm256_permutevar8x32_ps(v, ix));
                         let lo = simd.avx._mm256_blendv_ps(q[0], q[1], b3);
                         let hi = simd.avx._mm256_blendv_ps(q[2], q[3], b3);
