@@ -172,8 +172,10 @@
 //! | true only, 256 robots | 6.4 k → 5.9 k | |
 //!
 //! "Before" is the fused 32-bit kernel with the 512-bin piecewise-linear normal table, which in the
-//! same kind of run gave ratios 0.81–0.91 (1 robot) and 0.75–0.83 (256). The target ratio is met in
-//! every run, narrowly for one robot. The AVX2 instruction count barely moved: the gains are in what
+//! same kind of run gave ratios 0.81–0.91 (1 robot) and 0.75–0.83 (256). Two more runs of the final
+//! code at 16:52 UTC (load 3.3–3.9, a slower phase: direct 5.5 µs / 7.3–7.8 µs) gave 0.551, 0.619
+//! (1 robot) and 0.510, 0.508 (256). The target ratio is met in every run, narrowly for one robot
+//! in the quicker phase. The AVX2 instruction count barely moved: the gains are in what
 //! AVX-512 does with the same work.
 //!
 //! Per point the noise takes four 32-bit `mix32` words (only 32-bit multiplies, which AVX2 has),
