@@ -676,9 +676,9 @@ impl LaneParams {
 /// point indices `first, first + 1, ...`. Returns the noisy heights and the missing flags. The same
 /// operations as [`kernel`] and [`NoiseField::corrupt_prepared`], so bit-identical to them.
 #[inline(always)]
-fn noise_chunk(
+fn noise_chunk<const PAIRS: bool>(
     grid: &HeightGrid,
-    (t, split): (&crate::gauss::Table, &crate::gauss::SplitTable),
+    (t, isa): (&crate::gauss::Table, crate::simd::Isa),
     point_key: u64,
     first: u64,
     (x, y, truth): (&[f32; CHUNK], &[f32; CHUNK], &[f32; CHUNK]),
@@ -704,32 +704,31 @@ fn noise_chunk(
         nb[1][k] = ((w2 >> 21) | (w3 << 11)) & 0x1f_ffff;
         nb[2][k] = (w3 >> 10) & 0x1f_ffff;
     }
-    // `q_j` and `q_{j+1} − q_j` of each normal's bin (gathers of 32-bit lanes).
-    let (mut q, mut d) = ([[0.0f32; CHUNK]; 3], [[0.0f32; CHUNK]; 3]);
-    for i in 0..3 {
-        for k in 0..CHUNK {
-            let j = (nb[i][k] >> 1) as usize & (crate::gauss::BINS - 1);
-            (q[i][k], d[i][k]) = (split.q[j], split.d[j]);
+    // Bin and in-bin coordinate of each normal's magnitude (vectorized), and the lanes with a tail.
+    let (mut bin, mut fr) = ([[0u32; CHUNK]; 3], [[0.0f32; CHUNK]; 3]);
+    let mut tails = 0u32;
+    for k in 0..CHUNK {
+        let mut tail = false;
+        for i in 0..3 {
+            let r = nb[i][k] >> 1;
+            (bin[i][k], fr[i][k]) = crate::gauss::locate(r);
+            tail |= r < crate::gauss::TAIL_R;
         }
+        tails |= (tail as u32) << k;
     }
-    // Outcomes (vectorized): `gauss::body` on the fetched entries, `discrete_from`, the kernel.
-    let last = crate::gauss::BINS as u32 - 1;
-    let normal = |q: f32, d: f32, bits: u32| {
-        let f = ((((bits >> 10) & 0x7ff) as i32) as f32 + 0.5) * (1.0 / 2048.0);
-        let sign = (bits & 1) << 31;
-        f32::from_bits((q + f * d).to_bits() ^ sign)
+    // Each bin's cubic: in-register permutes on AVX-512 and AVX2, indexed loads elsewhere (the same
+    // values).
+    let c = crate::simd::lookup32(isa, &t.c, &bin);
+    // Outcomes (vectorized): `gauss::body` on the fetched coefficients, `discrete_from`, the kernel.
+    let normal = |i: usize, k: usize| {
+        let [c0, c1, c2, c3] = [c[i][0][k], c[i][1][k], c[i][2][k], c[i][3][k]];
+        let m = crate::gauss::horner(c0, c1, c2, c3, fr[i][k]);
+        f32::from_bits(m.to_bits() ^ ((nb[i][k] & 1) << 31))
     };
     let (mut jx, mut jy, mut dz) = ([0.0f32; CHUNK], [0.0f32; CHUNK], [0.0f32; CHUNK]);
     let mut miss = [false; CHUNK];
-    let mut tails = 0u32;
     for k in 0..CHUNK {
-        let nx = normal(q[0][k], d[0][k], nb[0][k]);
-        let ny = normal(q[1][k], d[1][k], nb[1][k]);
-        let nz = normal(q[2][k], d[2][k], nb[2][k]);
-        let tail = (((nb[0][k] >> 1) & last) == last)
-            | (((nb[1][k] >> 1) & last) == last)
-            | (((nb[2][k] >> 1) & last) == last);
-        tails |= (tail as u32) << k;
+        let (nx, ny, nz) = (normal(0, k), normal(1, k), normal(2, k));
         let u = ((ob[k] as i32) as f32 * p.inv_outlier_below[k]).min(BELOW_ONE);
         let outlier = if ob[k] < p.outlier_below[k] {
             p.outlier_magnitude[k] * (2.0 * u - 1.0)
@@ -741,7 +740,7 @@ fn noise_chunk(
         jy[k] = y[k] + p.xy_sigma[k] * ny;
         dz[k] = (p.shift[k] + outlier) + p.z_sigma[k] * nz;
     }
-    // About one point in 170 has a normal in the tail bin: redo those exactly.
+    // About one point in 22,000 has a normal in the tail (`|x| > 4.32`): redo those exactly.
     while tails != 0 {
         let k = tails.trailing_zeros() as usize;
         tails &= tails - 1;
@@ -753,7 +752,7 @@ fn noise_chunk(
     }
     let mut out = [0.0f32; CHUNK];
     if jitter {
-        let jh = grid.heights_lanes(&jx, &jy);
+        let jh = grid.heights_lanes::<CHUNK, PAIRS>(&jx, &jy);
         for k in 0..CHUNK {
             out[k] = if p.xy_sigma[k] > 0.0 { jh[k] } else { truth[k] } + dz[k];
         }
@@ -986,7 +985,8 @@ impl NoiseField {
     /// field's stream. Returns the noisy height, or `None` if the point is missing.
     ///
     /// Probabilities are resolved to 2⁻³¹; the Gaussian draws use the fast sampler described in the
-    /// crate docs (exact bin masses, exact tails beyond 3.1 σ).
+    /// crate docs (a 32-bin cubic inverse CDF within 2.6e-5 σ of the exact one, exact tails beyond
+    /// 4.32 σ).
     #[inline]
     pub fn corrupt(
         &mut self,
@@ -1162,9 +1162,10 @@ impl NoiseField {
     ///
     /// Regions first, then one fused, branch-free kernel per chunk of [`CHUNK`] points (words, normals,
     /// outcomes, the re-read at the jittered positions), which the compiler vectorizes when this is
-    /// inlined into a SIMD-dispatched caller; a scalar patch for the rare Gaussian tail samples.
+    /// inlined into a SIMD-dispatched caller; a scalar patch for the rare Gaussian tail samples. `PAIRS`
+    /// as in `HeightGrid::heights_lanes`.
     #[inline(always)]
-    pub(crate) fn corrupt_many(
+    pub(crate) fn corrupt_many<const PAIRS: bool>(
         &mut self,
         grid: &HeightGrid,
         xs: &[f32],
@@ -1194,7 +1195,7 @@ impl NoiseField {
         let jitter = used.iter().any(|&j| regions[j as usize].1.xy_sigma > 0.0);
         let first_params = LaneParams::splat(&regions[used[0] as usize].1);
         let (t, key) = (self.gauss, self.point_key);
-        let split = crate::gauss::split_table();
+        let isa = crate::simd::isa();
         for c0 in (0..n).step_by(CHUNK) {
             let m = (n - c0).min(CHUNK);
             // The chunk's inputs; a short last chunk repeats its last point.
@@ -1222,17 +1223,23 @@ impl NoiseField {
                 }
                 p.blend(&sl, j, &regions[j as usize].1);
             }
-            let (out, miss) = noise_chunk(
+            let (out, miss) = noise_chunk::<PAIRS>(
                 grid,
-                (t, split),
+                (t, isa),
                 key,
                 first.wrapping_add(c0 as u64),
                 (&x, &y, &h),
                 &p,
                 jitter,
             );
-            noisy[c0..c0 + m].copy_from_slice(&out[..m]);
-            missing[c0..c0 + m].copy_from_slice(&miss[..m]);
+            if m == CHUNK {
+                // Fixed-size copies stay inline (a variable-length one is a `memcpy` call).
+                noisy[c0..c0 + CHUNK].copy_from_slice(&out);
+                missing[c0..c0 + CHUNK].copy_from_slice(&miss);
+            } else {
+                noisy[c0..n].copy_from_slice(&out[..m]);
+                missing[c0..n].copy_from_slice(&miss[..m]);
+            }
         }
     }
 
