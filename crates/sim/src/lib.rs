@@ -174,7 +174,10 @@
 //! "Before" is the fused 32-bit kernel with the 512-bin piecewise-linear normal table, which in the
 //! same kind of run gave ratios 0.81–0.91 (1 robot) and 0.75–0.83 (256). Two more runs of the final
 //! code at 16:52 UTC (load 3.3–3.9, a slower phase: direct 5.5 µs / 7.3–7.8 µs) gave 0.551, 0.619
-//! (1 robot) and 0.510, 0.508 (256). The target ratio is met in every run, narrowly for one robot
+//! (1 robot) and 0.510, 0.508 (256). The lead's sitting on the merged code at 17:16–17:19 UTC (load
+//! 1.0, nothing else running, a slow phase: probe 33–49 GFLOP/s, direct 5.96–6.30 µs / 7.7–8.0 µs)
+//! gave 0.568, 0.582, 0.600 (1 robot, 3.47–3.58 µs) and 0.547, 0.680, 0.525 (256, 4.19–5.24 µs).
+//! The target ratio is met in every run but one (0.680, whose noisy interval was 1.16–1.56 ms), narrowly for one robot
 //! in the quicker phase. The AVX2 instruction count barely moved: the gains are in what
 //! AVX-512 does with the same work.
 //!
