@@ -177,8 +177,8 @@
 //! (1 robot) and 0.510, 0.508 (256). The lead's sitting on the merged code at 17:16–17:19 UTC (load
 //! 1.0, nothing else running, a slow phase: probe 33–49 GFLOP/s, direct 5.96–6.30 µs / 7.7–8.0 µs)
 //! gave 0.568, 0.582, 0.600 (1 robot, 3.47–3.58 µs) and 0.547, 0.680, 0.525 (256, 4.19–5.24 µs).
-//! The target ratio is met in every run but one (0.680, whose noisy interval was 1.16–1.56 ms), narrowly for one robot
-//! in the quicker phase. The AVX2 instruction count barely moved: the gains are in what
+//! The target ratio is met in every run but that 0.680 (its noisy interval was 1.16–1.56 ms), narrowly
+//! for one robot in the quicker phase. The AVX2 instruction count barely moved: the gains are in what
 //! AVX-512 does with the same work.
 //!
 //! Per point the noise takes four 32-bit `mix32` words (only 32-bit multiplies, which AVX2 has),
