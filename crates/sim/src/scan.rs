@@ -19,6 +19,7 @@ use glam::Vec2;
 use rayon::prelude::*;
 
 use crate::noise::{MISSING_FILL, NoiseField, NoiseScratch};
+use crate::simd::with_pairs;
 use crate::terrain::HeightGrid;
 
 /// Ring radii of the foot scan (m), inner first.
@@ -257,14 +258,10 @@ impl Scanner {
             crate::simd::dispatch(
                 #[inline(always)]
                 || {
-                    let pairs = crate::simd::isa().is_avx512();
+                    let pairs = crate::simd::pairs();
                     for r in 0..n {
                         let out = &mut truth[r * p..(r + 1) * p];
-                        if pairs {
-                            self.robot_true::<true>(grid, &input, r, scratch, out);
-                        } else {
-                            self.robot_true::<false>(grid, &input, r, scratch, out);
-                        }
+                        with_pairs!(pairs, P => self.robot_true::<P>(grid, &input, r, scratch, out));
                     }
                 },
             )
@@ -393,16 +390,13 @@ impl Scanner {
             crate::simd::dispatch(
                 #[inline(always)]
                 || {
-                    let pairs = crate::simd::isa().is_avx512();
+                    let pairs = crate::simd::pairs();
                     for r in 0..n {
                         let s = r * p..(r + 1) * p;
                         let (field, t) = (&mut fields[r], &mut out.truth[s.clone()]);
                         let (nz, m) = (&mut out.noisy[s.clone()], &mut out.missing[s]);
-                        if pairs {
-                            self.robot_with::<true>(grid, &input, r, field, scratch, t, nz, m);
-                        } else {
-                            self.robot_with::<false>(grid, &input, r, field, scratch, t, nz, m);
-                        }
+                        with_pairs!(pairs, P => self
+                            .robot_with::<P>(grid, &input, r, field, scratch, t, nz, m));
                     }
                 },
             )
@@ -442,11 +436,8 @@ impl Scanner {
                     crate::simd::dispatch(
                         #[inline(always)]
                         || {
-                            if crate::simd::isa().is_avx512() {
-                                self.robot_with::<true>(grid, &input, r, f, s, t, nz, m)
-                            } else {
-                                self.robot_with::<false>(grid, &input, r, f, s, t, nz, m)
-                            }
+                            with_pairs!(crate::simd::pairs(), P => self
+                                .robot_with::<P>(grid, &input, r, f, s, t, nz, m))
                         },
                     )
                 })

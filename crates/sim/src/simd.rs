@@ -74,6 +74,29 @@ pub(crate) fn isa() -> Isa {
     Isa::Plain
 }
 
+/// Whether the grid reads take each cell row's two samples as one 8-byte word (the `PAIRS` parameter
+/// of `HeightGrid::heights_lanes`): where AVX-512 gathers them. The values are the same either way.
+#[inline(always)]
+pub(crate) fn pairs() -> bool {
+    isa().is_avx512()
+}
+
+/// `$body` with the const `$p: bool` equal to the run-time `$pairs` (see [`pairs`]): both
+/// instantiations are compiled and one is picked, e.g.
+/// `with_pairs!(pairs(), P => grid.heights_block::<P>(xs, ys, out))`.
+macro_rules! with_pairs {
+    ($pairs:expr, $p:ident => $body:expr) => {
+        if $pairs {
+            const $p: bool = true;
+            $body
+        } else {
+            const $p: bool = false;
+            $body
+        }
+    };
+}
+pub(crate) use with_pairs;
+
 /// Lanes per vector of [`lookup32`].
 pub(crate) const LANES: usize = 16;
 

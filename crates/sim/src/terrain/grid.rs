@@ -274,11 +274,8 @@ impl HeightGrid {
         crate::simd::dispatch(
             #[inline(always)]
             || {
-                if crate::simd::isa().is_avx512() {
-                    self.heights_block::<true>(xs, ys, out)
-                } else {
-                    self.heights_block::<false>(xs, ys, out)
-                }
+                crate::simd::with_pairs!(crate::simd::pairs(), P => self
+                    .heights_block::<P>(xs, ys, out))
             },
         )
     }
@@ -332,8 +329,7 @@ impl HeightGrid {
     ) -> [f32; B] {
         let (mut idx, mut us, mut vs) = ([0u32; B], [0.0f32; B], [0.0f32; B]);
         self.cells(bx, by, &mut idx, &mut us, &mut vs);
-        // Gather the four samples: one bounds check per point (the index is in range by construction;
-        // `nx` and the index fit in 32 bits, so the check needs no overflow test).
+        // The four samples of each point's cell, read through the clamped index below.
         let (mut h00, mut h10, mut h01, mut h11) = ([0.0f32; B], [0.0; B], [0.0; B], [0.0; B]);
         let (rows0, rows1) = self.row_pairs();
         // Every index is below `rows0.len() - 1` by construction; clamping to that (and to 2³¹, which
