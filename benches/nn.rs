@@ -91,6 +91,147 @@ fn bench_teacher(c: &mut Criterion) {
     group.finish();
 }
 
+/// One layer of the teacher update as the graph multiplies it: `rows × input → out`, and the column
+/// blocks `(first, count)` of the input whose gradient is needed (none for observations).
+struct GemmLayer {
+    rows: usize,
+    input: usize,
+    out: usize,
+    dx: &'static [(usize, usize)],
+}
+
+/// The teacher-ref update's products at batch 4096 (extero encoder over 4 × 4096 feet), in the order
+/// the graph issues them. The first trunk layers' input gradients cover only the encoder outputs
+/// (columns 133..373 and 373..405): the proprioceptive part is an observation.
+const TEACHER_GEMMS: &[GemmLayer] = &[
+    GemmLayer {
+        rows: 16384,
+        input: 52,
+        out: 80,
+        dx: &[],
+    },
+    GemmLayer {
+        rows: 16384,
+        input: 80,
+        out: 60,
+        dx: &[(0, 80)],
+    },
+    GemmLayer {
+        rows: 4096,
+        input: 50,
+        out: 64,
+        dx: &[],
+    },
+    GemmLayer {
+        rows: 4096,
+        input: 64,
+        out: 32,
+        dx: &[(0, 64)],
+    },
+    GemmLayer {
+        rows: 4096,
+        input: 405,
+        out: 256,
+        dx: &[(133, 240), (373, 32)],
+    },
+    GemmLayer {
+        rows: 4096,
+        input: 256,
+        out: 160,
+        dx: &[(0, 256)],
+    },
+    GemmLayer {
+        rows: 4096,
+        input: 160,
+        out: 128,
+        dx: &[(0, 160)],
+    },
+    GemmLayer {
+        rows: 4096,
+        input: 128,
+        out: 16,
+        dx: &[(0, 128)],
+    },
+    GemmLayer {
+        rows: 4096,
+        input: 405,
+        out: 256,
+        dx: &[(133, 240), (373, 32)],
+    },
+    GemmLayer {
+        rows: 4096,
+        input: 256,
+        out: 160,
+        dx: &[(0, 256)],
+    },
+    GemmLayer {
+        rows: 4096,
+        input: 160,
+        out: 128,
+        dx: &[(0, 160)],
+    },
+    GemmLayer {
+        rows: 4096,
+        input: 128,
+        out: 1,
+        dx: &[(0, 128)],
+    },
+];
+
+/// The matrix products alone of `teacher_update` (forward, input and weight gradients, 36 calls,
+/// 8.46 GFLOP): the floor that the rest of the update adds to. `benches/anchors/teacher_gemms.py`
+/// times the same list through PyTorch's one-thread BLAS.
+fn bench_teacher_gemms(c: &mut Criterion) {
+    struct Bufs {
+        x: Vec<f32>,
+        w: Vec<f32>,
+        y: Vec<f32>,
+        gx: Vec<Vec<f32>>,
+        gw: Vec<f32>,
+    }
+    let fill = |len: usize, s: f32| {
+        (0..len)
+            .map(|i| ((i % 97) as f32 * s).sin())
+            .collect::<Vec<_>>()
+    };
+    let mut flops = 0u64;
+    let mut bufs: Vec<Bufs> = TEACHER_GEMMS
+        .iter()
+        .map(|l| {
+            flops += 4 * (l.rows * l.input * l.out) as u64;
+            flops +=
+                l.dx.iter()
+                    .map(|&(_, c)| 2 * (l.rows * c * l.out) as u64)
+                    .sum::<u64>();
+            Bufs {
+                x: fill(l.rows * l.input, 0.01),
+                w: fill(l.out * l.input, 0.02),
+                y: fill(l.rows * l.out, 0.03),
+                gx: l.dx.iter().map(|&(_, c)| vec![0.0; l.rows * c]).collect(),
+                gw: vec![0.0; l.out * l.input],
+            }
+        })
+        .collect();
+    let mut group = c.benchmark_group("teacher_gemms");
+    group.sample_size(20);
+    group.throughput(Throughput::Elements(flops));
+    group.bench_function(BenchmarkId::new("faer_36_products", 4096), |bench| {
+        bench.iter(|| {
+            for (l, b) in TEACHER_GEMMS.iter().zip(&mut bufs) {
+                let (r, k, n) = (l.rows, l.input, l.out);
+                // forward y = x·wᵀ; input gradient blocks gy·w; weight gradient gyᵀ·x (y stands in for gy)
+                kernels::gemm(&mut b.y, &b.x, &b.w, r, k, n, false, true, false, Par::Seq);
+                for (&(c0, cols), gx) in l.dx.iter().zip(&mut b.gx) {
+                    kernels::gemm_cols(gx, &b.y, &b.w, r, n, k, c0, cols, false, Par::Seq);
+                }
+                kernels::gemm(&mut b.gw, &b.y, &b.x, n, r, k, true, false, false, Par::Seq);
+            }
+            black_box(bufs[0].gw[0]);
+        })
+    });
+    group.finish();
+}
+
 fn bench_layers(c: &mut Criterion) {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut group = c.benchmark_group("layer_forward");
@@ -146,5 +287,5 @@ fn bench_layers(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_teacher, bench_layers);
+criterion_group!(benches, bench_teacher, bench_teacher_gemms, bench_layers);
 criterion_main!(benches);

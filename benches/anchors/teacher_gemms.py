@@ -1,0 +1,127 @@
+"""PyTorch peer of `cargo bench --bench nn -- teacher_`: the teacher-ref update and its matrix products alone.
+
+Prints JSON lines, one thread throughout:
+
+- `torch-teacher-gemms`: the 36 products of the update (forward, input-gradient blocks, weight gradients;
+  the list of `TEACHER_GEMMS` in benches/nn.rs, 8.46 GFLOP) through `torch.mm(..., out=)`, i.e. the
+  BLAS PyTorch links (MKL on x86). Median and best of the round totals.
+- `torch-teacher-update`: the same network (extero 52→80→60 per foot, privileged 50→64→32, actor and
+  critic 405→256→160→128→{16,1}, ELU) updated as `teacher_update` does it: MSE on both heads,
+  backward, global-norm clip 1.0, Adam. Median and best, and the share of its time spent in
+  `aten::mm`/`aten::addmm` (torch.profiler over 10 updates).
+
+The ratio that matters is measured in one sitting: run this and the criterion groups back to back,
+repeating the pair, because this machine kind's speed drifts with other tenants' load:
+
+    /work/.venv-anchors/bin/python benches/anchors/teacher_gemms.py
+    cargo bench --bench nn -- --noplot 'teacher_'
+
+Needs torch (the anchors venv of the README).
+"""
+import json
+import statistics
+import time
+
+import torch
+import torch.nn as nn
+
+# (rows, input, out, input-gradient column blocks) as in benches/nn.rs
+LAYERS = [
+    (16384, 52, 80, []), (16384, 80, 60, [(0, 80)]), (4096, 50, 64, []), (4096, 64, 32, [(0, 64)]),
+    (4096, 405, 256, [(133, 240), (373, 32)]), (4096, 256, 160, [(0, 256)]), (4096, 160, 128, [(0, 160)]),
+    (4096, 128, 16, [(0, 128)]),
+    (4096, 405, 256, [(133, 240), (373, 32)]), (4096, 256, 160, [(0, 256)]), (4096, 160, 128, [(0, 160)]),
+    (4096, 128, 1, [(0, 128)]),
+]
+
+
+def timed(f, rounds, warm=3):
+    for _ in range(warm):
+        f()
+    ts = []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        f()
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts) * 1e3, min(ts) * 1e3
+
+
+def gemms(rounds):
+    ops, flops = [], 0
+    for rows, k, n, dx in LAYERS:
+        x, w, gy, y, gw = torch.randn(rows, k), torch.randn(n, k), torch.randn(rows, n), torch.empty(rows, n), torch.empty(n, k)
+        ops.append(lambda x=x, w=w, y=y: torch.mm(x, w.T, out=y))
+        for c0, c in dx:
+            wc, gx = w[:, c0:c0 + c], torch.empty(rows, c)
+            ops.append(lambda gy=gy, wc=wc, gx=gx: torch.mm(gy, wc, out=gx))
+            flops += 2 * rows * c * n
+        ops.append(lambda gy=gy, x=x, gw=gw: torch.mm(gy.T, x, out=gw))
+        flops += 4 * rows * k * n
+
+    def run():
+        for f in ops:
+            f()
+
+    med, best = timed(run, rounds)
+    return dict(impl="torch-teacher-gemms", products=len(ops), gflop=round(flops * 1e-9, 3),
+                median_ms=round(med, 2), best_ms=round(best, 2), gflops_median=round(flops / med * 1e-6, 1))
+
+
+def mlp(dims):
+    layers = []
+    for i, (a, b) in enumerate(zip(dims[:-1], dims[1:])):
+        layers.append(nn.Linear(a, b))
+        if i < len(dims) - 2:
+            layers.append(nn.ELU())
+    return nn.Sequential(*layers)
+
+
+class Teacher(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.extero, self.priv = mlp([52, 80, 60]), mlp([50, 64, 32])
+        self.actor, self.critic = mlp([405, 256, 160, 128, 16]), mlp([405, 256, 160, 128, 1])
+
+    def forward(self, prop, heights, priv):
+        b = prop.shape[0]
+        x = torch.cat([prop, self.extero(heights.reshape(b * 4, 52)).reshape(b, 240), self.priv(priv)], 1)
+        return self.actor(x), self.critic(x)
+
+
+def update(rounds):
+    torch.manual_seed(0)
+    net = Teacher()
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    b = 4096
+    prop, heights, priv = torch.randn(b, 133), torch.randn(b, 208), torch.randn(b, 50)
+    act_t, val_t = torch.randn(b, 16), torch.randn(b, 1)
+
+    def step():
+        opt.zero_grad(set_to_none=True)
+        a, v = net(prop, heights, priv)
+        loss = ((a - act_t) ** 2).mean() + ((v - val_t) ** 2).mean()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
+        opt.step()
+
+    med, best = timed(step, rounds)
+    from torch.profiler import ProfilerActivity, profile
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(10):
+            step()
+    ev = prof.key_averages()
+    total = sum(e.self_cpu_time_total for e in ev)
+    mm = sum(e.self_cpu_time_total for e in ev if e.key in ("aten::mm", "aten::addmm"))
+    return dict(impl="torch-teacher-update", median_ms=round(med, 2), best_ms=round(best, 2),
+                gemm_share=round(mm / total, 3))
+
+
+def main():
+    torch.set_num_threads(1)
+    print(json.dumps(dict(torch=torch.__version__, threads=torch.get_num_threads())))
+    print(json.dumps(gemms(20)))
+    print(json.dumps(update(30)))
+
+
+if __name__ == "__main__":
+    main()
