@@ -10,6 +10,11 @@
 //! calls each, one thread): 80–86 ms summed over the network against faer's 70–75 ms, with faer at
 //! 120–147 GFLOP/s on the 4096-row shapes. It was not kept; faer (its `private-gemm-x86` AVX-512
 //! kernels) is the one GEMM.
+//!
+//! The `teacher_gemms` criterion group times the 36 products of the teacher update alone, and
+//! `benches/anchors/teacher_gemms.py` the same list through PyTorch's BLAS (MKL). Back to back on a
+//! quiet machine faer took 97–111 ms against MKL's 92–107 ms; a 12×32 intrinsics kernel with the
+//! same blocking (tried outside the crate, since it needs `unsafe`) was 1.2–1.4× slower than faer.
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
