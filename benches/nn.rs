@@ -1,14 +1,20 @@
 //! wary-nn speed: the teacher-ref update and single layers at batch 1 and large batch. All single-threaded (`Par::Seq`), buffers reused across iterations.
 //!
 //! `cargo bench --bench nn -- --noplot`. Throughput is reported in FLOP (multiply-add = 2) so that
-//! criterion's "elem/s" reads as FLOP/s; compare with the ~142 GFLOP/s single-core SGEMM peak.
+//! criterion's "elem/s" reads as FLOP/s; compare with the ~142 GFLOP/s single-core SGEMM peak. The
+//! teacher groups also run in CPU time of the benchmarking thread (`teacher_update_cpu`,
+//! `teacher_gemms_cpu`; see `benches/common`).
 
 use std::hint::black_box;
 
+use criterion::measurement::Measurement;
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use wary_nn::*;
+
+mod common;
+use common::ThreadCpu;
 
 /// The teacher-ref actor-critic of ARCHITECTURE.md §3.
 struct Teacher {
@@ -56,7 +62,7 @@ fn teacher_flops(b: usize) -> u64 {
     3 * fwd as u64 * b as u64
 }
 
-fn bench_teacher(c: &mut Criterion) {
+fn bench_teacher<M: Measurement>(c: &mut Criterion<M>, name: &str) {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let b = 4096;
     let mut store = ParamStore::new();
@@ -69,8 +75,9 @@ fn bench_teacher(c: &mut Criterion) {
     let val_t = Tensor::randn([b, 1], &mut rng);
     let mut tape = Tape::new();
     let mut grads = Grads::zeros_like(&store);
-    let mut group = c.benchmark_group("teacher_update");
+    let mut group = c.benchmark_group(name);
     group.sample_size(20);
+    common::flat(&mut group);
     group.throughput(Throughput::Elements(teacher_flops(b)));
     group.bench_function(BenchmarkId::new("mse_both_heads_adam", b), |bench| {
         bench.iter(|| {
@@ -181,7 +188,7 @@ const TEACHER_GEMMS: &[GemmLayer] = &[
 /// The matrix products alone of `teacher_update` (forward, input and weight gradients, 36 calls,
 /// 8.46 GFLOP): the floor that the rest of the update adds to. `benches/anchors/teacher_gemms.py`
 /// times the same list through PyTorch's one-thread BLAS.
-fn bench_teacher_gemms(c: &mut Criterion) {
+fn bench_teacher_gemms<M: Measurement>(c: &mut Criterion<M>, name: &str) {
     struct Bufs {
         x: Vec<f32>,
         w: Vec<f32>,
@@ -212,8 +219,9 @@ fn bench_teacher_gemms(c: &mut Criterion) {
             }
         })
         .collect();
-    let mut group = c.benchmark_group("teacher_gemms");
+    let mut group = c.benchmark_group(name);
     group.sample_size(20);
+    common::flat(&mut group);
     group.throughput(Throughput::Elements(flops));
     group.bench_function(BenchmarkId::new("faer_36_products", 4096), |bench| {
         bench.iter(|| {
@@ -287,5 +295,23 @@ fn bench_layers(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_teacher, bench_teacher_gemms, bench_layers);
-criterion_main!(benches);
+fn teacher_wall(c: &mut Criterion) {
+    bench_teacher(c, "teacher_update");
+    bench_teacher_gemms(c, "teacher_gemms");
+}
+
+/// The same two groups in CPU time of the benchmarking thread (`benches/common`).
+fn teacher_cpu(c: &mut Criterion<ThreadCpu>) {
+    if common::cpu_clock_available("teacher_*_cpu") {
+        bench_teacher(c, "teacher_update_cpu");
+        bench_teacher_gemms(c, "teacher_gemms_cpu");
+    }
+}
+
+criterion_group!(benches, teacher_wall, bench_layers);
+criterion_group! {
+    name = cpu;
+    config = common::cpu_criterion();
+    targets = teacher_cpu
+}
+criterion_main!(benches, cpu);

@@ -11,16 +11,22 @@
 //! Loss: clipped surrogate + unclipped MSE value loss (coefficient 1) − entropy bonus (our
 //! coefficient 0.01; the anchor's is 0.005), global-norm clip 1.0, Adam.
 //!
-//! `cargo bench -p wary --bench ppo -- --noplot`
+//! `cargo bench -p wary --bench ppo -- --noplot` (wall time, and `ppo_minibatch_update_cpu` in CPU
+//! time of the benchmarking thread, see `benches/common`; the PyTorch peer of both clocks is
+//! `benches/anchors/teacher_gemms.py`).
 
 use std::hint::black_box;
 
+use criterion::measurement::Measurement;
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use wary_nn::{Activation, Graph, Init, Mlp, ParamId, ParamStore, Tensor, Var};
 use wary_rl::actor_critic::{ActorOut, CriticOut, Memory, Policy};
 use wary_rl::ppo::{Minibatch, Ppo, PpoConfig, Schedule};
+
+mod common;
+use common::ThreadCpu;
 
 const PROPRIO: usize = 133;
 const HEIGHTS: usize = 208;
@@ -149,11 +155,12 @@ fn batch(n: usize, rng: &mut ChaCha8Rng) -> Minibatch {
     }
 }
 
-fn bench(c: &mut Criterion) {
+fn bench<M: Measurement>(c: &mut Criterion<M>, name: &str) {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let mut teacher = Teacher::new(&mut rng);
-    let mut group = c.benchmark_group("ppo_minibatch_update");
+    let mut group = c.benchmark_group(name);
     group.sample_size(20);
+    common::flat(&mut group);
     let n = 4096usize;
     {
         let b = batch(n, &mut rng);
@@ -176,5 +183,21 @@ fn bench(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench);
-criterion_main!(benches);
+fn wall(c: &mut Criterion) {
+    bench(c, "ppo_minibatch_update");
+}
+
+/// The same update in CPU time of the benchmarking thread (`benches/common`).
+fn cpu(c: &mut Criterion<ThreadCpu>) {
+    if common::cpu_clock_available("ppo_minibatch_update_cpu") {
+        bench(c, "ppo_minibatch_update_cpu");
+    }
+}
+
+criterion_group!(benches, wall);
+criterion_group! {
+    name = cpu_group;
+    config = common::cpu_criterion();
+    targets = cpu
+}
+criterion_main!(benches, cpu_group);

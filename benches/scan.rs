@@ -3,9 +3,8 @@
 //! Also the true scan alone and the 187-point base grid. Buffers are allocated once.
 //!
 //! The `scan_cpu` group repeats the serial cases measured in CPU time of the benchmarking thread
-//! (Linux `/proc/thread-self/schedstat`, which advances at scheduler ticks, hence flat sampling with
-//! long samples), which stays meaningful on a shared, busy machine where wall time mostly measures the
-//! wait for a core.
+//! (`benches/common`), which stays meaningful on a shared, busy machine where wall time mostly
+//! measures the wait for a core.
 //!
 //! `scan_cpu/direct_208` is the reference workload, "direct interpolation of 208 points": the
 //! plain per-point loop over the public API (rotate the offset by the robot's yaw, one
@@ -17,7 +16,9 @@
 
 use std::hint::black_box;
 
-use criterion::measurement::{Measurement, ValueFormatter, WallTime};
+mod common;
+use common::ThreadCpu;
+
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use wary_sim::noise::{Background, NoiseField, PartitionShape, RegionNoiseConfig};
 use wary_sim::scan::{ScanInput, ScanOutput, ScanPattern, Scanner};
@@ -61,51 +62,15 @@ fn batch(map: &TerrainMap, scanner: &Scanner, n: usize, noise: RegionNoiseConfig
     }
 }
 
-/// CPU time of the calling thread in ns (Linux), `None` elsewhere.
-fn thread_cpu_ns() -> Option<u64> {
-    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
-    text.split_whitespace().next()?.parse().ok()
-}
-
-/// A criterion measurement: CPU time of the benchmarking thread (ns), formatted like wall time.
-struct ThreadCpu {
-    wall: WallTime,
-}
-
-impl Measurement for ThreadCpu {
-    type Intermediate = u64;
-    type Value = u64;
-    fn start(&self) -> u64 {
-        thread_cpu_ns().unwrap_or(0)
-    }
-    fn end(&self, start: u64) -> u64 {
-        thread_cpu_ns().unwrap_or(0).saturating_sub(start)
-    }
-    fn add(&self, a: &u64, b: &u64) -> u64 {
-        a + b
-    }
-    fn zero(&self) -> u64 {
-        0
-    }
-    fn to_f64(&self, v: &u64) -> f64 {
-        *v as f64
-    }
-    fn formatter(&self) -> &dyn ValueFormatter {
-        self.wall.formatter()
-    }
-}
-
 fn bench_scan_cpu(c: &mut Criterion<ThreadCpu>) {
-    if thread_cpu_ns().is_none() {
-        eprintln!("scan_cpu: no /proc/thread-self/schedstat, skipped");
+    if !common::cpu_clock_available("scan_cpu") {
         return;
     }
     let map = TerrainMap::generate(&TerrainConfig::default(), 0).expect("default terrain");
     let grid = map.grid();
     let feet = Scanner::new(ScanPattern::foot_rings());
     let mut g = c.benchmark_group("scan_cpu");
-    // schedstat advances at scheduler ticks (1–4 ms): flat sampling keeps every sample ~50 ms long.
-    g.sampling_mode(criterion::SamplingMode::Flat);
+    common::flat(&mut g);
     for &n in &[1usize, 256] {
         g.throughput(Throughput::Elements(n as u64));
         let mut b = batch(&map, &feet, n, RegionNoiseConfig::default());
@@ -249,7 +214,7 @@ fn bench_scan(c: &mut Criterion) {
 criterion_group!(benches, bench_scan);
 criterion_group! {
     name = cpu;
-    config = Criterion::default().with_measurement(ThreadCpu { wall: WallTime });
+    config = common::cpu_criterion();
     targets = bench_scan_cpu
 }
 criterion_main!(benches, cpu);

@@ -1,6 +1,8 @@
-"""PyTorch peer of `cargo bench --bench nn -- teacher_`: the teacher-ref update and its matrix products alone.
+"""PyTorch peer of the `nn` bench's teacher groups and of the `ppo` bench: the updates and their products.
 
-Prints JSON lines, one thread throughout:
+Prints JSON lines, one thread throughout, each figure in two clocks: wall time (`*_ms`) and the CPU
+time of the thread (`cpu_*_ms`, `time.thread_time`), the clock of the benches' `*_cpu` groups, which
+leaves out the time the shared VM's hypervisor holds the core (see benches/common/mod.rs):
 
 - `torch-teacher-gemms`: the 36 products of the update (forward, input-gradient blocks, weight gradients;
   the list of `TEACHER_GEMMS` in benches/nn.rs, 8.46 GFLOP) through `torch.mm(..., out=)`, i.e. the
@@ -9,12 +11,15 @@ Prints JSON lines, one thread throughout:
   critic 405→256→160→128→{16,1}, ELU) updated as `teacher_update` does it: MSE on both heads,
   backward, global-norm clip 1.0, Adam. Median and best, and the share of its time spent in
   `aten::mm`/`aten::addmm` (torch.profiler over 10 updates).
+- `torch-teacher-ppo-update`: the `ppo` bench's minibatch update of the same network with a learned
+  log-std: clipped surrogate (0.2) + MSE value loss (coefficient 1) − 0.01 × entropy, clip, Adam.
 
 The ratio that matters is measured in one sitting: run this and the criterion groups back to back,
 repeating the pair, because this machine kind's speed drifts with other tenants' load:
 
     /work/.venv-anchors/bin/python benches/anchors/teacher_gemms.py
     cargo bench --bench nn -- --noplot 'teacher_'
+    cargo bench --bench ppo -- --noplot
 
 Needs torch (the anchors venv of the README).
 """
@@ -36,14 +41,18 @@ LAYERS = [
 
 
 def timed(f, rounds, warm=3):
+    """Median and best of `rounds` calls, in wall and in thread CPU time (ms)."""
     for _ in range(warm):
         f()
-    ts = []
+    wall, cpu = [], []
     for _ in range(rounds):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         f()
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts) * 1e3, min(ts) * 1e3
+        cpu.append(time.thread_time() - c0)
+        wall.append(time.perf_counter() - t0)
+    r = lambda v: round(v * 1e3, 2)
+    return dict(median_ms=r(statistics.median(wall)), best_ms=r(min(wall)),
+                cpu_median_ms=r(statistics.median(cpu)), cpu_best_ms=r(min(cpu)))
 
 
 def gemms(rounds):
@@ -62,9 +71,9 @@ def gemms(rounds):
         for f in ops:
             f()
 
-    med, best = timed(run, rounds)
-    return dict(impl="torch-teacher-gemms", products=len(ops), gflop=round(flops * 1e-9, 3),
-                median_ms=round(med, 2), best_ms=round(best, 2), gflops_median=round(flops / med * 1e-6, 1))
+    t = timed(run, rounds)
+    return dict(impl="torch-teacher-gemms", products=len(ops), gflop=round(flops * 1e-9, 3), **t,
+                cpu_gflops_median=round(flops / t["cpu_median_ms"] * 1e-6, 1))
 
 
 def mlp(dims):
@@ -81,6 +90,7 @@ class Teacher(nn.Module):
         super().__init__()
         self.extero, self.priv = mlp([52, 80, 60]), mlp([50, 64, 32])
         self.actor, self.critic = mlp([405, 256, 160, 128, 16]), mlp([405, 256, 160, 128, 1])
+        self.log_std = nn.Parameter(torch.zeros(16))
 
     def forward(self, prop, heights, priv):
         b = prop.shape[0]
@@ -104,7 +114,7 @@ def update(rounds):
         torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
         opt.step()
 
-    med, best = timed(step, rounds)
+    t = timed(step, rounds)
     from torch.profiler import ProfilerActivity, profile
     with profile(activities=[ProfilerActivity.CPU]) as prof:
         for _ in range(10):
@@ -112,8 +122,33 @@ def update(rounds):
     ev = prof.key_averages()
     total = sum(e.self_cpu_time_total for e in ev)
     mm = sum(e.self_cpu_time_total for e in ev if e.key in ("aten::mm", "aten::addmm"))
-    return dict(impl="torch-teacher-update", median_ms=round(med, 2), best_ms=round(best, 2),
-                gemm_share=round(mm / total, 3))
+    return dict(impl="torch-teacher-update", **t, gemm_share=round(mm / total, 3))
+
+
+def ppo_update(rounds, clip=0.2, value_coef=1.0, entropy_coef=0.01):
+    torch.manual_seed(0)
+    net = Teacher()
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    b = 4096
+    prop, heights, priv = torch.randn(b, 133), torch.randn(b, 208), torch.randn(b, 50)
+    actions, old_logp = torch.randn(b, 16), torch.randn(b) - 15.0
+    adv, ret = torch.randn(b), torch.randn(b)
+
+    def step():
+        opt.zero_grad(set_to_none=True)
+        mu, v = net(prop, heights, priv)
+        std = net.log_std.exp()
+        logp = (-0.5 * ((actions - mu) / std) ** 2 - net.log_std - 0.9189385332046727).sum(-1)
+        ratio = torch.exp(logp - old_logp)
+        surrogate = -torch.min(ratio * adv, torch.clamp(ratio, 1 - clip, 1 + clip) * adv).mean()
+        value_loss = (v.squeeze(-1) - ret).pow(2).mean()
+        entropy = (net.log_std + 1.4189385332046727).sum()
+        loss = surrogate + value_coef * value_loss - entropy_coef * entropy
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
+        opt.step()
+
+    return dict(impl="torch-teacher-ppo-update", **timed(step, rounds))
 
 
 def main():
@@ -121,6 +156,7 @@ def main():
     print(json.dumps(dict(torch=torch.__version__, threads=torch.get_num_threads())))
     print(json.dumps(gemms(20)))
     print(json.dumps(update(30)))
+    print(json.dumps(ppo_update(30)))
 
 
 if __name__ == "__main__":
