@@ -110,80 +110,32 @@ struct GemmLayer {
 /// The teacher-ref update's products at batch 4096 (extero encoder over 4 × 4096 feet), in the order
 /// the graph issues them. The first trunk layers' input gradients cover only the encoder outputs
 /// (columns 133..373 and 373..405): the proprioceptive part is an observation.
-const TEACHER_GEMMS: &[GemmLayer] = &[
-    GemmLayer {
-        rows: 16384,
-        input: 52,
-        out: 80,
-        dx: &[],
-    },
-    GemmLayer {
-        rows: 16384,
-        input: 80,
-        out: 60,
-        dx: &[(0, 80)],
-    },
-    GemmLayer {
-        rows: 4096,
-        input: 50,
-        out: 64,
-        dx: &[],
-    },
-    GemmLayer {
-        rows: 4096,
-        input: 64,
-        out: 32,
-        dx: &[(0, 64)],
-    },
-    GemmLayer {
-        rows: 4096,
-        input: 405,
-        out: 256,
-        dx: &[(133, 240), (373, 32)],
-    },
-    GemmLayer {
-        rows: 4096,
-        input: 256,
-        out: 160,
-        dx: &[(0, 256)],
-    },
-    GemmLayer {
-        rows: 4096,
-        input: 160,
-        out: 128,
-        dx: &[(0, 160)],
-    },
-    GemmLayer {
-        rows: 4096,
-        input: 128,
-        out: 16,
-        dx: &[(0, 128)],
-    },
-    GemmLayer {
-        rows: 4096,
-        input: 405,
-        out: 256,
-        dx: &[(133, 240), (373, 32)],
-    },
-    GemmLayer {
-        rows: 4096,
-        input: 256,
-        out: 160,
-        dx: &[(0, 256)],
-    },
-    GemmLayer {
-        rows: 4096,
-        input: 160,
-        out: 128,
-        dx: &[(0, 160)],
-    },
-    GemmLayer {
-        rows: 4096,
-        input: 128,
-        out: 1,
-        dx: &[(0, 128)],
-    },
-];
+fn teacher_gemm_layers() -> Vec<GemmLayer> {
+    const B: usize = 4096;
+    let layer = |rows, input, out, dx| GemmLayer {
+        rows,
+        input,
+        out,
+        dx,
+    };
+    let trunk = |head| {
+        [
+            layer(B, 405, 256, &[(133, 240), (373, 32)][..]),
+            layer(B, 256, 160, &[(0, 256)]),
+            layer(B, 160, 128, &[(0, 160)]),
+            layer(B, 128, head, &[(0, 128)]),
+        ]
+    };
+    let mut layers = vec![
+        layer(4 * B, 52, 80, &[]),
+        layer(4 * B, 80, 60, &[(0, 80)]),
+        layer(B, 50, 64, &[]),
+        layer(B, 64, 32, &[(0, 64)]),
+    ];
+    layers.extend(trunk(16));
+    layers.extend(trunk(1));
+    layers
+}
 
 /// The matrix products alone of `teacher_update` (forward, input and weight gradients, 36 calls,
 /// 8.46 GFLOP): the floor that the rest of the update adds to. `benches/anchors/teacher_gemms.py`
@@ -202,7 +154,8 @@ fn bench_teacher_gemms<M: Measurement>(c: &mut Criterion<M>, name: &str) {
             .collect::<Vec<_>>()
     };
     let mut flops = 0u64;
-    let mut bufs: Vec<Bufs> = TEACHER_GEMMS
+    let layers = teacher_gemm_layers();
+    let mut bufs: Vec<Bufs> = layers
         .iter()
         .map(|l| {
             flops += 4 * (l.rows * l.input * l.out) as u64;
@@ -225,7 +178,7 @@ fn bench_teacher_gemms<M: Measurement>(c: &mut Criterion<M>, name: &str) {
     group.throughput(Throughput::Elements(flops));
     group.bench_function(BenchmarkId::new("faer_36_products", 4096), |bench| {
         bench.iter(|| {
-            for (l, b) in TEACHER_GEMMS.iter().zip(&mut bufs) {
+            for (l, b) in layers.iter().zip(&mut bufs) {
                 let (r, k, n) = (l.rows, l.input, l.out);
                 // forward y = x·wᵀ; input gradient blocks gy·w; weight gradient gyᵀ·x (y stands in for gy)
                 kernels::gemm(&mut b.y, &b.x, &b.w, r, k, n, false, true, false, Par::Seq);
