@@ -153,30 +153,30 @@ fn bench_teacher_gemms<M: Measurement>(c: &mut Criterion<M>, name: &str) {
             .map(|i| ((i % 97) as f32 * s).sin())
             .collect::<Vec<_>>()
     };
-    let mut flops = 0u64;
     let layers = teacher_gemm_layers();
-    let mut bufs: Vec<Bufs> = layers
+    let flops: u64 = layers
         .iter()
         .map(|l| {
-            flops += 4 * (l.rows * l.input * l.out) as u64;
-            flops +=
-                l.dx.iter()
-                    .map(|&(_, c)| 2 * (l.rows * c * l.out) as u64)
-                    .sum::<u64>();
-            Bufs {
-                x: fill(l.rows * l.input, 0.01),
-                w: fill(l.out * l.input, 0.02),
-                y: fill(l.rows * l.out, 0.03),
-                gx: l.dx.iter().map(|&(_, c)| vec![0.0; l.rows * c]).collect(),
-                gw: vec![0.0; l.out * l.input],
-            }
+            let dx: usize = l.dx.iter().map(|&(_, c)| c).sum();
+            (2 * l.rows * l.out * (2 * l.input + dx)) as u64
         })
-        .collect();
+        .sum();
     let mut group = c.benchmark_group(name);
     group.sample_size(20);
     common::flat(&mut group);
     group.throughput(Throughput::Elements(flops));
     group.bench_function(BenchmarkId::new("faer_36_products", 4096), |bench| {
+        // built here, so that a run filtering this group out does not allocate and fill them
+        let mut bufs: Vec<Bufs> = layers
+            .iter()
+            .map(|l| Bufs {
+                x: fill(l.rows * l.input, 0.01),
+                w: fill(l.out * l.input, 0.02),
+                y: fill(l.rows * l.out, 0.03),
+                gx: l.dx.iter().map(|&(_, c)| vec![0.0; l.rows * c]).collect(),
+                gw: vec![0.0; l.out * l.input],
+            })
+            .collect();
         bench.iter(|| {
             for (l, b) in layers.iter().zip(&mut bufs) {
                 let (r, k, n) = (l.rows, l.input, l.out);
