@@ -6,4 +6,6 @@
 //! Dependency arrows: `wary -> wary-nn, wary-uncertainty, wary-rl, wary-sim, wary-policy`.
 
 pub mod cli;
+pub mod env;
 pub mod plot;
+pub mod stages;

@@ -73,13 +73,17 @@ pub struct Series<'a> {
 }
 
 /// Colours for successive series.
-pub const PALETTE: [RGBColor; 6] = [
+pub const PALETTE: [RGBColor; 10] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
     RGBColor(214, 39, 40),
     RGBColor(148, 103, 189),
     RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
 ];
 
 /// Draw a simple line chart (e.g. a loss or learning curve) to a PNG file.
@@ -92,6 +96,63 @@ pub fn line_chart(
     log_y: bool,
 ) -> anyhow::Result<()> {
     init_fonts()?;
+    let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
+    root.fill(&WHITE)?;
+    draw_lines(&root, title, x_label, y_label, series, log_y)
+        .map_err(|e| anyhow::anyhow!("line_chart {}: {e}", path.display()))?;
+    root.present()?;
+    Ok(())
+}
+
+/// One chart of a [`panel_chart`].
+pub struct Panel<'a> {
+    /// Caption.
+    pub title: &'a str,
+    /// x-axis label (with units).
+    pub x_label: &'a str,
+    /// y-axis label (with units).
+    pub y_label: &'a str,
+    /// The lines.
+    pub series: Vec<Series<'a>>,
+    /// Logarithmic y axis.
+    pub log_y: bool,
+}
+
+/// Several line charts in a grid of `columns` columns, one PNG of `size` pixels. A panel without
+/// finite points is left blank with its title.
+pub fn panel_chart(
+    path: &Path,
+    size: (u32, u32),
+    columns: usize,
+    panels: &[Panel<'_>],
+) -> anyhow::Result<()> {
+    init_fonts()?;
+    let root = BitMapBackend::new(path, size).into_drawing_area();
+    root.fill(&WHITE)?;
+    let cols = columns.max(1);
+    let rows = panels.len().div_ceil(cols).max(1);
+    let areas = root.split_evenly((rows, cols));
+    for (p, area) in panels.iter().zip(&areas) {
+        if draw_lines(area, p.title, p.x_label, p.y_label, &p.series, p.log_y).is_err() {
+            area.titled(p.title, ("sans-serif", 20))?;
+        }
+    }
+    root.present()?;
+    Ok(())
+}
+
+/// Draw `series` as a line chart on `area`; an error if no point is finite.
+pub fn draw_lines<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series<'_>],
+    log_y: bool,
+) -> anyhow::Result<()>
+where
+    DB::ErrorType: 'static,
+{
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     for s in series {
         for &(x, y) in s.points {
@@ -104,34 +165,32 @@ pub fn line_chart(
             y1 = y1.max(y);
         }
     }
-    anyhow::ensure!(
-        x0 <= x1 && y0 <= y1,
-        "line_chart {}: no finite points to plot",
-        path.display()
-    );
+    anyhow::ensure!(x0 <= x1 && y0 <= y1, "no finite points to plot");
     if x1 == x0 {
         x1 = x0 + 1.0;
     }
     if y1 == y0 {
         y1 = y0 + 1.0;
     }
-    let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let mut builder = ChartBuilder::on(&root);
+    let mut builder = ChartBuilder::on(area);
     builder
-        .caption(title, ("sans-serif", 24))
+        .caption(title, ("sans-serif", 22))
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(70);
+    let e = |x: &dyn std::fmt::Display| anyhow::anyhow!("{x}");
     if log_y {
-        let mut chart = builder.build_cartesian_2d(x0..x1, (y0..y1).log_scale())?;
+        let mut chart = builder
+            .build_cartesian_2d(x0..x1, (y0..y1).log_scale())
+            .map_err(|x| e(&x))?;
         chart
             .configure_mesh()
             .x_desc(x_label)
             .y_desc(y_label)
             .x_label_formatter(&tick)
             .y_label_formatter(&tick)
-            .draw()?;
+            .draw()
+            .map_err(|x| e(&x))?;
         for s in series {
             let pts = s
                 .points
@@ -139,7 +198,8 @@ pub fn line_chart(
                 .copied()
                 .filter(|&(x, y)| x.is_finite() && y > 0.0);
             chart
-                .draw_series(LineSeries::new(pts, s.color.stroke_width(2)))?
+                .draw_series(LineSeries::new(pts, s.color.stroke_width(2)))
+                .map_err(|x| e(&x))?
                 .label(s.label)
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], s.color));
         }
@@ -147,17 +207,21 @@ pub fn line_chart(
             .configure_series_labels()
             .background_style(WHITE.mix(0.8))
             .border_style(BLACK)
-            .draw()?;
+            .draw()
+            .map_err(|x| e(&x))?;
     } else {
         let pad = 0.05 * (y1 - y0);
-        let mut chart = builder.build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))?;
+        let mut chart = builder
+            .build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))
+            .map_err(|x| e(&x))?;
         chart
             .configure_mesh()
             .x_desc(x_label)
             .y_desc(y_label)
             .x_label_formatter(&tick)
             .y_label_formatter(&tick)
-            .draw()?;
+            .draw()
+            .map_err(|x| e(&x))?;
         for s in series {
             let pts = s
                 .points
@@ -165,7 +229,8 @@ pub fn line_chart(
                 .copied()
                 .filter(|&(x, y)| x.is_finite() && y.is_finite());
             chart
-                .draw_series(LineSeries::new(pts, s.color.stroke_width(2)))?
+                .draw_series(LineSeries::new(pts, s.color.stroke_width(2)))
+                .map_err(|x| e(&x))?
                 .label(s.label)
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], s.color));
         }
@@ -173,9 +238,9 @@ pub fn line_chart(
             .configure_series_labels()
             .background_style(WHITE.mix(0.8))
             .border_style(BLACK)
-            .draw()?;
+            .draw()
+            .map_err(|x| e(&x))?;
     }
-    root.present()?;
     Ok(())
 }
 

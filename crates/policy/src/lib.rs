@@ -7,5 +7,16 @@
 //!
 //! Dependency arrows: `wary-policy -> wary-nn, wary-uncertainty, wary-rl`.
 //!
+//! ## Contents
+//! - [`obs`]: the observation sizes and offsets the networks read.
+//! - [`teacher::Teacher`]: the privileged teacher (stage 1), a [`wary_rl::actor_critic::Policy`].
+//!
 //! ## Limitations
-//! - Filled in by the policy issues; this crate currently only fixes its place in the workspace.
+//! - The student networks, distillation and fine-tuning are not written yet.
+
+pub mod error;
+pub mod obs;
+pub mod teacher;
+
+pub use error::{Error, Result};
+pub use teacher::{Teacher, TeacherConfig};

@@ -26,6 +26,9 @@ pub struct RunnerConfig {
     pub empirical_normalization: bool,
     /// Completed episodes averaged in the mean-return metric (rsl_rl: 100).
     pub episode_window: usize,
+    /// Clip normalised observations to `±obs_clip` (legged_gym clips observations at 100; none by
+    /// default). Only applies with `empirical_normalization`.
+    pub obs_clip: Option<f32>,
 }
 
 impl Default for RunnerConfig {
@@ -38,6 +41,7 @@ impl Default for RunnerConfig {
             seed: 0,
             empirical_normalization: false,
             episode_window: 100,
+            obs_clip: None,
         }
     }
 }
@@ -59,6 +63,11 @@ impl RunnerConfig {
         }
         if self.episode_window == 0 {
             return bad("episode_window", "must be ≥ 1");
+        }
+        if let Some(c) = self.obs_clip
+            && !(c.is_finite() && c > 0.0)
+        {
+            return bad("obs_clip", "must be a finite number > 0");
         }
         Ok(())
     }

@@ -58,6 +58,8 @@ iteration_log! {
     entropy => "Loss/entropy",
     /// Mean KL.
     kl => "Loss/kl",
+    /// KL of the first minibatch before any step (≈ 0 unless collection and update disagree).
+    kl_first => "Loss/kl_first_minibatch",
     /// Learning rate after the update.
     learning_rate => "Loss/learning_rate",
     /// Mean gradient norm before clipping.
@@ -68,8 +70,12 @@ iteration_log! {
     skipped_updates => "Guards/skipped_updates",
     /// Envs quarantined for non-finite observations or rewards.
     nonfinite_envs => "Guards/nonfinite_envs",
-    /// Seconds spent collecting.
+    /// Seconds spent collecting (env steps, policy inference and bookkeeping).
     collect_s => "Perf/collection_time",
+    /// Of `collect_s`, seconds inside [`crate::env::VecEnv::step`].
+    env_s => "Perf/env_time",
+    /// Of `collect_s`, seconds of policy inference (normalisation, forward pass, sampling).
+    inference_s => "Perf/inference_time",
     /// Seconds spent updating.
     update_s => "Perf/learning_time",
     /// Env steps per second over collection and update.
@@ -77,11 +83,11 @@ iteration_log! {
 }
 
 impl IterationLog {
-    /// Whether two logs agree on every metric except the wall-clock ones (`collect_s`, `update_s`,
-    /// `steps_per_s`), bit-for-bit (NaN equals NaN).
+    /// Whether two logs agree on every metric except the wall-clock ones (`collect_s`, `env_s`,
+    /// `inference_s`, `update_s`, `steps_per_s`), bit-for-bit (NaN equals NaN).
     pub fn same_metrics(&self, other: &Self) -> bool {
         let (a, b) = (self.values(), other.values());
-        let n = a.len() - 3;
+        let n = a.len() - 5;
         a[..n]
             .iter()
             .zip(&b[..n])

@@ -14,6 +14,9 @@ pub struct Normalizer {
     count: u64,
     /// Added to the standard deviation.
     pub eps: f64,
+    /// Normalised values are clipped to `±clip` (infinite by default: no clip). Not stored in
+    /// checkpoints: it is a setting ([`crate::config::RunnerConfig::obs_clip`]).
+    pub clip: f32,
     /// Whether [`Normalizer::update`] changes the statistics (false: identity pass-through until the
     /// first update is also skipped, i.e. a disabled normaliser is the identity).
     pub enabled: bool,
@@ -28,6 +31,7 @@ impl Normalizer {
             var: vec![1.0; dim],
             count: 0,
             eps: 1e-2,
+            clip: f32::INFINITY,
             enabled,
         }
     }
@@ -98,7 +102,9 @@ impl Normalizer {
             .collect();
         for row in x.chunks_exact_mut(d) {
             for j in 0..d {
-                row[j] = ((row[j] as f64 - self.mean[j]) * scale[j]) as f32;
+                let z = ((row[j] as f64 - self.mean[j]) * scale[j]) as f32;
+                // `clamp` keeps NaN as NaN, so the guards downstream still see it.
+                row[j] = z.clamp(-self.clip, self.clip);
             }
         }
     }
@@ -136,6 +142,7 @@ impl Normalizer {
             var: get("var")?,
             count: ckpt.meta_parse(&format!("{prefix}.count"))?,
             eps: self.eps,
+            clip: self.clip,
             enabled: ckpt.meta_parse(&format!("{prefix}.enabled"))?,
         })
     }

@@ -55,6 +55,9 @@ pub struct PpoConfig {
     pub max_grad_norm: f32,
     /// Normalise advantages over the whole rollout.
     pub normalize_advantage: bool,
+    /// Threads for the matrix products of the update (1: sequential; more: faer over rayon's pool).
+    /// Results depend on it (summation order), not on the machine.
+    pub num_threads: usize,
 }
 
 impl Default for PpoConfig {
@@ -76,6 +79,7 @@ impl Default for PpoConfig {
             lr_max: 1e-2,
             max_grad_norm: 1.0,
             normalize_advantage: true,
+            num_threads: 1,
         }
     }
 }
@@ -134,7 +138,18 @@ impl PpoConfig {
         if !pos(self.max_grad_norm) {
             return bad("max_grad_norm", &self.max_grad_norm, "must be > 0");
         }
+        if self.num_threads == 0 {
+            return bad("num_threads", &0, "must be ≥ 1");
+        }
         Ok(())
+    }
+
+    /// The [`wary_nn::Par`] of [`PpoConfig::num_threads`].
+    pub fn par(&self) -> wary_nn::Par {
+        match std::num::NonZeroUsize::new(self.num_threads) {
+            Some(n) if n.get() > 1 => wary_nn::Par::Rayon(n),
+            _ => wary_nn::Par::Seq,
+        }
     }
 
     /// The adaptive-KL rule applied to `lr` given a minibatch's mean KL.
@@ -363,6 +378,10 @@ pub struct UpdateStats {
     pub entropy: f32,
     /// Mean KL.
     pub kl: f32,
+    /// KL of the update's first minibatch, measured before any step: the policy then equals the one
+    /// that collected the rollout, so anything but ~0 means the stored and the recomputed
+    /// distributions differ (a diagnostic).
+    pub kl_first: f32,
     /// Mean gradient norm before clipping.
     pub grad_norm: f32,
     /// Learning rate after the update.
@@ -425,6 +444,7 @@ impl Ppo {
         self.grads.zero();
         let (terms, vals) = {
             let mut g = self.tape.graph(policy.params());
+            g.set_par(self.cfg.par());
             let t = ppo_loss_borrowed(&mut g, policy, &self.cfg, batch);
             let vals = [
                 g.scalar(t.surrogate),
@@ -472,6 +492,9 @@ impl Ppo {
             .step_minibatch(policy, batch)
         {
             Ok(v) => {
+                if stats.applied + stats.skipped == 0 {
+                    stats.kl_first = v[3];
+                }
                 stats.applied += 1;
                 for (s, x) in sums.iter_mut().zip(v) {
                     *s += x as f64;

@@ -84,6 +84,8 @@ pub struct Runner<E, P> {
     config_dump: String,
     tape: Tape,
     buf: Scratch,
+    /// Seconds of the last collection spent in `env.step` and in policy inference.
+    times: (f64, f64),
 }
 
 #[derive(Default)]
@@ -149,9 +151,14 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
             toml::to_string(&cfg).unwrap_or_default(),
             toml::to_string(&ppo.cfg).unwrap_or_default()
         );
+        let norm = |dim: usize| {
+            let mut n = Normalizer::new(dim, cfg.empirical_normalization);
+            n.clip = cfg.obs_clip.unwrap_or(f32::INFINITY);
+            n
+        };
         Ok(Self {
-            actor_norm: Normalizer::new(policy.actor_dim(), cfg.empirical_normalization),
-            critic_norm: Normalizer::new(policy.critic_dim(), cfg.empirical_normalization),
+            actor_norm: norm(policy.actor_dim()),
+            critic_norm: norm(policy.critic_dim()),
             storage,
             action_rng: stream(cfg.seed, streams::ACTION),
             shuffle_rng: stream(cfg.seed, streams::SHUFFLE),
@@ -171,6 +178,7 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
             config_dump,
             tape: Tape::new(),
             buf: Scratch::default(),
+            times: (0.0, 0.0),
             env,
             policy,
             ppo,
@@ -259,7 +267,10 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
         self.storage.actor_h0.copy_from_slice(&self.actor_h);
         self.storage.critic_h0.copy_from_slice(&self.critic_h);
         let gamma = self.ppo.cfg.gamma;
+        let par = self.ppo.cfg.par();
+        let (mut env_s, mut inference_s) = (0.0f64, 0.0f64);
         for _ in 0..self.cfg.num_steps_per_env {
+            let ti = Instant::now();
             let rows = self.storage.current_rows();
             let obs = self.env.observations();
             self.buf.actor.clear();
@@ -272,6 +283,7 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
             self.critic_norm.normalize(&mut self.buf.critic);
             {
                 let mut g = self.tape.no_grad(self.policy.params());
+                g.set_par(par);
                 let ao = g.input_slice(&self.buf.actor, [n, da]);
                 let co = g.input_slice(&self.buf.critic, [n, dc]);
                 let am = Self::mem(&mut g, &self.actor_h, &self.episode_start, hd);
@@ -323,7 +335,10 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
             s.actions[rows.start * na..rows.end * na].copy_from_slice(&self.buf.actions);
             s.episode_starts[rows.clone()].copy_from_slice(&self.episode_start);
 
+            let te = Instant::now();
+            inference_s += (te - ti).as_secs_f64();
             let res = self.env.step(&self.buf.actions);
+            env_s += te.elapsed().as_secs_f64();
             let mut quarantine = Vec::new();
             self.buf.final_rows.clear();
             self.buf.final_obs.clear();
@@ -408,6 +423,7 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
         let cfg = &self.ppo.cfg;
         self.storage
             .compute_returns(&last, cfg.gamma, cfg.lam, cfg.normalize_advantage);
+        self.times = (env_s, inference_s);
         Ok(())
     }
 
@@ -504,12 +520,15 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
             surrogate_loss: stats.surrogate_loss as f64,
             entropy: stats.entropy as f64,
             kl: stats.kl as f64,
+            kl_first: stats.kl_first as f64,
             learning_rate: stats.learning_rate as f64,
             grad_norm: stats.grad_norm as f64,
             action_std: mean_std,
             skipped_updates: stats.skipped as f64,
             nonfinite_envs: (self.nonfinite_envs - quarantined_before) as f64,
             collect_s: (t1 - t0).as_secs_f64(),
+            env_s: self.times.0,
+            inference_s: self.times.1,
             update_s: (t2 - t1).as_secs_f64(),
             steps_per_s: steps / (t2 - t0).as_secs_f64().max(1e-9),
         };

@@ -353,6 +353,8 @@ struct Env {
     external_force: Vec3,
     external_torque: Vec3,
     actions_in: [f32; 16],
+    /// The episode ended and the (deferred) reset has not happened yet.
+    pending_reset: bool,
 }
 
 /// One rapier world and the envs whose robots live in it (env `k` of the group is robot `k`).
@@ -391,6 +393,7 @@ pub struct LocomotionTask {
     anchors: Vec<[f32; 3]>,
     yaw: Vec<f32>,
     stats: TaskStats,
+    deferred_reset: bool,
 }
 
 impl std::fmt::Debug for LocomotionTask {
@@ -485,6 +488,7 @@ impl LocomotionTask {
                 external_force: Vec3::ZERO,
                 external_torque: Vec3::ZERO,
                 actions_in: [0.0; 16],
+                pending_reset: false,
             }
         };
         let groups: Vec<Group> = (0..n.div_ceil(g))
@@ -527,6 +531,7 @@ impl LocomotionTask {
             num_envs: n,
             noise,
             stats: TaskStats::default(),
+            deferred_reset: false,
         };
         task.reset_all();
         Ok(task)
@@ -603,6 +608,17 @@ impl LocomotionTask {
     /// Current terrain level of env `i`.
     pub fn level(&self, i: usize) -> usize {
         self.env(i).level
+    }
+
+    /// Put env `i` on terrain `level` from its next reset on (e.g. to restore a curriculum).
+    ///
+    /// # Panics
+    /// If `i` or `level` is out of range.
+    #[track_caller]
+    pub fn set_level(&mut self, i: usize, level: usize) {
+        let levels = self.terrain.levels();
+        assert!(level < levels, "set_level: level {level} of {levels}");
+        self.env_mut(i).level = level;
     }
 
     /// Mean terrain level over envs.
@@ -685,10 +701,11 @@ impl LocomotionTask {
         );
         let ctx = ctx!(self);
         let per = self.per_world;
+        let auto_reset = !self.deferred_reset;
         self.groups
             .par_iter_mut()
             .zip(actions.par_chunks(a * per))
-            .for_each(|(g, act)| ctx.step_group(g, act));
+            .for_each(|(g, act)| ctx.step_group(g, act, auto_reset));
         let dt = ctx.policy_dt();
         for (i, e) in self.groups.iter().flat_map(|g| g.envs.iter()).enumerate() {
             out.reward[i] = e.reward;
@@ -702,13 +719,78 @@ impl LocomotionTask {
             if e.done.non_finite {
                 self.stats.non_finite_resets += 1;
             }
-            if e.done.terminated() || e.done.truncated() {
-                self.noise[i].reset_episode();
-            } else {
+            let ended = e.done.terminated() || e.done.truncated();
+            if !ended {
                 self.noise[i].advance(dt);
+            } else if auto_reset || e.done.non_finite {
+                self.noise[i].reset_episode();
             }
         }
         self.stats.steps += 1;
+    }
+
+    /// Defer the resets of finished envs: with `true`, [`LocomotionTask::step`] leaves an env whose
+    /// episode ended (termination or time-out) in its final state, so that [`LocomotionTask::observe`]
+    /// shows the observation the episode ended in (needed to bootstrap time-outs); the caller then
+    /// calls [`LocomotionTask::reset_done`]. Envs with a non-finite physics state are still reset
+    /// inside the step (their final state is meaningless). Default: `false` (reset inside the step).
+    pub fn set_deferred_reset(&mut self, deferred: bool) {
+        self.deferred_reset = deferred;
+    }
+
+    /// Reset every env whose episode ended at the last [`LocomotionTask::step`] and has not been reset
+    /// yet (deferred mode), with the curriculum update, randomisation and a new command, as the step
+    /// would have. Returns how many were reset. [`LocomotionTask::done_flags`] still tells why each
+    /// ended until the next step.
+    pub fn reset_done(&mut self) -> usize {
+        if !self.deferred_reset {
+            return 0;
+        }
+        let ctx = ctx!(self);
+        let count = self
+            .groups
+            .par_iter_mut()
+            .map(|g| {
+                let mut k = 0;
+                for (r, e) in g.envs.iter_mut().enumerate() {
+                    if e.pending_reset {
+                        ctx.reset(e, &mut g.world, r, true);
+                        k += 1;
+                    }
+                }
+                k
+            })
+            .sum();
+        for (i, e) in self
+            .groups
+            .iter_mut()
+            .flat_map(|g| g.envs.iter_mut())
+            .enumerate()
+        {
+            if e.pending_reset {
+                e.pending_reset = false;
+                self.noise[i].reset_episode();
+            }
+        }
+        count
+    }
+
+    /// Start a new episode in env `i` now, without a curriculum update (e.g. to quarantine an env whose
+    /// observations the caller found unusable). Its done flags are cleared.
+    ///
+    /// # Panics
+    /// If `i >= num_envs`.
+    #[track_caller]
+    pub fn reset_env(&mut self, i: usize) {
+        assert!(i < self.num_envs, "reset_env: env {i} of {}", self.num_envs);
+        let ctx = ctx!(self);
+        let per = self.per_world;
+        let g = &mut self.groups[i / per];
+        let e = &mut g.envs[i % per];
+        ctx.reset(e, &mut g.world, i % per, false);
+        e.done = DoneFlags::default();
+        e.pending_reset = false;
+        self.noise[i].reset_episode();
     }
 
     /// Write all observations of the current state.
@@ -783,6 +865,7 @@ impl Ctx<'_> {
     fn reset(&self, e: &mut Env, w: &mut RobotWorld, slot: usize, curriculum_update: bool) {
         let cfg = self.cfg;
         let tile = cfg.terrain.tile_size;
+        e.pending_reset = false;
         if curriculum_update && cfg.curriculum {
             let walked = Vec2::new(
                 e.state.base_pos.x - e.spawn.x,
@@ -847,7 +930,7 @@ impl Ctx<'_> {
 
     /// One policy step of every env of a group: targets, `decimation` physics steps of the shared
     /// world, then each env's rewards, terminations and resets. `actions: [group size, action_dim]`.
-    fn step_group(&self, g: &mut Group, actions: &[f32]) {
+    fn step_group(&self, g: &mut Group, actions: &[f32], auto_reset: bool) {
         let a = self.cfg.gait.mode.dim();
         for (r, e) in g.envs.iter_mut().enumerate() {
             self.pre_step(e, &mut g.world, r, &actions[r * a..(r + 1) * a]);
@@ -860,7 +943,7 @@ impl Ctx<'_> {
         g.world.contacts(&mut g.contacts);
         for (r, e) in g.envs.iter_mut().enumerate() {
             e.contacts = g.contacts[r];
-            self.post_step(e, &mut g.world, r, g.ok[r]);
+            self.post_step(e, &mut g.world, r, g.ok[r], auto_reset);
         }
     }
 
@@ -945,7 +1028,14 @@ impl Ctx<'_> {
     }
 
     /// After physics: state, rewards, terminations, histories, reset if done.
-    fn post_step(&self, e: &mut Env, world: &mut RobotWorld, slot: usize, ok: bool) {
+    fn post_step(
+        &self,
+        e: &mut Env,
+        world: &mut RobotWorld,
+        slot: usize,
+        ok: bool,
+        auto_reset: bool,
+    ) {
         let cfg = self.cfg;
         let dt = self.policy_dt();
         let act = e.actions_in;
@@ -1040,7 +1130,11 @@ impl Ctx<'_> {
         }
         e.last_qd = e.state.qd;
         if e.done.terminated() || e.done.truncated() {
-            self.reset(e, world, slot, true);
+            if auto_reset {
+                self.reset(e, world, slot, true);
+            } else {
+                e.pending_reset = true;
+            }
         }
     }
 

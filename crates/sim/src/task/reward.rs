@@ -134,3 +134,37 @@ impl RewardTerms {
         if w.only_positive { r.max(0.0) } else { r }
     }
 }
+
+impl RewardTerms {
+    /// Names of the terms, in the order of [`RewardTerms::weighted`].
+    pub const NAMES: [&'static str; 10] = [
+        "tracking_lin_vel",
+        "tracking_ang_vel",
+        "lin_vel_z",
+        "ang_vel_xy",
+        "orientation",
+        "torques",
+        "dof_acc",
+        "action_rate",
+        "feet_air_time",
+        "collision",
+    ];
+
+    /// Each term's contribution `w_i · term_i · dt` to the step reward (before the clip), in the order
+    /// of [`RewardTerms::NAMES`].
+    pub fn weighted(&self, w: &RewardWeights, dt: f32) -> [f32; 10] {
+        [
+            w.tracking_lin_vel * self.tracking_lin_vel,
+            w.tracking_ang_vel * self.tracking_ang_vel,
+            w.lin_vel_z * self.lin_vel_z,
+            w.ang_vel_xy * self.ang_vel_xy,
+            w.orientation * self.orientation,
+            w.torques * self.torques,
+            w.dof_acc * self.dof_acc,
+            w.action_rate * self.action_rate,
+            w.feet_air_time * self.feet_air_time,
+            w.collision * self.collision,
+        ]
+        .map(|x| x * dt)
+    }
+}

@@ -1,0 +1,386 @@
+//! The adapter from [`wary_sim::task::LocomotionTask`] to [`wary_rl::env::VecEnv`], for all three
+//! training stages.
+//!
+//! Observation groups (each `[N, dim]`): [`PROPRIO`], [`HEIGHTS_TRUE`], [`HEIGHTS_NOISY`],
+//! [`HEIGHTS_MISSING`], [`PRIVILEGED`] as the task writes them, and [`ACTOR`] / [`CRITIC`], each the
+//! concatenation of the parts an [`ObsSpec`] names (the teacher: `[proprio | heights_true |
+//! privileged]` for both).
+//!
+//! The task runs with deferred resets ([`LocomotionTask::set_deferred_reset`]): after a step the
+//! adapter observes every env, keeps the rows of the envs whose episode ended as
+//! [`StepResult::final_obs`] (so time-outs bootstrap from the state they ended in), resets those envs
+//! and observes again.
+
+use wary_nn::Checkpoint;
+use wary_rl::env::{ACTOR, CRITIC, Observations, StepResult, VecEnv};
+use wary_sim::task::obs::{HEIGHTS_DIM, PRIVILEGED_DIM, PROPRIO_DIM};
+use wary_sim::task::reward::RewardTerms;
+use wary_sim::task::{LocomotionTask, Observations as TaskObs, StepOutputs, TaskConfig};
+
+/// Group name of the proprioception o_p.
+pub const PROPRIO: &str = "proprio";
+/// Group name of the true heights h*.
+pub const HEIGHTS_TRUE: &str = "heights_true";
+/// Group name of the noisy heights h~.
+pub const HEIGHTS_NOISY: &str = "heights_noisy";
+/// Group name of the missing mask of h~ (1 = missing).
+pub const HEIGHTS_MISSING: &str = "heights_missing";
+/// Group name of the privileged state s.
+pub const PRIVILEGED: &str = "privileged";
+
+/// One of the task's observation parts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Part {
+    /// o_p (133).
+    Proprio,
+    /// h* (208).
+    HeightsTrue,
+    /// h~ (208).
+    HeightsNoisy,
+    /// Missing mask of h~ (208).
+    HeightsMissing,
+    /// s (50).
+    Privileged,
+}
+
+impl Part {
+    /// Every part, in the order of the task's buffers.
+    pub const ALL: [Part; 5] = [
+        Part::Proprio,
+        Part::HeightsTrue,
+        Part::HeightsNoisy,
+        Part::HeightsMissing,
+        Part::Privileged,
+    ];
+
+    /// The group name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Part::Proprio => PROPRIO,
+            Part::HeightsTrue => HEIGHTS_TRUE,
+            Part::HeightsNoisy => HEIGHTS_NOISY,
+            Part::HeightsMissing => HEIGHTS_MISSING,
+            Part::Privileged => PRIVILEGED,
+        }
+    }
+
+    /// Values per env.
+    pub fn dim(self) -> usize {
+        match self {
+            Part::Proprio => PROPRIO_DIM,
+            Part::HeightsTrue | Part::HeightsNoisy | Part::HeightsMissing => HEIGHTS_DIM,
+            Part::Privileged => PRIVILEGED_DIM,
+        }
+    }
+
+    fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// Which parts the actor and the critic groups concatenate.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ObsSpec {
+    /// Parts of [`ACTOR`], in order.
+    pub actor: Vec<Part>,
+    /// Parts of [`CRITIC`], in order.
+    pub critic: Vec<Part>,
+}
+
+impl ObsSpec {
+    /// The teacher's: `[proprio | heights_true | privileged]` for both heads.
+    pub fn teacher() -> Self {
+        let p = vec![Part::Proprio, Part::HeightsTrue, Part::Privileged];
+        Self {
+            actor: p.clone(),
+            critic: p,
+        }
+    }
+
+    fn dim(parts: &[Part]) -> usize {
+        parts.iter().map(|p| p.dim()).sum()
+    }
+
+    fn groups(&self) -> Vec<(&'static str, usize)> {
+        let mut g: Vec<(&str, usize)> = Part::ALL.iter().map(|p| (p.name(), p.dim())).collect();
+        g.push((ACTOR, Self::dim(&self.actor)));
+        g.push((CRITIC, Self::dim(&self.critic)));
+        g
+    }
+}
+
+/// Statistics the adapter gathers between two [`TaskEnv::drain_stats`] calls.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct EnvStats {
+    /// Env steps counted.
+    pub steps: u64,
+    /// Sum over env steps of each reward term's weighted contribution ([`RewardTerms::NAMES`]).
+    pub term_sums: [f64; 10],
+    /// Sum of the rewards.
+    pub reward_sum: f64,
+    /// Episodes ended by base contact.
+    pub base_contact: u64,
+    /// Episodes ended by tilt.
+    pub tilt: u64,
+    /// Episodes ended by falling into a non-traversable cell.
+    pub fall: u64,
+    /// Episodes ended by the time-out.
+    pub timeout: u64,
+    /// Envs reset for a non-finite physics state.
+    pub non_finite: u64,
+}
+
+impl EnvStats {
+    /// Mean contribution per env step of each term, `(name, value)`.
+    pub fn mean_terms(&self) -> Vec<(&'static str, f64)> {
+        let n = self.steps.max(1) as f64;
+        RewardTerms::NAMES
+            .iter()
+            .zip(self.term_sums)
+            .map(|(&k, s)| (k, s / n))
+            .collect()
+    }
+}
+
+/// A [`LocomotionTask`] as a [`VecEnv`]: see the module docs.
+pub struct TaskEnv {
+    cfg: TaskConfig,
+    task: LocomotionTask,
+    spec: ObsSpec,
+    seed: u64,
+    built_with: u64,
+    fresh: bool,
+    parts: [Vec<f32>; 5],
+    res: StepResult,
+    stats: EnvStats,
+}
+
+impl std::fmt::Debug for TaskEnv {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TaskEnv")
+            .field("task", &self.task)
+            .field("spec", &self.spec)
+            .finish()
+    }
+}
+
+impl TaskEnv {
+    /// Build the task for `seed` (terrain, worlds, every env reset) with the observation `spec`.
+    ///
+    /// # Errors
+    /// If the task config is invalid.
+    pub fn new(cfg: TaskConfig, spec: ObsSpec, seed: u64) -> Result<Self, wary_sim::SimError> {
+        let task = Self::build(&cfg, seed)?;
+        let n = cfg.num_envs;
+        let parts = Part::ALL.map(|p| vec![0.0; n * p.dim()]);
+        let groups = spec.groups();
+        let mut env = Self {
+            res: StepResult::new(n, &groups),
+            cfg,
+            task,
+            spec,
+            seed,
+            built_with: seed,
+            fresh: true,
+            parts,
+            stats: EnvStats::default(),
+        };
+        env.observe_into_obs();
+        Ok(env)
+    }
+
+    fn build(cfg: &TaskConfig, seed: u64) -> Result<LocomotionTask, wary_sim::SimError> {
+        let mut task = LocomotionTask::new(cfg.clone(), seed)?;
+        task.set_deferred_reset(true);
+        Ok(task)
+    }
+
+    /// The task (e.g. for evaluation: commands, states, terrain).
+    pub fn task(&self) -> &LocomotionTask {
+        &self.task
+    }
+
+    /// The task, mutable (set commands, goals, noise regions).
+    pub fn task_mut(&mut self) -> &mut LocomotionTask {
+        &mut self.task
+    }
+
+    /// The observation spec.
+    pub fn spec(&self) -> &ObsSpec {
+        &self.spec
+    }
+
+    /// Re-read every observation of the current state (after changing the task from outside).
+    pub fn refresh(&mut self) {
+        self.observe_into_obs();
+    }
+
+    /// The statistics since the last call, and start counting anew.
+    pub fn drain_stats(&mut self) -> EnvStats {
+        std::mem::take(&mut self.stats)
+    }
+
+    fn observe_parts(&mut self) {
+        let [p, ht, hn, hm, s] = &mut self.parts;
+        self.task.observe(TaskObs {
+            proprio: p,
+            heights_true: ht,
+            heights_noisy: hn,
+            heights_missing: hm,
+            privileged: s,
+        });
+    }
+
+    /// Observe and write every group of `res.obs`.
+    fn observe_into_obs(&mut self) {
+        self.observe_parts();
+        compose(&self.parts, &self.spec, &mut self.res.obs);
+    }
+}
+
+fn compose(parts: &[Vec<f32>; 5], spec: &ObsSpec, obs: &mut Observations) {
+    for p in Part::ALL {
+        obs.get_mut(p.name()).copy_from_slice(&parts[p.index()]);
+    }
+    for (group, list) in [(ACTOR, &spec.actor), (CRITIC, &spec.critic)] {
+        let dim = ObsSpec::dim(list);
+        let out = obs.get_mut(group);
+        for (i, row) in out.chunks_exact_mut(dim).enumerate() {
+            let mut at = 0;
+            for p in list {
+                let d = p.dim();
+                row[at..at + d].copy_from_slice(&parts[p.index()][i * d..(i + 1) * d]);
+                at += d;
+            }
+        }
+    }
+}
+
+impl VecEnv for TaskEnv {
+    fn num_envs(&self) -> usize {
+        self.task.num_envs()
+    }
+
+    fn action_dim(&self) -> usize {
+        self.task.action_dim()
+    }
+
+    fn seed(&mut self, seed: u64) {
+        self.seed = seed;
+    }
+
+    /// Rebuild the task from the current seed (terrain, every env's stream) unless it is untouched
+    /// since it was built with that seed, and observe.
+    fn reset(&mut self) -> &Observations {
+        if !(self.fresh && self.built_with == self.seed) {
+            // The config was validated when this env was built.
+            self.task = Self::build(&self.cfg, self.seed).expect("validated task config");
+            self.built_with = self.seed;
+        }
+        self.fresh = true;
+        self.observe_into_obs();
+        &self.res.obs
+    }
+
+    fn observations(&self) -> &Observations {
+        &self.res.obs
+    }
+
+    fn step(&mut self, actions: &[f32]) -> &StepResult {
+        self.fresh = false;
+        let res = &mut self.res;
+        self.task.step(
+            actions,
+            StepOutputs {
+                reward: &mut res.rewards,
+                terminated: &mut res.terminated,
+                truncated: &mut res.truncated,
+            },
+        );
+        let n = self.task.num_envs();
+        let dt = self.task.policy_dt();
+        let w = self.task.config().rewards;
+        let mut any_done = false;
+        for i in 0..n {
+            let t = self.task.reward_terms(i).weighted(&w, dt);
+            for (s, x) in self.stats.term_sums.iter_mut().zip(t) {
+                *s += x as f64;
+            }
+            self.stats.reward_sum += self.res.rewards[i] as f64;
+            let d = self.task.done_flags(i);
+            self.stats.base_contact += d.base_contact as u64;
+            self.stats.tilt += d.tilt as u64;
+            self.stats.fall += d.fall as u64;
+            self.stats.timeout += (d.timeout && !d.terminated()) as u64;
+            self.stats.non_finite += d.non_finite as u64;
+            any_done |= self.res.terminated[i] || self.res.truncated[i];
+        }
+        self.stats.steps += n as u64;
+        self.observe_into_obs();
+        if any_done {
+            for i in 0..n {
+                if self.res.terminated[i] || self.res.truncated[i] {
+                    self.res.final_obs.copy_row_from(&self.res.obs, i);
+                }
+            }
+            self.task.reset_done();
+            self.observe_into_obs();
+        }
+        &self.res
+    }
+
+    fn reset_env(&mut self, env: usize) {
+        self.task.reset_env(env);
+        self.observe_into_obs();
+    }
+
+    /// Stores the seed and every env's terrain level. Restoring rebuilds the task from the seed,
+    /// puts each env back on its level and starts new episodes there: the run continues from the
+    /// same curriculum state, but not bit-for-bit (the physics states and streams of the episodes
+    /// under way are not captured).
+    fn save_state(&self, ckpt: &mut Checkpoint, prefix: &str) {
+        ckpt.set_meta(format!("{prefix}.format"), "wary-task-env/levels-1");
+        ckpt.set_meta(format!("{prefix}.seed"), self.seed.to_string());
+        let levels: Vec<String> = (0..self.task.num_envs())
+            .map(|i| self.task.level(i).to_string())
+            .collect();
+        ckpt.set_meta(format!("{prefix}.levels"), levels.join(","));
+    }
+
+    fn load_state(&mut self, ckpt: &Checkpoint, prefix: &str) -> wary_rl::Result<()> {
+        let bad = |reason: String| wary_rl::Error::Checkpoint {
+            path: ckpt.path().into(),
+            reason,
+        };
+        let key = format!("{prefix}.levels");
+        let raw = ckpt
+            .meta(&key)
+            .ok_or_else(|| bad(format!("metadata `{key}` is missing")))?;
+        let levels: Vec<usize> = raw
+            .split(',')
+            .map(|x| x.parse::<usize>())
+            .collect::<Result<_, _>>()
+            .map_err(|e| bad(format!("metadata `{key}`: {e}")))?;
+        let n = self.task.num_envs();
+        let max = self.task.terrain().levels();
+        if levels.len() != n || levels.iter().any(|&l| l >= max) {
+            return Err(bad(format!(
+                "`{key}` has {} levels (max {:?}), the task has {n} envs and {max} levels",
+                levels.len(),
+                levels.iter().max()
+            )));
+        }
+        let seed: u64 = ckpt.meta_parse(&format!("{prefix}.seed"))?;
+        self.seed = seed;
+        self.task = Self::build(&self.cfg, seed).map_err(|e| bad(e.to_string()))?;
+        self.built_with = seed;
+        for (i, &l) in levels.iter().enumerate() {
+            self.task.set_level(i, l);
+            self.task.reset_env(i);
+        }
+        self.fresh = false;
+        self.observe_into_obs();
+        Ok(())
+    }
+}
