@@ -13,9 +13,11 @@
 
 use wary_nn::Checkpoint;
 use wary_rl::env::{ACTOR, CRITIC, Observations, StepResult, VecEnv};
+use wary_sim::robot::RobotModel;
 use wary_sim::task::obs::{HEIGHTS_DIM, PRIVILEGED_DIM, PROPRIO_DIM};
 use wary_sim::task::reward::RewardTerms;
 use wary_sim::task::{LocomotionTask, Observations as TaskObs, StepOutputs, TaskConfig};
+use wary_sim::terrain::TerrainMap;
 
 /// Group name of the proprioception o_p.
 pub const PROPRIO: &str = "proprio";
@@ -146,6 +148,8 @@ impl EnvStats {
 /// A [`LocomotionTask`] as a [`VecEnv`]: see the module docs.
 pub struct TaskEnv {
     cfg: TaskConfig,
+    /// A fixed terrain (evaluation scenarios) instead of the one the config generates.
+    terrain: Option<TerrainMap>,
     task: LocomotionTask,
     spec: ObsSpec,
     seed: u64,
@@ -171,13 +175,28 @@ impl TaskEnv {
     /// # Errors
     /// If the task config is invalid.
     pub fn new(cfg: TaskConfig, spec: ObsSpec, seed: u64) -> Result<Self, wary_sim::SimError> {
-        let task = Self::build(&cfg, seed)?;
+        Self::with_terrain(cfg, None, spec, seed)
+    }
+
+    /// As [`TaskEnv::new`] on a given terrain map (e.g. an evaluation scenario) instead of the one
+    /// `cfg.terrain` generates.
+    ///
+    /// # Errors
+    /// If the task config is invalid.
+    pub fn with_terrain(
+        cfg: TaskConfig,
+        terrain: Option<TerrainMap>,
+        spec: ObsSpec,
+        seed: u64,
+    ) -> Result<Self, wary_sim::SimError> {
+        let task = Self::build(&cfg, terrain.as_ref(), seed)?;
         let n = cfg.num_envs;
         let parts = Part::ALL.map(|p| vec![0.0; n * p.dim()]);
         let groups = spec.groups();
         let mut env = Self {
             res: StepResult::new(n, &groups),
             cfg,
+            terrain,
             task,
             spec,
             seed,
@@ -190,8 +209,17 @@ impl TaskEnv {
         Ok(env)
     }
 
-    fn build(cfg: &TaskConfig, seed: u64) -> Result<LocomotionTask, wary_sim::SimError> {
-        let mut task = LocomotionTask::new(cfg.clone(), seed)?;
+    fn build(
+        cfg: &TaskConfig,
+        terrain: Option<&TerrainMap>,
+        seed: u64,
+    ) -> Result<LocomotionTask, wary_sim::SimError> {
+        let mut task = match terrain {
+            Some(t) => {
+                LocomotionTask::with_parts(cfg.clone(), RobotModel::anymal_d(), t.clone(), seed)?
+            }
+            None => LocomotionTask::new(cfg.clone(), seed)?,
+        };
         task.set_deferred_reset(true);
         Ok(task)
     }
@@ -275,7 +303,8 @@ impl VecEnv for TaskEnv {
     fn reset(&mut self) -> &Observations {
         if !(self.fresh && self.built_with == self.seed) {
             // The config was validated when this env was built.
-            self.task = Self::build(&self.cfg, self.seed).expect("validated task config");
+            self.task = Self::build(&self.cfg, self.terrain.as_ref(), self.seed)
+                .expect("validated task config");
             self.built_with = self.seed;
         }
         self.fresh = true;
@@ -373,7 +402,8 @@ impl VecEnv for TaskEnv {
         }
         let seed: u64 = ckpt.meta_parse(&format!("{prefix}.seed"))?;
         self.seed = seed;
-        self.task = Self::build(&self.cfg, seed).map_err(|e| bad(e.to_string()))?;
+        self.task =
+            Self::build(&self.cfg, self.terrain.as_ref(), seed).map_err(|e| bad(e.to_string()))?;
         self.built_with = seed;
         for (i, &l) in levels.iter().enumerate() {
             self.task.set_level(i, l);

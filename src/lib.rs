@@ -7,5 +7,6 @@
 
 pub mod cli;
 pub mod env;
+pub mod eval;
 pub mod plot;
 pub mod stages;

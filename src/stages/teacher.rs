@@ -212,12 +212,18 @@ impl TaskLog {
 }
 
 /// `learning_curve.png`: return, episode length, terrain level and the reward terms over env steps.
-pub fn plot_curves(path: &Path, history: &[IterationLog], rows: &[TaskRow]) -> anyhow::Result<()> {
+/// `dt` is the policy step (s), to show episode lengths in seconds.
+pub fn plot_curves(
+    path: &Path,
+    history: &[IterationLog],
+    rows: &[TaskRow],
+    dt: f64,
+) -> anyhow::Result<()> {
     let pts = |f: &dyn Fn(&IterationLog) -> f64| -> Vec<(f64, f64)> {
         history.iter().map(|h| (h.global_step, f(h))).collect()
     };
     let ret = pts(&|h| h.mean_return);
-    let len = pts(&|h| h.mean_episode_length * 0.02);
+    let len = pts(&|h| h.mean_episode_length * dt);
     let level: Vec<(f64, f64)> = rows
         .iter()
         .map(|r| (r.global_step as f64, r.mean_level))
@@ -225,7 +231,7 @@ pub fn plot_curves(path: &Path, history: &[IterationLog], rows: &[TaskRow]) -> a
     let terms: Vec<Vec<(f64, f64)>> = (0..RewardTerms::NAMES.len())
         .map(|k| {
             rows.iter()
-                .map(|r| (r.global_step as f64, r.terms[k] * 50.0))
+                .map(|r| (r.global_step as f64, r.terms[k] / dt))
                 .collect()
         })
         .collect();
@@ -350,6 +356,7 @@ pub fn train(cfg: &TeacherStage, dir: &Path, resume: bool) -> anyhow::Result<Sum
     ) {
         bar.set_style(style.progress_chars("=> "));
     }
+    let dt = (cfg.task.physics.dt * cfg.task.physics.decimation as f32) as f64;
     let t0 = Instant::now();
     let (mut te, mut ti, mut tu) = (0.0, 0.0, 0.0);
     let steps0 = runner.global_step();
@@ -366,7 +373,7 @@ pub fn train(cfg: &TeacherStage, dir: &Path, resume: bool) -> anyhow::Result<Sum
         bar.set_message(format!(
             "return {:.2} | len {:.1} s | level {:.2} | {:.0} samples/s | {:.2e} samples",
             log.mean_return,
-            log.mean_episode_length * 0.02,
+            log.mean_episode_length * dt,
             level,
             log.steps_per_s,
             log.global_step
@@ -376,6 +383,7 @@ pub fn train(cfg: &TeacherStage, dir: &Path, resume: bool) -> anyhow::Result<Sum
                 &dir.join("learning_curve.png"),
                 runner.history(),
                 &tlog.rows,
+                dt,
             )
         {
             bar.println(format!("learning curve not drawn: {e}"));
@@ -391,6 +399,7 @@ pub fn train(cfg: &TeacherStage, dir: &Path, resume: bool) -> anyhow::Result<Sum
         &dir.join("learning_curve.png"),
         runner.history(),
         &tlog.rows,
+        dt,
     ) {
         eprintln!("learning curve not drawn: {e}");
     }
@@ -401,7 +410,7 @@ pub fn train(cfg: &TeacherStage, dir: &Path, resume: bool) -> anyhow::Result<Sum
         samples: runner.global_step(),
         wall_s: wall,
         mean_return: last.mean_return,
-        mean_episode_s: last.mean_episode_length * 0.02,
+        mean_episode_s: last.mean_episode_length * dt,
         mean_level: runner.env.task().mean_level() as f64,
         samples_per_s: (runner.global_step() - steps0) as f64 / wall.max(1e-9),
         time_split_s: [te, ti, tu],

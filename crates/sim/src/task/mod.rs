@@ -775,6 +775,31 @@ impl LocomotionTask {
         count
     }
 
+    /// Start a new episode in env `i` with its base at the ground point `xy` facing `yaw` (rad, world
+    /// frame), in the configured initial pose (randomised as at any reset): evaluation scenarios place
+    /// robots with it. Its done flags are cleared.
+    ///
+    /// # Panics
+    /// If `i >= num_envs`.
+    #[track_caller]
+    pub fn place(&mut self, i: usize, xy: Vec2, yaw: f32) {
+        assert!(i < self.num_envs, "place: env {i} of {}", self.num_envs);
+        let ctx = ctx!(self);
+        let per = self.per_world;
+        let g = &mut self.groups[i / per];
+        let (e, slot) = (&mut g.envs[i % per], i % per);
+        ctx.reset(e, &mut g.world, slot, false);
+        let ground = ctx.terrain.grid().height(xy.x, xy.y);
+        e.spawn = Vec3::new(xy.x, xy.y, ground + ctx.cfg.robot.base_height);
+        e.spawn_ground = ground;
+        g.world
+            .reset(slot, e.spawn, Quat::from_rotation_z(yaw), &e.targets);
+        g.world.state(slot, &mut e.state);
+        e.done = DoneFlags::default();
+        e.pending_reset = false;
+        self.noise[i].reset_episode();
+    }
+
     /// Start a new episode in env `i` now, without a curriculum update (e.g. to quarantine an env whose
     /// observations the caller found unusable). Its done flags are cleared.
     ///

@@ -1,0 +1,285 @@
+//! Evaluation building blocks shared by the evaluation examples: scenario terrains, placing robots,
+//! running seeded trials with a controller, and per-trial records.
+//!
+//! A trial is one env of a [`TaskEnv`] placed at a start pose with a fixed command; it runs for a
+//! fixed number of policy steps and its record freezes at the first termination (the adapter resets
+//! the env afterwards, and what it does then is ignored).
+
+use std::path::Path;
+
+use serde::Serialize;
+use wary_nn::Tape;
+use wary_policy::Teacher;
+use wary_rl::actor_critic::Policy;
+use wary_rl::env::{ACTOR, VecEnv};
+use wary_rl::normalizer::Normalizer;
+use wary_sim::glam::Vec2;
+use wary_sim::task::{RandomizationConfig, TaskConfig};
+use wary_sim::terrain::{TerrainConfig, TerrainKind, TerrainMap, TerrainProportions};
+
+use crate::env::TaskEnv;
+
+/// Something that turns the env's current observations into actions `[N, A]`.
+pub trait Controller {
+    /// Write the actions for the current observations of `env`.
+    fn act(&mut self, env: &TaskEnv, actions: &mut [f32]);
+    /// Forget the recurrent state of the envs with `mask[i]` (new episodes).
+    fn reset(&mut self, _mask: &[bool]) {}
+    /// A short name for reports.
+    fn name(&self) -> String;
+}
+
+/// A trained teacher acting with its mean action on the `actor` group.
+pub struct TeacherController {
+    /// The network.
+    pub policy: Teacher,
+    /// Its observation normaliser.
+    pub norm: Normalizer,
+    tape: Tape,
+    buf: Vec<f32>,
+}
+
+impl TeacherController {
+    /// Load a run checkpoint or a shipped teacher file (`policy.*` tensors and the `norm.actor`
+    /// statistics) into a network built from `cfg`. Reads the file only.
+    ///
+    /// # Errors
+    /// If the file is missing, truncated, or does not fit the network; the error names the file.
+    pub fn load(path: &Path, cfg: &wary_policy::TeacherConfig) -> anyhow::Result<Self> {
+        let mut policy = Teacher::new(
+            cfg,
+            &mut wary_rl::rng::stream(0, wary_rl::rng::streams::INIT),
+        )?;
+        let mut norm = Normalizer::new(policy.actor_dim(), true);
+        wary_rl::runner::load_for_eval(path, &mut policy, &mut norm).map_err(|e| {
+            anyhow::anyhow!(
+                "cannot load the teacher from {}: {e} (train one with `cargo run --release --example train_teacher`)",
+                path.display()
+            )
+        })?;
+        Ok(Self {
+            policy,
+            norm,
+            tape: Tape::new(),
+            buf: Vec::new(),
+        })
+    }
+}
+
+impl Controller for TeacherController {
+    fn act(&mut self, env: &TaskEnv, actions: &mut [f32]) {
+        let n = env.num_envs();
+        let d = self.policy.actor_dim();
+        self.buf.clear();
+        self.buf.extend_from_slice(env.observations().get(ACTOR));
+        self.norm.normalize(&mut self.buf);
+        let mut g = self.tape.no_grad(self.policy.params());
+        let x = g.input_slice(&self.buf, [n, d]);
+        let out = self.policy.actor(&mut g, x, None);
+        actions.copy_from_slice(g.value(out.mean));
+    }
+
+    fn name(&self) -> String {
+        "teacher".into()
+    }
+}
+
+/// Evaluation settings of a task config: no curriculum, no domain randomisation or pushes, `n` envs,
+/// and the rest (robot, physics, gait, rewards, terminations, noise) as trained.
+pub fn eval_task(trained: &TaskConfig, n: usize) -> TaskConfig {
+    TaskConfig {
+        num_envs: n,
+        curriculum: false,
+        randomization: RandomizationConfig {
+            friction: [1.0, 1.0],
+            added_mass: [0.0, 0.0],
+            push_interval: 0.0,
+            push_velocity: 0.0,
+            push_duration: 0.1,
+            motor_strength: [1.0, 1.0],
+            joint_pos_spread: 0.0,
+        },
+        ..trained.clone()
+    }
+}
+
+/// A map of one terrain kind: `levels` rows of `columns` tiles of `tile` m, with a `border` m flat
+/// frame. Flat ground is `TerrainKind::Flat` with one level.
+pub fn kind_map(
+    kind: TerrainKind,
+    levels: usize,
+    columns: usize,
+    tile: f32,
+    border: f32,
+    seed: u64,
+) -> anyhow::Result<TerrainMap> {
+    let cfg = TerrainConfig {
+        tile_size: tile,
+        levels,
+        columns,
+        border,
+        proportions: TerrainProportions::only(kind),
+        ..TerrainConfig::default()
+    };
+    Ok(TerrainMap::generate(&cfg, seed)?)
+}
+
+/// Paint the axis-aligned world rectangle `[x0, x1] × [y0, y1]` of `map` to `height` (m), marking it
+/// non-traversable when `obstacle`.
+pub fn paint_box(
+    map: &mut TerrainMap,
+    x0: f32,
+    x1: f32,
+    y0: f32,
+    y1: f32,
+    height: f32,
+    obstacle: bool,
+) {
+    let grid = map.grid_mut();
+    let (o, r) = (grid.origin(), grid.resolution());
+    for iy in 0..grid.ny() {
+        for ix in 0..grid.nx() {
+            let (x, y) = (o.x + ix as f32 * r, o.y + iy as f32 * r);
+            if (x0..=x1).contains(&x) && (y0..=y1).contains(&y) {
+                grid.set(ix, iy, height, !obstacle);
+            }
+        }
+    }
+}
+
+/// What happened in one trial.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct TrialRecord {
+    /// Env index (its seeded stream).
+    pub env: usize,
+    /// Base position (world, m) at every policy step.
+    pub path: Vec<[f32; 3]>,
+    /// Base velocity in the yaw frame at every step: forward, lateral (m/s), yaw rate (rad/s).
+    pub velocity: Vec<[f32; 3]>,
+    /// Foot contacts at every step (LF, RF, LH, RH).
+    pub contacts: Vec<[bool; 4]>,
+    /// Step of the first termination, if any.
+    pub ended_at: Option<usize>,
+    /// Why it ended: `base_contact`, `tilt`, `fall` or `non_finite` (empty: it ran to the end).
+    pub end_cause: String,
+}
+
+impl TrialRecord {
+    /// Whether the trial ended by a termination (fall, base contact, tilt) or a non-finite state.
+    pub fn terminated(&self) -> bool {
+        self.ended_at.is_some()
+    }
+}
+
+/// The command of a trial.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub enum Command {
+    /// A fixed velocity command (v_x, v_y, yaw rate) in the base frame.
+    Velocity([f32; 3]),
+    /// Walk at `speed` (m/s) towards a world point, turning to face it.
+    Goal {
+        /// The goal (world, m).
+        at: [f32; 2],
+        /// Speed (m/s).
+        speed: f32,
+    },
+}
+
+/// Place env `i` at `starts[i]` = (xy, yaw), give it `commands[i]`, and run `steps` policy steps of
+/// `ctrl`; `on_step(step, env)` sees the env after every step. Returns one record per env.
+pub fn run_trials(
+    env: &mut TaskEnv,
+    ctrl: &mut dyn Controller,
+    starts: &[(Vec2, f32)],
+    commands: &[Command],
+    steps: usize,
+    mut on_step: impl FnMut(usize, &TaskEnv),
+) -> Vec<TrialRecord> {
+    let n = env.num_envs();
+    assert!(
+        starts.len() == n && commands.len() == n,
+        "run_trials: {n} envs need {n} starts and commands, got {} and {}",
+        starts.len(),
+        commands.len()
+    );
+    for (i, (xy, yaw)) in starts.iter().enumerate() {
+        let t = env.task_mut();
+        t.place(i, *xy, *yaw);
+        match commands[i] {
+            Command::Velocity(c) => t.set_command(i, c),
+            Command::Goal { at, speed } => t.set_goal(i, Vec2::from(at), speed),
+        }
+    }
+    env.refresh();
+    ctrl.reset(&vec![true; n]);
+    let mut rec: Vec<TrialRecord> = (0..n)
+        .map(|env| TrialRecord {
+            env,
+            ..Default::default()
+        })
+        .collect();
+    let mut actions = vec![0.0f32; n * env.action_dim()];
+    for step in 0..steps {
+        ctrl.act(env, &mut actions);
+        let res = env.step(&actions);
+        let ended: Vec<(bool, bool)> = (0..n)
+            .map(|i| (res.terminated[i], res.truncated[i]))
+            .collect();
+        for (i, r) in rec.iter_mut().enumerate() {
+            if r.ended_at.is_some() {
+                continue;
+            }
+            let task = env.task();
+            let flags = task.done_flags(i);
+            let (term, _trunc) = ended[i];
+            if term || flags.non_finite {
+                r.ended_at = Some(step);
+                r.end_cause = if flags.fall {
+                    "fall"
+                } else if flags.base_contact {
+                    "base_contact"
+                } else if flags.tilt {
+                    "tilt"
+                } else {
+                    "non_finite"
+                }
+                .into();
+                continue;
+            }
+            let s = task.state(i);
+            let p = s.base_pos;
+            let yaw = {
+                let f = s.base_rot * wary_sim::glam::Vec3::X;
+                f.y.atan2(f.x)
+            };
+            let (c, sn) = (yaw.cos(), yaw.sin());
+            let v = s.base_linvel;
+            r.path.push([p.x, p.y, p.z]);
+            r.velocity
+                .push([c * v.x + sn * v.y, -sn * v.x + c * v.y, s.base_angvel.z]);
+            r.contacts.push(task.contacts(i).foot);
+        }
+        // Keep the commands fixed across the adapter's resets of ended envs.
+        for (i, r) in rec.iter().enumerate() {
+            if r.ended_at.is_none() {
+                continue;
+            }
+            env.task_mut().set_command(i, [0.0; 3]);
+        }
+        on_step(step, env);
+    }
+    rec
+}
+
+/// A 95 % Wilson score interval for `k` successes in `n` trials.
+pub fn wilson(k: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let (k, n, z) = (k as f64, n as f64, 1.959_964);
+    let p = k / n;
+    let d = 1.0 + z * z / n;
+    let c = (p + z * z / (2.0 * n)) / d;
+    let h = z * ((p * (1.0 - p) + z * z / (4.0 * n)) / n).sqrt() / d;
+    ((c - h).max(0.0), (c + h).min(1.0))
+}

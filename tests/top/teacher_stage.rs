@@ -1,0 +1,85 @@
+//! Stage 1 on a tiny config: two iterations, the run directory, resume, and config errors.
+
+use wary::stages::teacher::{TeacherStage, train};
+
+fn tiny() -> TeacherStage {
+    let mut cfg = TeacherStage {
+        iterations: 2,
+        task: super::env::tiny_task(),
+        ..TeacherStage::default()
+    };
+    cfg.runner.num_steps_per_env = 4;
+    cfg.runner.save_interval = 1;
+    cfg.runner.empirical_normalization = true;
+    cfg.runner.obs_clip = Some(10.0);
+    cfg.ppo.num_mini_batches = 2;
+    cfg.ppo.num_learning_epochs = 1;
+    cfg.teacher.actor_hidden = vec![16];
+    cfg.teacher.critic_hidden = vec![16];
+    cfg.teacher.init_noise_std = 0.5;
+    cfg
+}
+
+#[test]
+fn two_iterations_then_resume() {
+    let dir = std::env::temp_dir().join(format!("wary-teacher-smoke-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    let cfg = tiny();
+    let s = train(&cfg, &dir, false).unwrap();
+    assert_eq!(s.iterations, 2);
+    assert_eq!(s.samples, 2 * 4 * 4);
+    for f in [
+        "metrics.csv",
+        "task_metrics.csv",
+        "config.toml",
+        "teacher.toml",
+    ] {
+        assert!(dir.join(f).is_file(), "{f} missing");
+    }
+    assert!(dir.join("model_000002.safetensors").is_file());
+    let rows = |f: &str| {
+        std::fs::read_to_string(dir.join(f))
+            .unwrap()
+            .lines()
+            .count()
+            - 1
+    };
+    assert_eq!(rows("metrics.csv"), 2);
+    assert_eq!(rows("task_metrics.csv"), 2);
+    // Without --resume an existing run is not overwritten.
+    let err = train(&cfg, &dir, false).unwrap_err().to_string();
+    assert!(err.contains("--resume"), "{err}");
+    // Resume to iteration 3: one more row, the counters continue.
+    let mut more = cfg.clone();
+    more.iterations = 3;
+    let s = train(&more, &dir, true).unwrap();
+    assert_eq!(s.iterations, 3);
+    assert_eq!(s.samples, 3 * 4 * 4);
+    assert_eq!(rows("metrics.csv"), 3);
+    assert_eq!(rows("task_metrics.csv"), 3);
+    // The shipped teacher's evaluation loader reads a run checkpoint.
+    let c =
+        wary::eval::TeacherController::load(&dir.join("model_000003.safetensors"), &cfg.teacher);
+    assert!(c.is_ok(), "{:?}", c.err());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn the_shipped_config_loads_and_unknown_fields_are_named() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/teacher.toml");
+    let cfg = TeacherStage::load(&path).unwrap();
+    assert!(cfg.iterations > 0);
+    let dir = std::env::temp_dir().join(format!("wary-teacher-cfg-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "iterations = 3\n[ppo]\nclip_parm = 0.2\n").unwrap();
+    let err = TeacherStage::load(&bad).unwrap_err().to_string();
+    assert!(
+        err.contains("bad.toml") && err.contains("clip_parm"),
+        "{err}"
+    );
+    std::fs::write(&bad, "iterations = 3\n[ppo]\nnum_threads = 0\n").unwrap();
+    let err = TeacherStage::load(&bad).unwrap_err().to_string();
+    assert!(err.contains("num_threads"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
