@@ -7,13 +7,15 @@
 //!
 //! Writes `metrics.csv`, `task_metrics.csv`, TensorBoard events, `learning_curve.png`, checkpoints
 //! (`model_*.safetensors`, every `runner.save_interval` iterations, atomically) and `summary.json` into
-//! `--out`. `--seed` overrides `runner.seed`; `--iterations` overrides `iterations`.
+//! `--out`, and at the end `teacher.safetensors` (the network and its observation normaliser only: what
+//! `checkpoints/teacher/` ships). `--seed` overrides `runner.seed`; `--iterations` overrides
+//! `iterations`; `--export-only` writes `teacher.safetensors` from the newest checkpoint and exits.
 
 use std::path::PathBuf;
 
 use clap::Parser;
 use wary::cli::{RunArgs, write_json};
-use wary::stages::teacher::{TeacherStage, train};
+use wary::stages::teacher::{TEACHER_FILE, TeacherStage, export_run, train};
 
 #[derive(Parser)]
 #[command(about = "Train the privileged teacher (stage 1) with PPO")]
@@ -32,6 +34,10 @@ struct Args {
     /// Threads for the sim and the update (default: every core).
     #[arg(long)]
     threads: Option<usize>,
+    /// Do not train: write `teacher.safetensors` (weights + normaliser) from the newest checkpoint
+    /// in --out.
+    #[arg(long)]
+    export_only: bool,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -53,6 +59,14 @@ fn main() -> anyhow::Result<()> {
     cfg.ppo.num_threads = cfg.ppo.num_threads.min(threads).max(1);
     cfg.validate()?;
     let out = args.run.out_dir("train_teacher")?;
+    if args.export_only {
+        let it = export_run(&cfg, &out)?;
+        println!(
+            "teacher: exported iteration {it} to {}",
+            out.join(TEACHER_FILE).display()
+        );
+        return Ok(());
+    }
     let s = train(&cfg, &out, args.resume)?;
     write_json(&out.join("summary.json"), &s)?;
     println!(

@@ -295,6 +295,36 @@ pub fn plot_curves(
     )
 }
 
+/// The file name of the slim teacher (weights and observation normaliser only) in a run directory.
+pub const TEACHER_FILE: &str = "teacher.safetensors";
+
+/// Write the trained network and its actor-observation normaliser, without optimizer or env state,
+/// to `path` (atomically). It loads with [`wary_rl::runner::load_for_eval`] like a run checkpoint;
+/// tensor names are PyTorch `state_dict` style under `policy.` (`policy.actor.0.weight`, ...), the
+/// normaliser statistics are f64 hex metadata `norm.actor.mean` / `.var` / `.count`, and the stage
+/// config is stored as metadata `config`.
+pub fn export(runner: &TeacherRunner, cfg: &TeacherStage, path: &Path) -> anyhow::Result<()> {
+    use wary_rl::actor_critic::Policy;
+    let mut c = wary_nn::Checkpoint::new();
+    c.set_meta("format", "wary-teacher/1");
+    c.set_meta("config", cfg.to_toml()?);
+    c.set_meta("runner.iteration", runner.iteration().to_string());
+    c.set_meta("runner.global_step", runner.global_step().to_string());
+    c.insert_params("policy", runner.policy.params());
+    runner.actor_norm.save_into(&mut c, "norm.actor");
+    c.save(path)?;
+    Ok(())
+}
+
+/// Load the newest loadable checkpoint of the run in `dir` and [`export`] it as
+/// `dir/teacher.safetensors`; returns the iteration.
+pub fn export_run(cfg: &TeacherStage, dir: &Path) -> anyhow::Result<usize> {
+    let mut runner = build(cfg)?;
+    let r = runner.resume(dir)?;
+    export(&runner, cfg, &dir.join(TEACHER_FILE))?;
+    Ok(r.iteration)
+}
+
 /// What [`train`] reports at the end.
 #[derive(Clone, Debug, Serialize)]
 pub struct Summary {
@@ -395,6 +425,7 @@ pub fn train(cfg: &TeacherStage, dir: &Path, resume: bool) -> anyhow::Result<Sum
     if !checkpoint.exists() {
         runner.save_checkpoint(&checkpoint)?;
     }
+    export(&runner, cfg, &dir.join(TEACHER_FILE))?;
     if let Err(e) = plot_curves(
         &dir.join("learning_curve.png"),
         runner.history(),

@@ -61,6 +61,28 @@ fn two_iterations_then_resume() {
     let c =
         wary::eval::TeacherController::load(&dir.join("model_000003.safetensors"), &cfg.teacher);
     assert!(c.is_ok(), "{:?}", c.err());
+    // ... and the slim export written at the end of training; both act identically.
+    let slim = dir.join(wary::stages::teacher::TEACHER_FILE);
+    let d = wary::eval::TeacherController::load(&slim, &cfg.teacher);
+    assert!(d.is_ok(), "{:?}", d.err());
+    let (c, d) = (c.unwrap(), d.unwrap());
+    assert_eq!(c.norm, d.norm);
+    use wary_rl::actor_critic::Policy;
+    for ((_, name, a), (_, _, b)) in c.policy.params().iter().zip(d.policy.params().iter()) {
+        assert_eq!(a, b, "{name}");
+    }
+    // A truncated file is an error naming the file and the command that makes one.
+    let bytes = std::fs::read(&slim).unwrap();
+    let cut = dir.join("cut.safetensors");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let err = wary::eval::TeacherController::load(&cut, &cfg.teacher)
+        .err()
+        .expect("a truncated checkpoint must not load")
+        .to_string();
+    assert!(
+        err.contains("cut.safetensors") && err.contains("train_teacher"),
+        "{err}"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -9,7 +9,11 @@
 //! - Observations are written into caller buffers ([`Observations`]) with the layouts of [`obs`].
 //! - [`LocomotionTask::step`] applies actions for one policy step (decimation × physics steps), computes
 //!   rewards ([`reward`]), terminations and time-outs, resets finished envs (with the terrain curriculum,
-//!   command and domain randomisation) and leaves the post-reset state to observe.
+//!   command and domain randomisation) and leaves the post-reset state to observe. With
+//!   [`LocomotionTask::set_deferred_reset`] the finished envs keep their final state until
+//!   [`LocomotionTask::reset_done`], so the observation an episode ended in can be read (time-out
+//!   bootstrapping); [`LocomotionTask::reset_env`] and [`LocomotionTask::place`] start one env's
+//!   episode on demand (quarantine, evaluation scenarios).
 
 pub mod obs;
 pub mod reward;
