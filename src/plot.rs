@@ -50,7 +50,11 @@ pub fn init_fonts() -> anyhow::Result<()> {
 /// A tick label with three significant digits and no trailing zeros (`0.6`, `12.5`, `0.00123`).
 pub fn tick(v: &f64) -> String {
     let v = *v;
-    if v == 0.0 || !v.is_finite() {
+    // Axis ticks at "zero" often come out as ±1e-17 from the range arithmetic.
+    if v.abs() < 1e-12 {
+        return "0".into();
+    }
+    if !v.is_finite() {
         return format!("{v}");
     }
     let decimals = (2 - v.abs().log10().floor() as i32).max(0) as usize;
