@@ -43,13 +43,62 @@ pub enum SimError {
         /// The parser's message.
         message: String,
     },
+    /// The root element is not `<robot>`.
+    #[error("{file}: the root element is <{found}>, expected <robot>")]
+    WrongRoot {
+        /// The file.
+        file: String,
+        /// The element found.
+        found: String,
+    },
+    /// A number or a vector of numbers (`xyz`, `rpy`, `size`, ...) that is not what URDF expects:
+    /// urdf-rs would otherwise silently drop the tokens it cannot parse.
+    #[error("{file}:{line}: {attribute} in {element}: {reason}")]
+    BadNumber {
+        /// The file.
+        file: String,
+        /// 1-based line of the element.
+        line: u64,
+        /// The enclosing link or joint, e.g. ``joint `RF_HAA` ``.
+        element: String,
+        /// The element and attribute as written, e.g. `<origin xyz="0.304 0.1O9 0 0">`.
+        attribute: String,
+        /// What is wrong with it.
+        reason: String,
+    },
     /// Two links share a name.
-    #[error("{file}: link `{link}` is defined twice")]
+    #[error("{file}: link `{link}` is defined twice ({first} and {second})")]
     DuplicateLink {
         /// The file.
         file: String,
         /// The link name.
         link: String,
+        /// The first occurrence (its position among the `<link>` elements, and its line when known).
+        first: String,
+        /// The second occurrence.
+        second: String,
+    },
+    /// Two joints share a name.
+    #[error("{file}: joint `{joint}` is defined twice ({first} and {second})")]
+    DuplicateJoint {
+        /// The file.
+        file: String,
+        /// The joint name.
+        joint: String,
+        /// The first occurrence (position among the `<joint>` elements, line when known, parent and
+        /// child links).
+        first: String,
+        /// The second occurrence.
+        second: String,
+    },
+    /// `LoadOptions::exclude_links` names the root link (nothing would remain) or a link the file
+    /// does not have.
+    #[error("{file}: LoadOptions::exclude_links: {reason}")]
+    BadExclusion {
+        /// The file.
+        file: String,
+        /// What is wrong.
+        reason: String,
     },
     /// A joint names a link that does not exist.
     #[error("{file}: joint `{joint}` names unknown link `{link}`")]
@@ -85,6 +134,35 @@ pub enum SimError {
         /// The joint.
         joint: String,
     },
+    /// A revolute joint whose `<limit>` gives neither `lower` nor `upper`: URDF defaults both to 0,
+    /// which would lock the joint without a word.
+    #[error(
+        "{file}: revolute joint `{joint}` has a <limit> without lower and upper; URDF defaults both to 0, \
+         which locks the joint: write lower=\"..\" upper=\"..\" (lower=\"0\" upper=\"0\" to lock it on \
+         purpose), or make it type=\"fixed\" or \"continuous\""
+    )]
+    RevoluteLimitsOmitted {
+        /// The file.
+        file: String,
+        /// The joint.
+        joint: String,
+    },
+    /// A revolute joint with a non-finite limit or `lower > upper`.
+    #[error(
+        "{file}: revolute joint `{joint}` has invalid limits lower = {lower}, upper = {upper}: {reason}"
+    )]
+    InvalidLimits {
+        /// The file.
+        file: String,
+        /// The joint.
+        joint: String,
+        /// The lower limit as written.
+        lower: f64,
+        /// The upper limit as written.
+        upper: f64,
+        /// What is wrong.
+        reason: &'static str,
+    },
     /// A joint type the simulator does not support (prismatic, floating, planar, spherical).
     #[error("{file}: joint `{joint}` has unsupported type {kind}")]
     UnsupportedJoint {
@@ -115,9 +193,13 @@ pub enum SimError {
         /// The mass found.
         mass: f64,
     },
-    /// An inertia tensor that is not finite, not positive semi-definite or violates the triangle
-    /// inequality.
-    #[error("{file}: link `{link}` has an invalid inertia: {reason}")]
+    /// An inertia tensor that is not finite, not positive definite, (near-)singular for the link's
+    /// mass, or whose principal moments violate the triangle inequality (see the table in
+    /// [`crate::urdf`]).
+    #[error(
+        "{file}: link `{link}` has an invalid inertia: {reason}; fix its <inertia>, or drop the link \
+         and its subtree with LoadOptions {{ exclude_links: vec![\"{link}\".into()], .. }}"
+    )]
     InvalidInertia {
         /// The file.
         file: String,
@@ -126,7 +208,20 @@ pub enum SimError {
         /// What is wrong.
         reason: String,
     },
-    /// A non-finite number in an origin, size or limit.
+    /// A collision shape with a negative, zero or non-finite dimension.
+    #[error("{file}: link `{link}` has an invalid <{shape}> collision: {reason}")]
+    InvalidGeometry {
+        /// The file.
+        file: String,
+        /// The link.
+        link: String,
+        /// `box`, `cylinder`, `capsule` or `sphere`.
+        shape: &'static str,
+        /// What is wrong, with the values.
+        reason: String,
+    },
+    /// A non-finite number in an origin (only reachable through [`crate::urdf::UrdfModel::from_robot`]:
+    /// text input is rejected earlier with [`SimError::BadNumber`]).
     #[error("{file}: non-finite value in {field} of `{element}`")]
     NonFinite {
         /// The file.

@@ -81,9 +81,11 @@
 //! ```
 //!
 //! ## Features
-//! - [`urdf`]: URDF parsing through `rapier3d-urdf`'s `urdf-rs`, validation with errors naming the file,
-//!   link and joint, and collapsing of fixed joints (mass, centre of mass and inertia composed). Loads the
-//!   real ANYbotics B/C/D descriptions (meshes skipped, primitive collisions kept).
+//! - [`urdf`]: URDF loading in stages (a scan of the text with `xml-rs`, parsing with `rapier3d-urdf`'s
+//!   `urdf-rs`, validation, collapsing of fixed joints with mass, centre of mass and inertia composed),
+//!   with errors naming the file, line, link and joint; the [`urdf`] module docs tabulate every
+//!   malformed input it rejects and the message. Loads the real ANYbotics B/C/D descriptions (meshes
+//!   skipped, primitive collisions kept; C needs two options, see there).
 //! - [`robot`]: the joint table ([`robot::JOINT_NAMES`]: LF, RF, LH, RH × HAA, HFE, KFE), the bundled
 //!   ANYmal D (`assets/anymal_d/anymal_d.urdf`, 51.54 kg), forward kinematics, analytic leg IK, the PD
 //!   actuator (kp 80, kd 2, |τ| ≤ 80 N·m, 8.5 rad/s).

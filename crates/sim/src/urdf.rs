@@ -1,19 +1,83 @@
-//! URDF loading: parse with `urdf-rs` (re-exported by `rapier3d-urdf`), validate, and collapse every
-//! fixed joint into its parent so that one rigid body remains per moving joint.
+//! URDF loading: scan the text, parse it with `urdf-rs` (re-exported by `rapier3d-urdf`), validate, and
+//! collapse every fixed joint into its parent so that one rigid body remains per moving joint.
 //!
 //! The result, [`UrdfModel`], is plain data (f64, glam): bodies with composed mass, centre of mass and
 //! inertia, primitive collision shapes, revolute joints with their limits, and the pose of every
 //! original link frame inside its body (e.g. `LF_FOOT`). Visual elements and mesh collisions are skipped
 //! (`package://` meshes are not resolved); only box, cylinder, capsule and sphere collisions are kept.
 //! The rapier bodies are built from the collapsed model by `rapier3d-urdf` (see [`crate::robot`]).
+//!
+//! ## Stages
+//!
+//! 1. **Scan** (`text`, [`UrdfModel::from_str`] only): the text is read once with `xml-rs` (the XML
+//!    parser `urdf-rs` itself runs on): root element, every number `urdf-rs` will read (it silently
+//!    drops tokens it cannot parse in vectors: `xyz="0.304 0.1O9 0 0"` would become `(0.304, 0, 0)`),
+//!    which attributes a `<limit>` writes, and the line of every `<link>` and `<joint>`.
+//! 2. **Parse**: `urdf_rs::read_from_string`.
+//! 3. **Validate** (`validate`): names, the link tree, the load options, then every kept link and joint;
+//!    one function per check. Links removed by [`LoadOptions::exclude_links`] (and their subtrees) are
+//!    not validated, so excluding a broken link makes a file loadable.
+//! 4. **Collapse** (`collapse`): fixed joints merged into their parents (mass, centre of mass and
+//!    inertia composed, collisions and frames moved), one [`Body`] per moving joint.
+//!
+//! [`UrdfModel::from_robot`] starts at stage 3 and so skips the checks that need the text (marked
+//! "text" below).
+//!
+//! ## What the loader rejects
+//!
+//! Every error names the file (`{file}` below) and the offending element. No input panics.
+//!
+//! | malformed input | error | message |
+//! |---|---|---|
+//! | not well-formed XML, or a required URDF attribute missing (e.g. `<limit>` without `velocity`) | [`SimError::UrdfXml`] | `{file}: malformed URDF: {parser message}` |
+//! | root element other than `<robot>` (text) | [`SimError::WrongRoot`] | `{file}: the root element is <robt>, expected <robot>` |
+//! | a number `urdf-rs` reads that is not one (or not finite), or a vector (`<origin xyz rpy>`, `<axis xyz>`, `<box size>`, `<mesh scale>`) that is not exactly three finite numbers (text) | [`SimError::BadNumber`] | ``{file}:12: <origin xyz="0.304 0.1O9 0 0"> in joint `RF_HAA`: `0.1O9` is not a number`` |
+//! | no `<link>` at all | [`SimError::UrdfXml`] | `{file}: malformed URDF: no <link> elements` |
+//! | two links with one name | [`SimError::DuplicateLink`] | ``{file}: link `a` is defined twice (<link> #1 at line 3 and <link> #4 at line 9)`` |
+//! | two joints with one name | [`SimError::DuplicateJoint`] | ``{file}: joint `RF_HAA` is defined twice (<joint> #2 at line 40, base -> RF_HIP and <joint> #4 at line 52, base -> LH_HIP)`` |
+//! | a joint naming a link that does not exist | [`SimError::UnknownLink`] | ``{file}: joint `j` names unknown link `zz` `` |
+//! | a link with two parent joints, a joint from a link to itself, a cycle | [`SimError::Cycle`] | ``{file}: the joints form a cycle or give link `a` two parents`` |
+//! | more than one parentless link | [`SimError::MultipleRoots`] | `{file}: the URDF has 2 roots (a, b), expected one` |
+//! | `exclude_links` naming the root (nothing would remain), or a name in `exclude_links` / `accept_inertia_triangle` that is not a link of the file | [`SimError::BadExclusion`] | ``{file}: LoadOptions::exclude_links: `base` is the root link: excluding it would leave no bodies`` |
+//! | joint type prismatic, floating or planar | [`SimError::UnsupportedJoint`] | ``{file}: joint `slide` has unsupported type prismatic`` |
+//! | revolute joint without `<limit>` (from a parsed robot: an all-zero limit) | [`SimError::RevoluteWithoutLimits`] | ``{file}: revolute joint `knee` has no <limit lower upper effort velocity>`` |
+//! | revolute `<limit>` that writes neither `lower` nor `upper`: URDF defaults both to 0, a locked joint (text) | [`SimError::RevoluteLimitsOmitted`] | ``{file}: revolute joint `knee` has a <limit> without lower and upper; URDF defaults both to 0, which locks the joint: ...`` |
+//! | revolute limit with `lower > upper`, or a non-finite one | [`SimError::InvalidLimits`] | ``{file}: revolute joint `knee` has invalid limits lower = 1, upper = -1: lower is above upper`` |
+//! | moving joint with a zero or non-finite axis | [`SimError::InvalidAxis`] | ``{file}: joint `knee` has an invalid axis [0.0, 0.0, 0.0]`` |
+//! | negative or non-finite mass, zero mass with a non-zero inertia, or a body (rigid group) without mass | [`SimError::NonPositiveMass`] | ``{file}: link `a` has non-positive mass -1`` |
+//! | inertia with a non-finite entry, a negative diagonal, or not positive semi-definite | [`SimError::InvalidInertia`] | ``{file}: link `a` has an invalid inertia: not positive semi-definite: principal moments (...) kg·m²; fix its <inertia>, or drop the link and its subtree with LoadOptions { exclude_links: vec!["a".into()], .. }`` |
+//! | inertia that is singular or near-singular for the link's mass: smallest principal moment `I1 < max(`[`INERTIA_MIN_RATIO`]` · I3, m · `[`INERTIA_MIN_GYRATION`]`²)` = `max(1e-4 · I3, m · (1 mm)²)` (zero tensors included; ANYmal C's `hatch`) | [`SimError::InvalidInertia`] | ``... invalid inertia: singular or near-singular for its mass 0.142 kg: principal moments (≈0, ≈0, 3.0e-3) kg·m², the smallest is below 3.000e-7 (...); fix its <inertia>, or drop the link ... exclude_links ...`` |
+//! | principal moments violating the triangle inequality `I1 + I2 ≥ I3` by more than [`INERTIA_TRIANGLE_TOL`]` · I3` (unless the link is in [`LoadOptions::accept_inertia_triangle`]; ANYmal C's `depth_camera_*_camera`) | [`SimError::InvalidInertia`] | ``... invalid inertia: principal moments (...) violate the triangle inequality I1 + I2 ≥ I3 ...; to keep the link ..., list it in LoadOptions::accept_inertia_triangle; fix its <inertia>, or drop the link ...`` |
+//! | collision sphere, cylinder or capsule radius ≤ 0, length < 0, box side < 0, or a non-finite dimension | [`SimError::InvalidGeometry`] | ``{file}: link `a` has an invalid <sphere> collision: radius -0.1 must be > 0`` |
+//! | a non-finite `<origin>` (from a parsed robot only; text fails at the scan) | [`SimError::NonFinite`] | ``{file}: non-finite value in joint origin of `j` `` |
+//!
+//! Accepted on purpose: a revolute `<limit>` writing only one of `lower`/`upper` (URDF's default 0 for
+//! the other); an explicit `lower="0" upper="0"` (a joint locked on purpose); massless links with a
+//! zero inertia (frames); zero-size boxes (dropped). Models that load but are not ANYmal-like fail
+//! later in [`crate::robot::RobotModel::from_urdf`] ([`SimError::MissingElement`],
+//! [`SimError::LegGeometry`]).
+//!
+//! ## The real ANYbotics files
+//!
+//! B and D load with the default options (D's inspection payload is usually excluded:
+//! `exclude_links: ["inspection_payload_mount"]`). C needs
+//! `exclude_links: ["hatch"]` (every entry of its inertia is 0.001: rank one, principal moments
+//! (0, 0, 0.003)) and `accept_inertia_triangle` with its four `depth_camera_{front,rear,left,right}_camera`
+//! links (principal moments (8.7e-6, 6.7e-4, 1.37e-3): I1 + I2 is 49 % of I3).
 
-use std::collections::HashMap;
 use std::path::Path;
 
 use glam::{DMat3, DQuat, DVec3, EulerRot};
 use rapier3d_urdf::urdf_rs;
 
 use crate::error::SimError;
+
+mod collapse;
+mod export;
+mod text;
+mod validate;
+
+pub use validate::{INERTIA_MIN_GYRATION, INERTIA_MIN_RATIO, INERTIA_TRIANGLE_TOL};
 
 /// A rigid transform in f64: `p_parent = rot * p_child + pos`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -157,11 +221,17 @@ pub struct Frame {
     pub pose: Iso,
 }
 
-/// Options of [`UrdfModel::from_str`].
+/// Options of [`UrdfModel::from_str`], [`UrdfModel::from_file`] and [`UrdfModel::from_robot`].
 #[derive(Debug, Clone, Default)]
 pub struct LoadOptions {
-    /// Links to drop together with their whole subtree (e.g. `inspection_payload_mount`).
+    /// Links to drop together with their whole subtree (e.g. `inspection_payload_mount`, or ANYmal C's
+    /// `hatch`, whose inertia is singular). Every name must be a link of the file, and not the root.
+    /// Excluded links are not validated.
     pub exclude_links: Vec<String>,
+    /// Links whose inertia is kept although its principal moments violate the triangle inequality
+    /// `I1 + I2 ≥ I3` (no physical body does; ANYmal C's four `depth_camera_*_camera` links do by 51 %).
+    /// Every other inertia check still applies. Every name must be a link of the file.
+    pub accept_inertia_triangle: Vec<String>,
 }
 
 /// A URDF collapsed to one rigid body per moving joint.
@@ -184,73 +254,8 @@ pub struct UrdfModel {
     pub skipped_meshes: usize,
 }
 
-fn finite3(v: &[f64; 3]) -> bool {
-    v.iter().all(|x| x.is_finite())
-}
-
-/// The pose of a URDF `<origin>`, or the error naming the element and field when it is not finite.
-fn origin_pose(
-    file: &str,
-    element: &str,
-    field: &'static str,
-    o: &urdf_rs::Pose,
-) -> Result<Iso, SimError> {
-    if !finite3(&o.xyz.0) || !finite3(&o.rpy.0) {
-        return Err(SimError::NonFinite {
-            file: file.into(),
-            element: element.into(),
-            field,
-        });
-    }
-    Ok(Iso::from_xyz_rpy(o.xyz.0, o.rpy.0))
-}
-
-fn check_inertia(file: &str, link: &str, i: &urdf_rs::Inertia) -> Result<DMat3, SimError> {
-    let vals = [i.ixx, i.ixy, i.ixz, i.iyy, i.iyz, i.izz];
-    let bad = |reason: String| SimError::InvalidInertia {
-        file: file.into(),
-        link: link.into(),
-        reason,
-    };
-    if vals.iter().any(|v| !v.is_finite()) {
-        return Err(bad(format!("non-finite entry in {vals:?}")));
-    }
-    let m = DMat3::from_cols_array(&[
-        i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz,
-    ]);
-    let scale = i.ixx.abs().max(i.iyy.abs()).max(i.izz.abs()).max(1e-30);
-    let tol = 1e-9 * scale;
-    if i.ixx < -tol || i.iyy < -tol || i.izz < -tol {
-        return Err(bad(format!(
-            "negative diagonal ({}, {}, {})",
-            i.ixx, i.iyy, i.izz
-        )));
-    }
-    let minors = [
-        i.ixx * i.iyy - i.ixy * i.ixy,
-        i.iyy * i.izz - i.iyz * i.iyz,
-        i.ixx * i.izz - i.ixz * i.ixz,
-    ];
-    if minors.iter().any(|&d| d < -tol * scale) || m.determinant() < -tol * scale * scale {
-        return Err(bad("not positive semi-definite".into()));
-    }
-    let (a, b, c) = (i.ixx, i.iyy, i.izz);
-    if a + b < c - tol || b + c < a - tol || a + c < b - tol {
-        return Err(bad(format!(
-            "violates the triangle inequality ({a}, {b}, {c})"
-        )));
-    }
-    Ok(m)
-}
-
-/// Skew-free parallel-axis term `m (|d|² E − d dᵀ)`.
-fn parallel_axis(m: f64, d: DVec3) -> DMat3 {
-    DMat3::from_diagonal(DVec3::splat(m * d.length_squared()))
-        - m * DMat3::from_cols(d * d.x, d * d.y, d * d.z)
-}
-
 impl UrdfModel {
-    /// Read and collapse a URDF file.
+    /// Read and load a URDF file (see [`UrdfModel::from_str`]).
     pub fn from_file(path: impl AsRef<Path>, options: &LoadOptions) -> Result<UrdfModel, SimError> {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path).map_err(|source| SimError::Io {
@@ -260,300 +265,41 @@ impl UrdfModel {
         UrdfModel::from_str(&text, &path.display().to_string(), options)
     }
 
-    /// Parse and collapse URDF text; `source` names it in errors.
+    /// Load URDF text; `source` names it in errors. The stages: scan the text, parse it with
+    /// `urdf-rs`, validate, collapse fixed joints (see the module docs).
     pub fn from_str(
         text: &str,
         source: &str,
         options: &LoadOptions,
     ) -> Result<UrdfModel, SimError> {
-        let file = source.to_string();
+        let facts = text::scan(text, source)?;
         let robot = urdf_rs::read_from_string(text).map_err(|e| SimError::UrdfXml {
-            file: file.clone(),
+            file: source.into(),
             message: e.to_string(),
         })?;
-        Self::from_robot(&robot, source, options)
+        Self::load(&robot, Some(&facts), source, options)
     }
 
-    /// Collapse an already parsed `urdf_rs::Robot`.
+    /// Validate and collapse an already parsed `urdf_rs::Robot`. Without the text, the checks that
+    /// need it (the root element's name, the exact numbers of `xyz`/`rpy`/... attributes, whether a
+    /// revolute `<limit>` wrote `lower` and `upper`, line numbers) are not made; an all-zero `<limit>`
+    /// still counts as missing.
     pub fn from_robot(
         robot: &urdf_rs::Robot,
         source: &str,
         options: &LoadOptions,
     ) -> Result<UrdfModel, SimError> {
-        let file = source.to_string();
-        let mut index = HashMap::new();
-        for (i, l) in robot.links.iter().enumerate() {
-            if index.insert(l.name.as_str(), i).is_some() {
-                return Err(SimError::DuplicateLink {
-                    file,
-                    link: l.name.clone(),
-                });
-            }
-        }
-        let n = robot.links.len();
-        if n == 0 {
-            return Err(SimError::UrdfXml {
-                file,
-                message: "no <link> elements".into(),
-            });
-        }
-        let mut parent_joint: Vec<Option<usize>> = vec![None; n];
-        let mut children: Vec<Vec<usize>> = vec![Vec::new(); n];
-        for (j, joint) in robot.joints.iter().enumerate() {
-            let lookup = |name: &str| {
-                index
-                    .get(name)
-                    .copied()
-                    .ok_or_else(|| SimError::UnknownLink {
-                        file: file.clone(),
-                        joint: joint.name.clone(),
-                        link: name.to_string(),
-                    })
-            };
-            let p = lookup(&joint.parent.link)?;
-            let c = lookup(&joint.child.link)?;
-            if parent_joint[c].is_some() || p == c {
-                return Err(SimError::Cycle {
-                    file,
-                    link: joint.child.link.clone(),
-                });
-            }
-            parent_joint[c] = Some(j);
-            children[p].push(j);
-        }
-        let roots: Vec<usize> = (0..n).filter(|&i| parent_joint[i].is_none()).collect();
-        match roots.len() {
-            0 => {
-                return Err(SimError::Cycle {
-                    file,
-                    link: robot.links[0].name.clone(),
-                });
-            }
-            1 => {}
-            _ => {
-                return Err(SimError::MultipleRoots {
-                    file,
-                    roots: roots.iter().map(|&i| robot.links[i].name.clone()).collect(),
-                });
-            }
-        }
-        let root = roots[0];
-        // Every link must be reachable from the root; unreachable ones sit on a cycle.
-        let mut reach = vec![false; n];
-        let mut stack = vec![root];
-        while let Some(l) = stack.pop() {
-            reach[l] = true;
-            for &j in &children[l] {
-                stack.push(index[robot.joints[j].child.link.as_str()]);
-            }
-        }
-        if let Some(l) = (0..n).find(|&l| !reach[l]) {
-            return Err(SimError::Cycle {
-                file,
-                link: robot.links[l].name.clone(),
-            });
-        }
+        Self::load(robot, None, source, options)
+    }
 
-        let mut model = UrdfModel {
-            name: robot.name.clone(),
-            source: file.clone(),
-            bodies: Vec::new(),
-            joints: Vec::new(),
-            frames: Vec::new(),
-            skipped_meshes: 0,
-        };
-        // Accumulators per body: mass, first moment, inertia about the body origin.
-        let mut acc: Vec<(f64, DVec3, DMat3)> = Vec::new();
-        // Depth-first: (link, body, pose of link in body).
-        let mut stack = vec![(root, usize::MAX, Iso::IDENTITY, None::<usize>)];
-        while let Some((l, parent_body, pose_in_parent, via)) = stack.pop() {
-            let link = &robot.links[l];
-            if options.exclude_links.iter().any(|e| e == &link.name) {
-                continue;
-            }
-            let (body, pose) = match via {
-                Some(j) if robot.joints[j].joint_type != urdf_rs::JointType::Fixed => {
-                    let joint = &robot.joints[j];
-                    let b = model.bodies.len();
-                    let (lower, upper) = match joint.joint_type {
-                        urdf_rs::JointType::Revolute => {
-                            let lim = &joint.limit;
-                            if lim.lower == 0.0
-                                && lim.upper == 0.0
-                                && lim.effort == 0.0
-                                && lim.velocity == 0.0
-                            {
-                                return Err(SimError::RevoluteWithoutLimits {
-                                    file,
-                                    joint: joint.name.clone(),
-                                });
-                            }
-                            if !(lim.lower.is_finite() && lim.upper.is_finite())
-                                || lim.lower > lim.upper
-                            {
-                                return Err(SimError::RevoluteWithoutLimits {
-                                    file,
-                                    joint: joint.name.clone(),
-                                });
-                            }
-                            (lim.lower, lim.upper)
-                        }
-                        urdf_rs::JointType::Continuous => (f64::NEG_INFINITY, f64::INFINITY),
-                        ref other => {
-                            return Err(SimError::UnsupportedJoint {
-                                file,
-                                joint: joint.name.clone(),
-                                kind: format!("{other:?}").to_lowercase(),
-                            });
-                        }
-                    };
-                    let axis = DVec3::from_array(joint.axis.xyz.0);
-                    if !axis.is_finite() || axis.length() < 1e-9 {
-                        return Err(SimError::InvalidAxis {
-                            file,
-                            joint: joint.name.clone(),
-                            axis: joint.axis.xyz.0,
-                        });
-                    }
-                    model.joints.push(Joint {
-                        name: joint.name.clone(),
-                        parent: parent_body,
-                        child: b,
-                        origin: pose_in_parent,
-                        axis: axis.normalize(),
-                        lower,
-                        upper,
-                        effort: joint.limit.effort,
-                        velocity: joint.limit.velocity,
-                    });
-                    model.bodies.push(Body {
-                        name: link.name.clone(),
-                        mass: 0.0,
-                        com: DVec3::ZERO,
-                        inertia: DMat3::ZERO,
-                        collisions: Vec::new(),
-                    });
-                    acc.push((0.0, DVec3::ZERO, DMat3::ZERO));
-                    (b, Iso::IDENTITY)
-                }
-                Some(_) => (parent_body, pose_in_parent),
-                None => {
-                    model.bodies.push(Body {
-                        name: link.name.clone(),
-                        mass: 0.0,
-                        com: DVec3::ZERO,
-                        inertia: DMat3::ZERO,
-                        collisions: Vec::new(),
-                    });
-                    acc.push((0.0, DVec3::ZERO, DMat3::ZERO));
-                    (0, Iso::IDENTITY)
-                }
-            };
-            let frame = model.frames.len();
-            model.frames.push(Frame {
-                name: link.name.clone(),
-                body,
-                pose,
-            });
-
-            // Inertial.
-            let inertial = &link.inertial;
-            let mass = inertial.mass.value;
-            let i = &inertial.inertia;
-            let zero_inertia = [i.ixx, i.ixy, i.ixz, i.iyy, i.iyz, i.izz]
-                .iter()
-                .all(|v| *v == 0.0);
-            if !mass.is_finite() || mass < 0.0 || (mass == 0.0 && !zero_inertia) {
-                return Err(SimError::NonPositiveMass {
-                    file,
-                    link: link.name.clone(),
-                    mass,
-                });
-            }
-            if mass > 0.0 {
-                let local = check_inertia(&file, &link.name, i)?;
-                let ipose = pose.mul(&origin_pose(
-                    &file,
-                    &link.name,
-                    "inertial origin",
-                    &inertial.origin,
-                )?);
-                let r = DMat3::from_quat(ipose.rot);
-                let c = ipose.pos;
-                let a = &mut acc[body];
-                a.0 += mass;
-                a.1 += mass * c;
-                a.2 += r * local * r.transpose() + parallel_axis(mass, c);
-            }
-            // Collisions.
-            for co in &link.collision {
-                let local_pose = origin_pose(&file, &link.name, "collision origin", &co.origin)?;
-                let shape = match &co.geometry {
-                    urdf_rs::Geometry::Box { size } => Shape::Box {
-                        half: DVec3::from_array(size.0) * 0.5,
-                    },
-                    urdf_rs::Geometry::Cylinder { radius, length } => Shape::Cylinder {
-                        radius: *radius,
-                        length: *length,
-                    },
-                    urdf_rs::Geometry::Capsule { radius, length } => Shape::Capsule {
-                        radius: *radius,
-                        length: *length,
-                    },
-                    urdf_rs::Geometry::Sphere { radius } => Shape::Sphere { radius: *radius },
-                    urdf_rs::Geometry::Mesh { .. } => {
-                        model.skipped_meshes += 1;
-                        continue;
-                    }
-                };
-                let dims_ok = match shape {
-                    Shape::Box { half } => half.is_finite() && half.min_element() >= 0.0,
-                    Shape::Cylinder { radius, length } | Shape::Capsule { radius, length } => {
-                        radius.is_finite() && length.is_finite() && radius > 0.0 && length >= 0.0
-                    }
-                    Shape::Sphere { radius } => radius.is_finite() && radius > 0.0,
-                };
-                if !dims_ok {
-                    return Err(SimError::NonFinite {
-                        file,
-                        element: link.name.clone(),
-                        field: "collision geometry size",
-                    });
-                }
-                if matches!(shape, Shape::Box { half } if half == DVec3::ZERO) {
-                    continue;
-                }
-                let pose = pose.mul(&local_pose);
-                model.bodies[body]
-                    .collisions
-                    .push(Collision { shape, pose, frame });
-            }
-            // Children, pushed in reverse so that they are visited in file order.
-            for &j in children[l].iter().rev() {
-                let joint = &robot.joints[j];
-                let child_pose = pose.mul(&origin_pose(
-                    &file,
-                    &joint.name,
-                    "joint origin",
-                    &joint.origin,
-                )?);
-                stack.push((index[joint.child.link.as_str()], body, child_pose, Some(j)));
-            }
-        }
-        for (b, (m, first, i_origin)) in acc.into_iter().enumerate() {
-            let body = &mut model.bodies[b];
-            if m <= 0.0 {
-                return Err(SimError::NonPositiveMass {
-                    file,
-                    link: body.name.clone(),
-                    mass: m,
-                });
-            }
-            body.mass = m;
-            body.com = first / m;
-            body.inertia = i_origin - parallel_axis(m, body.com);
-        }
-        Ok(model)
+    fn load(
+        robot: &urdf_rs::Robot,
+        facts: Option<&text::TextFacts>,
+        source: &str,
+        options: &LoadOptions,
+    ) -> Result<UrdfModel, SimError> {
+        let validated = validate::validate(robot, facts, source, options)?;
+        collapse::collapse(robot, &validated, source)
     }
 
     /// Re-express every body in a frame parallel to the root frame at q = 0 (same origin, rotation
@@ -633,200 +379,6 @@ impl UrdfModel {
     pub fn frame_position(&self, name: &str, q: &[f64]) -> Option<DVec3> {
         let f = self.frame(name)?;
         Some(self.body_poses(q)[f.body].point(f.pose.pos))
-    }
-
-    /// The collapsed model as a `urdf_rs::Robot` (one link per body, one joint per revolute joint), the
-    /// input of `rapier3d-urdf`.
-    pub fn to_urdf_robot(&self) -> urdf_rs::Robot {
-        let pose = |iso: &Iso| {
-            let (xyz, rpy) = iso.to_xyz_rpy();
-            urdf_rs::Pose {
-                xyz: urdf_rs::Vec3(xyz),
-                rpy: urdf_rs::Vec3(rpy),
-            }
-        };
-        let links = self
-            .bodies
-            .iter()
-            .map(|b| {
-                let c = b.inertia;
-                urdf_rs::Link {
-                    name: b.name.clone(),
-                    inertial: urdf_rs::Inertial {
-                        origin: pose(&Iso {
-                            rot: DQuat::IDENTITY,
-                            pos: b.com,
-                        }),
-                        mass: urdf_rs::Mass { value: b.mass },
-                        inertia: urdf_rs::Inertia {
-                            ixx: c.x_axis.x,
-                            ixy: c.y_axis.x,
-                            ixz: c.z_axis.x,
-                            iyy: c.y_axis.y,
-                            iyz: c.z_axis.y,
-                            izz: c.z_axis.z,
-                        },
-                    },
-                    visual: Vec::new(),
-                    collision: b
-                        .collisions
-                        .iter()
-                        .map(|co| urdf_rs::Collision {
-                            name: None,
-                            origin: pose(&co.pose),
-                            geometry: match co.shape {
-                                Shape::Box { half } => urdf_rs::Geometry::Box {
-                                    size: urdf_rs::Vec3((half * 2.0).to_array()),
-                                },
-                                Shape::Cylinder { radius, length } => {
-                                    urdf_rs::Geometry::Cylinder { radius, length }
-                                }
-                                Shape::Capsule { radius, length } => {
-                                    urdf_rs::Geometry::Capsule { radius, length }
-                                }
-                                Shape::Sphere { radius } => urdf_rs::Geometry::Sphere { radius },
-                            },
-                        })
-                        .collect(),
-                }
-            })
-            .collect();
-        let joints = self
-            .joints
-            .iter()
-            .map(|j| urdf_rs::Joint {
-                name: j.name.clone(),
-                joint_type: if j.lower.is_finite() {
-                    urdf_rs::JointType::Revolute
-                } else {
-                    urdf_rs::JointType::Continuous
-                },
-                origin: pose(&j.origin),
-                parent: urdf_rs::LinkName {
-                    link: self.bodies[j.parent].name.clone(),
-                },
-                child: urdf_rs::LinkName {
-                    link: self.bodies[j.child].name.clone(),
-                },
-                axis: urdf_rs::Axis {
-                    xyz: urdf_rs::Vec3(j.axis.to_array()),
-                },
-                limit: urdf_rs::JointLimit {
-                    lower: if j.lower.is_finite() { j.lower } else { 0.0 },
-                    upper: if j.upper.is_finite() { j.upper } else { 0.0 },
-                    effort: j.effort,
-                    velocity: j.velocity,
-                },
-                calibration: None,
-                dynamics: None,
-                mimic: None,
-                safety_controller: None,
-            })
-            .collect();
-        urdf_rs::Robot {
-            name: self.name.clone(),
-            links,
-            joints,
-            materials: Vec::new(),
-        }
-    }
-
-    /// Write the collapsed model as URDF text, keeping the named massless frames (e.g. feet) as
-    /// empty links on fixed joints.
-    pub fn to_urdf_string(&self, keep_frames: &[&str]) -> String {
-        use std::fmt::Write;
-        let f = |x: f64| {
-            let s = format!("{x:.9}");
-            let s = s.trim_end_matches('0').trim_end_matches('.').to_string();
-            if s == "-0" { "0".to_string() } else { s }
-        };
-        let v3 = |v: [f64; 3]| format!("{} {} {}", f(v[0]), f(v[1]), f(v[2]));
-        let origin = |iso: &Iso| {
-            let (xyz, rpy) = iso.to_xyz_rpy();
-            format!("<origin xyz=\"{}\" rpy=\"{}\"/>", v3(xyz), v3(rpy))
-        };
-        let mut s = String::new();
-        let _ = writeln!(s, "<?xml version=\"1.0\"?>\n<robot name=\"{}\">", self.name);
-        for b in &self.bodies {
-            let i = b.inertia;
-            let _ = writeln!(s, "  <link name=\"{}\">", b.name);
-            let _ = writeln!(
-                s,
-                "    <inertial>\n      {}\n      <mass value=\"{}\"/>\n      <inertia ixx=\"{}\" ixy=\"{}\" ixz=\"{}\" iyy=\"{}\" iyz=\"{}\" izz=\"{}\"/>\n    </inertial>",
-                origin(&Iso {
-                    rot: DQuat::IDENTITY,
-                    pos: b.com
-                }),
-                f(b.mass),
-                f(i.x_axis.x),
-                f(i.y_axis.x),
-                f(i.z_axis.x),
-                f(i.y_axis.y),
-                f(i.z_axis.y),
-                f(i.z_axis.z)
-            );
-            for co in &b.collisions {
-                let g = match co.shape {
-                    Shape::Box { half } => {
-                        format!("<box size=\"{}\"/>", v3((half * 2.0).to_array()))
-                    }
-                    Shape::Cylinder { radius, length } => {
-                        format!(
-                            "<cylinder radius=\"{}\" length=\"{}\"/>",
-                            f(radius),
-                            f(length)
-                        )
-                    }
-                    Shape::Capsule { radius, length } => {
-                        format!(
-                            "<capsule radius=\"{}\" length=\"{}\"/>",
-                            f(radius),
-                            f(length)
-                        )
-                    }
-                    Shape::Sphere { radius } => format!("<sphere radius=\"{}\"/>", f(radius)),
-                };
-                let _ = writeln!(
-                    s,
-                    "    <collision>\n      {}\n      <geometry>{g}</geometry>\n    </collision>",
-                    origin(&co.pose)
-                );
-            }
-            let _ = writeln!(s, "  </link>");
-        }
-        for j in &self.joints {
-            let kind = if j.lower.is_finite() {
-                "revolute"
-            } else {
-                "continuous"
-            };
-            let _ = writeln!(
-                s,
-                "  <joint name=\"{}\" type=\"{kind}\">\n    <parent link=\"{}\"/>\n    <child link=\"{}\"/>\n    {}\n    <axis xyz=\"{}\"/>\n    <limit lower=\"{}\" upper=\"{}\" effort=\"{}\" velocity=\"{}\"/>\n  </joint>",
-                j.name,
-                self.bodies[j.parent].name,
-                self.bodies[j.child].name,
-                origin(&j.origin),
-                v3(j.axis.to_array()),
-                f(if j.lower.is_finite() { j.lower } else { 0.0 }),
-                f(if j.upper.is_finite() { j.upper } else { 0.0 }),
-                f(j.effort),
-                f(j.velocity)
-            );
-        }
-        for name in keep_frames {
-            if let Some(fr) = self.frame(name) {
-                let _ = writeln!(
-                    s,
-                    "  <link name=\"{name}\"/>\n  <joint name=\"{}_{name}\" type=\"fixed\">\n    <parent link=\"{}\"/>\n    <child link=\"{name}\"/>\n    {}\n  </joint>",
-                    self.bodies[fr.body].name,
-                    self.bodies[fr.body].name,
-                    origin(&fr.pose)
-                );
-            }
-        }
-        s.push_str("</robot>\n");
-        s
     }
 }
 
@@ -982,6 +534,7 @@ mod tests {
         );
         let opts = LoadOptions {
             exclude_links: vec!["b".into()],
+            ..LoadOptions::default()
         };
         let m = UrdfModel::from_str(&text, "t", &opts).unwrap();
         assert!((m.total_mass() - 1.0).abs() < 1e-12);
