@@ -8,3 +8,4 @@ mod parry_agreement;
 mod scan;
 mod task;
 mod terrain;
+mod urdf;
