@@ -14,12 +14,20 @@ fn loads_the_anybotics_b_c_d_files() {
     for robot in ["anymal_b", "anymal_c", "anymal_d"] {
         let path = format!("{dir}/{robot}/anymal.urdf");
         // The D file carries the inspection payload (pan/tilt joints); drop it as the project does.
-        let opts = LoadOptions {
-            exclude_links: if robot == "anymal_d" {
-                vec!["inspection_payload_mount".into()]
-            } else {
-                Vec::new()
+        // The C file's `hatch` has a singular inertia, and its depth cameras' principal moments violate
+        // the triangle inequality (see the wary_sim::urdf docs).
+        let opts = match robot {
+            "anymal_d" => LoadOptions {
+                exclude_links: vec!["inspection_payload_mount".into()],
+                ..LoadOptions::default()
             },
+            "anymal_c" => LoadOptions {
+                exclude_links: vec!["hatch".into()],
+                accept_inertia_triangle: ["front", "rear", "left", "right"]
+                    .map(|s| format!("depth_camera_{s}_camera"))
+                    .into(),
+            },
+            _ => LoadOptions::default(),
         };
         let model = UrdfModel::from_file(&path, &opts).unwrap_or_else(|e| panic!("{e}"));
         let nocol = model
@@ -54,6 +62,7 @@ fn write_collapsed_anymal_d() {
         .unwrap_or_else(|_| "../../../shared/fixtures/urdf".to_string());
     let opts = LoadOptions {
         exclude_links: vec!["inspection_payload_mount".into()],
+        ..LoadOptions::default()
     };
     let mut model = UrdfModel::from_file(format!("{dir}/anymal_d/anymal.urdf"), &opts).unwrap();
     let before = wary_sim::robot::RobotModel::from_urdf(model.clone()).unwrap();
