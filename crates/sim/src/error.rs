@@ -91,12 +91,14 @@ pub enum SimError {
         /// The second occurrence.
         second: String,
     },
-    /// `LoadOptions::exclude_links` names the root link (nothing would remain) or a link the file
-    /// does not have.
-    #[error("{file}: LoadOptions::exclude_links: {reason}")]
+    /// `LoadOptions::exclude_links` names the root link (nothing would remain), or one of the
+    /// `LoadOptions` link lists names a link the file does not have.
+    #[error("{file}: LoadOptions::{option}: {reason}")]
     BadExclusion {
         /// The file.
         file: String,
+        /// `exclude_links` or `accept_inertia_triangle`.
+        option: &'static str,
         /// What is wrong.
         reason: String,
     },

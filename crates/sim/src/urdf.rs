@@ -38,7 +38,7 @@
 //! | a joint naming a link that does not exist | [`SimError::UnknownLink`] | ``{file}: joint `j` names unknown link `zz` `` |
 //! | a link with two parent joints, a joint from a link to itself, a cycle | [`SimError::Cycle`] | ``{file}: the joints form a cycle or give link `a` two parents`` |
 //! | more than one parentless link | [`SimError::MultipleRoots`] | `{file}: the URDF has 2 roots (a, b), expected one` |
-//! | `exclude_links` naming the root (nothing would remain), or a name in `exclude_links` / `accept_inertia_triangle` that is not a link of the file | [`SimError::BadExclusion`] | ``{file}: LoadOptions::exclude_links: `base` is the root link: excluding it would leave no bodies`` |
+//! | `exclude_links` naming the root (nothing would remain), or a name in `exclude_links` / `accept_inertia_triangle` that is not a link of the file | [`SimError::BadExclusion`] | ``{file}: LoadOptions::exclude_links: `base` is the root link: excluding it would leave no bodies``, ``{file}: LoadOptions::accept_inertia_triangle: `LF_SHNK` is not a link of this file`` |
 //! | joint type prismatic, floating or planar | [`SimError::UnsupportedJoint`] | ``{file}: joint `slide` has unsupported type prismatic`` |
 //! | revolute joint without `<limit>` (from a parsed robot: an all-zero limit) | [`SimError::RevoluteWithoutLimits`] | ``{file}: revolute joint `knee` has no <limit lower upper effort velocity>`` |
 //! | revolute `<limit>` that writes neither `lower` nor `upper`: URDF defaults both to 0, a locked joint (text) | [`SimError::RevoluteLimitsOmitted`] | ``{file}: revolute joint `knee` has a <limit> without lower and upper; URDF defaults both to 0, which locks the joint: ...`` |

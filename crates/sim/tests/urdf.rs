@@ -275,7 +275,17 @@ fn excluding_the_root_is_rejected() {
     let e = load_with(ANYMAL_D_URDF, &opts).unwrap_err();
     assert!(
         e.to_string()
-            .contains("`inspection_payload_mount` is not a link"),
+            .contains("exclude_links: `inspection_payload_mount` is not a link"),
+        "{e}"
+    );
+    let opts = LoadOptions {
+        accept_inertia_triangle: vec!["LF_SHNK".into()],
+        ..LoadOptions::default()
+    };
+    let e = load_with(ANYMAL_D_URDF, &opts).unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("accept_inertia_triangle: `LF_SHNK` is not a link"),
         "{e}"
     );
 }

@@ -266,14 +266,17 @@ fn check_exclusions(
     file: &str,
     options: &LoadOptions,
 ) -> Result<(), SimError> {
-    for name in options
-        .exclude_links
-        .iter()
-        .chain(&options.accept_inertia_triangle)
-    {
-        if !robot.links.iter().any(|l| &l.name == name) {
+    for (option, names) in [
+        ("exclude_links", &options.exclude_links),
+        ("accept_inertia_triangle", &options.accept_inertia_triangle),
+    ] {
+        if let Some(name) = names
+            .iter()
+            .find(|&name| !robot.links.iter().any(|l| &l.name == name))
+        {
             return Err(SimError::BadExclusion {
                 file: file.into(),
+                option,
                 reason: format!("`{name}` is not a link of this file"),
             });
         }
@@ -282,6 +285,7 @@ fn check_exclusions(
     if options.exclude_links.contains(root) {
         return Err(SimError::BadExclusion {
             file: file.into(),
+            option: "exclude_links",
             reason: format!("`{root}` is the root link: excluding it would leave no bodies"),
         });
     }
