@@ -53,17 +53,48 @@ pub struct GroundContacts;
 /// (count, or more than one manifold). rapier treats a pair with a workspace as composite (unstable
 /// manifold ordinals) and rebuilds its solver contact graph; a stable single manifold needs no such
 /// rebuild, so the workspace is `None` otherwise.
+///
+/// Snapshots ([`crate::world::RobotWorld::snapshot`]): rapier cannot deserialize a custom workspace,
+/// so this marker serializes as an empty parry trimesh workspace ([`restored_marker`]), which parry
+/// never gives a heightfield–convex pair; a pair holding one after a restore is treated exactly like
+/// one holding this marker (the next update replaces it either way).
 #[derive(Debug, Clone, Copy)]
 struct Restructured;
 
 impl WorkspaceData for Restructured {
     fn as_typed_workspace_data(&self) -> TypedWorkspaceData<'_> {
-        TypedWorkspaceData::Custom
+        restored_marker().0.as_typed_workspace_data()
     }
 
     fn clone_dyn(&self) -> Box<dyn WorkspaceData> {
         Box::new(*self)
     }
+}
+
+/// An empty parry trimesh workspace (the type is not nameable outside parry, so it is decoded from
+/// its serialized form: variant 0 of `TypedWorkspaceData`, no interferences, an empty box).
+fn restored_marker() -> &'static ContactManifoldsWorkspace {
+    static MARKER: std::sync::OnceLock<ContactManifoldsWorkspace> = std::sync::OnceLock::new();
+    MARKER.get_or_init(|| {
+        #[derive(serde::Serialize)]
+        enum Typed {
+            TriMesh(Vec<u32>, [[f32; 3]; 2], Vec<u32>),
+        }
+        let empty = Typed::TriMesh(Vec::new(), [[f32::MAX; 3], [-f32::MAX; 3]], Vec::new());
+        let bytes = postcard::to_stdvec(&empty).expect("serializes");
+        postcard::from_bytes(&bytes).expect("an empty parry trimesh workspace")
+    })
+}
+
+/// Whether a pair's workspace is ours (none, the marker, or the marker as a restore leaves it).
+fn is_ours(workspace: &Option<ContactManifoldsWorkspace>) -> bool {
+    workspace.as_ref().is_none_or(|w| {
+        w.0.downcast_ref::<Restructured>().is_some()
+            || matches!(
+                w.0.as_typed_workspace_data(),
+                TypedWorkspaceData::TriMeshShapeContactManifoldsWorkspace(_)
+            )
+    })
 }
 
 impl QueryDispatcher for GroundContacts {
@@ -151,9 +182,7 @@ impl PersistentQueryDispatcher<ContactManifoldData, ContactData> for GroundConta
             return Err(Unsupported);
         }
         // Whether the manifolds came from parry's path (its workspace) or from ours.
-        let ours = workspace
-            .as_ref()
-            .is_none_or(|w| w.0.downcast_ref::<Restructured>().is_some());
+        let ours = is_ours(workspace);
         let old_len = manifolds.len();
         let aabb = other.compute_aabb(&pose).loosened(prediction);
         let Some(cells) = CellRange::under(hf, aabb.mins, aabb.maxs) else {

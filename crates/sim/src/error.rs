@@ -25,6 +25,15 @@ pub enum SimError {
         #[source]
         source: toml::de::Error,
     },
+    /// A task or world snapshot does not decode, or does not fit the task it is restored into;
+    /// `field` names the part (`config.terrain`, `num_envs`, `worlds[3]`, `envs[17]`, ...).
+    #[error("snapshot: `{field}` {reason}")]
+    Snapshot {
+        /// The part of the snapshot that is wrong.
+        field: String,
+        /// What is wrong with it.
+        reason: String,
+    },
     /// A config file could not be read.
     #[error("cannot read {path}: {source}")]
     Io {

@@ -6,6 +6,11 @@
 use std::sync::Arc;
 
 use glam::{Quat, Vec3};
+use rapier3d::dynamics::{
+    ImpulseJointSet, IntegrationParameters, IslandManager, MultibodyJointSet, RigidBodySet,
+    SoftBodySet,
+};
+use rapier3d::geometry::{BroadPhaseBvh, ColliderSet, NarrowPhase};
 use rapier3d::prelude::{
     CoefficientCombineRule, ColliderBuilder, ColliderHandle, InteractionGroups,
     InteractionTestMode, MassProperties, PhysicsWorld, RigidBodyHandle, SharedShape,
@@ -225,6 +230,71 @@ const ROBOT_SHIFT: u32 = 16;
 /// A collider counts as touching the ground when its contact force exceeds this (N), as legged_gym.
 pub const CONTACT_FORCE: f32 = 1.0;
 
+/// Radius of the ball that stands in for the ground shape in a [`RobotWorld::snapshot`].
+const GROUND_PLACEHOLDER_RADIUS: f32 = 1.0e-3;
+
+/// A robot's actuator state and handles, as a snapshot holds it.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct SlotState {
+    bodies: Vec<RigidBodyHandle>,
+    colliders: Vec<ColliderHandle>,
+    torques: [f32; NUM_JOINTS],
+    strength: [f32; NUM_JOINTS],
+    external_force: Vec3,
+    external_torque: Vec3,
+}
+
+impl SlotState {
+    fn of(s: &RobotSlot) -> Self {
+        SlotState {
+            bodies: s.bodies.clone(),
+            colliders: s.colliders.clone(),
+            torques: s.torques,
+            strength: s.strength,
+            external_force: s.external_force,
+            external_torque: s.external_torque,
+        }
+    }
+}
+
+/// What [`RobotWorld::snapshot`] writes (borrowed); [`WorldState`] is the same layout, owned. The
+/// fields are [`PhysicsWorld`]'s serialized ones (its pipelines and CCD solver are workspaces).
+#[derive(serde::Serialize)]
+struct WorldStateRef<'a> {
+    stepped: bool,
+    robots: Vec<SlotState>,
+    q: &'a [[f32; NUM_JOINTS]],
+    qd: &'a [[f32; NUM_JOINTS]],
+    gravity: Vec3,
+    integration_parameters: &'a IntegrationParameters,
+    islands: &'a IslandManager,
+    broad_phase: &'a BroadPhaseBvh,
+    narrow_phase: &'a NarrowPhase,
+    bodies: &'a RigidBodySet,
+    colliders: &'a ColliderSet,
+    impulse_joints: &'a ImpulseJointSet,
+    multibody_joints: &'a MultibodyJointSet,
+    soft_bodies: &'a SoftBodySet,
+}
+
+#[derive(serde::Deserialize)]
+struct WorldState {
+    stepped: bool,
+    robots: Vec<SlotState>,
+    q: Vec<[f32; NUM_JOINTS]>,
+    qd: Vec<[f32; NUM_JOINTS]>,
+    gravity: Vec3,
+    integration_parameters: IntegrationParameters,
+    islands: IslandManager,
+    broad_phase: BroadPhaseBvh,
+    narrow_phase: NarrowPhase,
+    bodies: RigidBodySet,
+    colliders: ColliderSet,
+    impulse_joints: ImpulseJointSet,
+    multibody_joints: MultibodyJointSet,
+    soft_bodies: SoftBodySet,
+}
+
 /// Ground friction: robot colliders carry the env's coefficient and pairs combine by `min`, so the
 /// ground itself is set high enough never to be the minimum.
 const GROUND_FRICTION: f32 = 100.0;
@@ -270,6 +340,11 @@ pub struct RobotWorld {
     robots: Vec<RobotSlot>,
     q: Vec<[f32; NUM_JOINTS]>,
     qd: Vec<[f32; NUM_JOINTS]>,
+    /// Whether rapier has stepped this world at least once (the ground collider's change flags are
+    /// then clear; see [`RobotWorld::restore`]).
+    stepped: bool,
+    /// The narrow phase uses [`crate::contact::GroundContacts`].
+    ground_contacts: bool,
 }
 
 impl std::fmt::Debug for RobotWorld {
@@ -382,6 +457,8 @@ impl RobotWorld {
             robots,
             q: vec![[0.0; NUM_JOINTS]; n],
             qd: vec![[0.0; NUM_JOINTS]; n],
+            stepped: false,
+            ground_contacts: physics.ground_contacts,
         };
         for (r, p) in base_positions.iter().enumerate() {
             rw.reset(r, *p, Quat::IDENTITY, &robot.default_pose);
@@ -543,6 +620,7 @@ impl RobotWorld {
             self.qd[r] = qd;
         }
         self.world.step();
+        self.stepped = true;
         for h in self.world.quarantine().bodies() {
             if let Some(b) = self.world.bodies.get(*h) {
                 let r = b.user_data as usize;
@@ -615,6 +693,119 @@ impl RobotWorld {
                 _ => {}
             }
         }
+    }
+
+    /// The complete dynamic state of this world as bytes ([postcard] of rapier's own serde
+    /// representation): every rigid body, collider, joint (with its warm-start impulses), the island
+    /// manager, the broad-phase tree and pairs, the narrow phase's contact graph and manifolds (with
+    /// their warm-start impulses and recycling state), and each robot's actuator state.
+    ///
+    /// The shared ground shape is not included: it is swapped for a tiny placeholder in a copy of the
+    /// collider set before writing, and [`RobotWorld::restore`] puts this world's own shape back.
+    pub fn snapshot(&self) -> Vec<u8> {
+        let mut colliders = self.world.colliders.clone();
+        colliders[self.ground].set_shape(SharedShape::ball(GROUND_PLACEHOLDER_RADIUS));
+        let w = &self.world;
+        let state = WorldStateRef {
+            stepped: self.stepped,
+            robots: self.robots.iter().map(SlotState::of).collect(),
+            q: &self.q,
+            qd: &self.qd,
+            gravity: w.gravity,
+            integration_parameters: &w.integration_parameters,
+            islands: &w.islands,
+            broad_phase: &w.broad_phase,
+            narrow_phase: &w.narrow_phase,
+            bodies: &w.bodies,
+            colliders: &colliders,
+            impulse_joints: &w.impulse_joints,
+            multibody_joints: &w.multibody_joints,
+            soft_bodies: &w.soft_bodies,
+        };
+        postcard::to_stdvec(&state).expect("rapier world state serializes")
+    }
+
+    /// Restore a [`RobotWorld::snapshot`] taken of a world built the same way (same model, robot
+    /// count, ground and physics config): afterwards this world steps exactly as the snapshotted one
+    /// would have. The ground collider is rebuilt around this world's own (shared) shape with the
+    /// change flags rapier would have left on it, so that nothing but the snapshot decides the next
+    /// steps.
+    ///
+    /// # Errors
+    /// [`SimError::Snapshot`](crate::SimError::Snapshot) (field `world`) if the bytes do not decode or
+    /// describe a different robot layout; this world is then unchanged.
+    pub fn restore(&mut self, bytes: &[u8]) -> Result<(), crate::SimError> {
+        let bad = |reason: String| crate::SimError::Snapshot {
+            field: "world".into(),
+            reason,
+        };
+        let st: WorldState = postcard::from_bytes(bytes).map_err(|e| bad(e.to_string()))?;
+        if st.robots.len() != self.robots.len()
+            || st.q.len() != self.robots.len()
+            || st.qd.len() != self.robots.len()
+        {
+            return Err(bad(format!(
+                "holds {} robots, this world {}",
+                st.robots.len(),
+                self.robots.len()
+            )));
+        }
+        for (r, (a, b)) in st.robots.iter().zip(&self.robots).enumerate() {
+            if a.bodies != b.bodies || a.colliders != b.colliders {
+                return Err(bad(format!(
+                    "robot {r}'s bodies or colliders differ from this world's"
+                )));
+            }
+        }
+        let mut colliders = st.colliders;
+        if colliders
+            .get(self.ground)
+            .is_none_or(|c| c.shape().as_ball().is_none())
+        {
+            return Err(bad("has no ground placeholder collider".into()));
+        }
+        let mut ground = self.clean_ground(st.stepped);
+        std::mem::swap(&mut colliders[self.ground], &mut ground);
+        let w = &mut self.world;
+        w.gravity = st.gravity;
+        w.integration_parameters = st.integration_parameters;
+        w.islands = st.islands;
+        w.broad_phase = st.broad_phase;
+        w.narrow_phase = st.narrow_phase;
+        if self.ground_contacts {
+            use rapier3d::parry::query::{DefaultQueryDispatcher, QueryDispatcher};
+            w.narrow_phase
+                .set_query_dispatcher(crate::contact::GroundContacts.chain(DefaultQueryDispatcher));
+        }
+        w.bodies = st.bodies;
+        w.colliders = colliders;
+        w.impulse_joints = st.impulse_joints;
+        w.multibody_joints = st.multibody_joints;
+        w.soft_bodies = st.soft_bodies;
+        w.physics_pipeline = rapier3d::pipeline::PhysicsPipeline::new();
+        w.collision_pipeline = rapier3d::pipeline::CollisionPipeline::new();
+        w.ccd_solver = rapier3d::dynamics::CCDSolver::new();
+        for (slot, s) in self.robots.iter_mut().zip(&st.robots) {
+            slot.torques = s.torques;
+            slot.strength = s.strength;
+            slot.external_force = s.external_force;
+            slot.external_torque = s.external_torque;
+        }
+        self.q = st.q;
+        self.qd = st.qd;
+        self.stepped = st.stepped;
+        Ok(())
+    }
+
+    /// This world's ground collider as rapier leaves it: fresh from insertion (every change flag set)
+    /// or, once the world has stepped, with its change flags cleared.
+    fn clean_ground(&self, stepped: bool) -> rapier3d::geometry::Collider {
+        let mut scratch = PhysicsWorld::new();
+        let h = scratch.insert_collider(self.world.colliders[self.ground].clone(), None);
+        if stepped {
+            scratch.step();
+        }
+        scratch.colliders[h].clone()
     }
 
     /// Escape hatch: the underlying rapier world.
@@ -747,6 +938,51 @@ mod tests {
                 st.base_pos
             );
         }
+    }
+
+    /// A restored snapshot continues bit for bit (contacts, warm starts, islands, broad phase), on
+    /// a heightfield ground with the custom contact generator.
+    #[test]
+    fn snapshot_restores_bit_identically() {
+        let model = RobotModel::anymal_d();
+        let robot = RobotConfig::default();
+        let physics = PhysicsConfig::default();
+        let (nx, ny, cell) = (81, 81, 0.05);
+        let heights: Vec<f32> = (0..nx * ny)
+            .map(|k| 0.03 * ((k % nx) as f32 * 0.7).sin() * ((k / nx) as f32 * 0.4).cos())
+            .collect();
+        let ground = Ground::heightfield(nx, ny, cell, [-2.0, -2.0], &heights);
+        let starts = [Vec3::new(0.0, 0.0, 0.62), Vec3::new(0.4, 0.5, 0.62)];
+        let make = || RobotWorld::with_robots(model.clone(), &ground, &physics, &robot, &starts);
+        let mut a = make();
+        let mut ok = [true; 2];
+        let targets = |t: usize| {
+            let mut q = [robot.default_pose; 2];
+            for (r, row) in q.iter_mut().enumerate() {
+                for (k, v) in row.iter_mut().enumerate() {
+                    *v += 0.3 * ((t * 7 + k * 3 + r) as f32 * 0.37).sin();
+                }
+            }
+            q
+        };
+        for t in 0..60 {
+            a.step(&targets(t), &robot, &mut ok);
+        }
+        let snap = a.snapshot();
+        let mut b = make();
+        b.restore(&snap).unwrap();
+        let mut sa = RobotState::default();
+        let mut sb = RobotState::default();
+        for t in 60..160 {
+            a.step(&targets(t), &robot, &mut ok);
+            b.step(&targets(t), &robot, &mut ok);
+            for r in 0..2 {
+                a.state(r, &mut sa);
+                b.state(r, &mut sb);
+                assert_eq!(format!("{sa:?}"), format!("{sb:?}"), "step {t}, robot {r}");
+            }
+        }
+        assert_eq!(a.snapshot(), b.snapshot());
     }
 
     /// The heightfield's rows run along +x and columns along +y: a ramp in x reads back in x.
