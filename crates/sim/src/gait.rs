@@ -116,7 +116,7 @@ pub fn swing_height(phi: f32, h: f32) -> f32 {
 }
 
 /// Per-env FTG state.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Ftg {
     /// Leg phases φ_i ∈ [0, 2π).
     pub phase: [f32; NUM_LEGS],

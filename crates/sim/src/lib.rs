@@ -245,6 +245,7 @@ pub mod noise;
 pub mod robot;
 pub mod scan;
 mod simd;
+mod snapshot;
 pub mod task;
 pub mod terrain;
 pub mod urdf;

@@ -422,7 +422,7 @@ impl NoiseRegion {
 }
 
 /// What covers the world outside the fixed regions.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub enum Background {
     /// The random partition of [`RegionNoiseConfig`], resampled every episode.
     Regions(RegionNoiseConfig),
@@ -447,10 +447,11 @@ pub enum RegionId {
 /// Create one per environment with [`NoiseField::new`] (its stream is `(seed, env)`), call
 /// [`NoiseField::reset_episode`] when the environment resets and [`NoiseField::advance`] every control
 /// step. Same seed and call sequence, same noise, bit for bit.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct NoiseField {
     background: Background,
     fixed: Vec<NoiseRegion>,
+    #[serde(with = "crate::snapshot::rng")]
     rng: ChaCha8Rng,
     key: u64,
     /// Seed of this episode's per-point SplitMix64 sequence.
@@ -461,6 +462,7 @@ pub struct NoiseField {
     size: Vec2,
     phase: Vec2,
     time: f32,
+    #[serde(skip, default = "crate::gauss::table")]
     gauss: &'static crate::gauss::Table,
 }
 

@@ -189,7 +189,7 @@ impl Ground {
 }
 
 /// Kinematic state of the robot, world frame unless noted.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RobotState {
     /// Base position.
     pub base_pos: Vec3,
@@ -208,7 +208,7 @@ pub struct RobotState {
 }
 
 /// Ground contacts, world frame.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Contacts {
     /// Foot in contact.
     pub foot: [bool; NUM_LEGS],
@@ -277,8 +277,9 @@ struct WorldStateRef<'a> {
     soft_bodies: &'a SoftBodySet,
 }
 
+/// A decoded [`RobotWorld::snapshot`].
 #[derive(serde::Deserialize)]
-struct WorldState {
+pub(crate) struct WorldState {
     stepped: bool,
     robots: Vec<SlotState>,
     q: Vec<[f32; NUM_JOINTS]>,
@@ -735,6 +736,13 @@ impl RobotWorld {
     /// [`SimError::Snapshot`](crate::SimError::Snapshot) (field `world`) if the bytes do not decode or
     /// describe a different robot layout; this world is then unchanged.
     pub fn restore(&mut self, bytes: &[u8]) -> Result<(), crate::SimError> {
+        let st = self.decode(bytes)?;
+        self.apply(st);
+        Ok(())
+    }
+
+    /// Decode and check a [`RobotWorld::snapshot`] against this world without changing it.
+    pub(crate) fn decode(&self, bytes: &[u8]) -> Result<WorldState, crate::SimError> {
         let bad = |reason: String| crate::SimError::Snapshot {
             field: "world".into(),
             reason,
@@ -757,13 +765,19 @@ impl RobotWorld {
                 )));
             }
         }
-        let mut colliders = st.colliders;
-        if colliders
+        if st
+            .colliders
             .get(self.ground)
             .is_none_or(|c| c.shape().as_ball().is_none())
         {
             return Err(bad("has no ground placeholder collider".into()));
         }
+        Ok(st)
+    }
+
+    /// Install a decoded snapshot (see [`RobotWorld::restore`]).
+    pub(crate) fn apply(&mut self, st: WorldState) {
+        let mut colliders = st.colliders;
         let mut ground = self.clean_ground(st.stepped);
         std::mem::swap(&mut colliders[self.ground], &mut ground);
         let w = &mut self.world;
@@ -794,18 +808,21 @@ impl RobotWorld {
         self.q = st.q;
         self.qd = st.qd;
         self.stepped = st.stepped;
-        Ok(())
     }
 
     /// This world's ground collider as rapier leaves it: fresh from insertion (every change flag set)
-    /// or, once the world has stepped, with its change flags cleared.
+    /// or, once the world has stepped, with its change flags cleared; in both cases marked as in the
+    /// modified set, where the snapshot's placeholder put it (rapier's user-change pass ignores an
+    /// entry without change flags, and a snapshot of the restored world is byte-identical).
     fn clean_ground(&self, stepped: bool) -> rapier3d::geometry::Collider {
         let mut scratch = PhysicsWorld::new();
         let h = scratch.insert_collider(self.world.colliders[self.ground].clone(), None);
         if stepped {
             scratch.step();
         }
-        scratch.colliders[h].clone()
+        // `IndexMut` marks the collider as in the modified set.
+        let c: &mut rapier3d::geometry::Collider = &mut scratch.colliders[h];
+        c.clone()
     }
 
     /// Escape hatch: the underlying rapier world.

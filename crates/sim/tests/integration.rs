@@ -6,5 +6,6 @@ mod fixtures;
 mod noise;
 mod parry_agreement;
 mod scan;
+mod snapshot;
 mod task;
 mod terrain;

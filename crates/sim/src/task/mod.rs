@@ -13,6 +13,7 @@
 
 pub mod obs;
 pub mod reward;
+pub mod snapshot;
 
 use std::sync::Arc;
 
@@ -276,7 +277,7 @@ pub struct StepOutputs<'a> {
 }
 
 /// Why an env's episode ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct DoneFlags {
     /// Base contact.
     pub base_contact: bool,
@@ -302,7 +303,7 @@ impl DoneFlags {
 }
 
 /// Counters over the task's lifetime.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct TaskStats {
     /// Policy steps taken (per env).
     pub steps: u64,
@@ -314,14 +315,17 @@ pub struct TaskStats {
     pub non_finite_resets: u64,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 enum CommandKind {
     Velocity,
     Heading(f32),
     Goal(Vec2),
 }
 
+/// Everything of one env that decides its future (all of it goes into a snapshot).
+#[derive(Serialize, Deserialize)]
 struct Env {
+    #[serde(with = "crate::snapshot::rng")]
     rng: ChaCha8Rng,
     ftg: Ftg,
     state: RobotState,
@@ -394,6 +398,7 @@ pub struct LocomotionTask {
     yaw: Vec<f32>,
     stats: TaskStats,
     deferred_reset: bool,
+    seed: u64,
 }
 
 impl std::fmt::Debug for LocomotionTask {
@@ -532,6 +537,7 @@ impl LocomotionTask {
             noise,
             stats: TaskStats::default(),
             deferred_reset: false,
+            seed,
         };
         task.reset_all();
         Ok(task)

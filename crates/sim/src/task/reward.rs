@@ -93,7 +93,7 @@ impl Validate for RewardWeights {
 }
 
 /// The value of every term for one step (before weighting), for logging.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct RewardTerms {
     /// See [`RewardWeights::tracking_lin_vel`].
     pub tracking_lin_vel: f32,
