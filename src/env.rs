@@ -143,6 +143,9 @@ impl EnvStats {
     }
 }
 
+/// Format tag of [`TaskEnv`]'s checkpoint state (see [`VecEnv::save_state`] on [`TaskEnv`]).
+pub const STATE_FORMAT: &str = "wary-task-env/snapshot-1";
+
 /// A [`LocomotionTask`] as a [`VecEnv`]: see the module docs.
 pub struct TaskEnv {
     cfg: TaskConfig,
@@ -335,52 +338,84 @@ impl VecEnv for TaskEnv {
         self.observe_into_obs();
     }
 
-    /// Stores the seed and every env's terrain level. Restoring rebuilds the task from the seed,
-    /// puts each env back on its level and starts new episodes there: the run continues from the
-    /// same curriculum state, but not bit-for-bit (the physics states and streams of the episodes
-    /// under way are not captured).
+    /// Stores the task's exact snapshot ([`LocomotionTask::snapshot`]) and the seed: restoring
+    /// continues bit for bit. Format `wary-task-env/snapshot-1`: metadata `{prefix}.format`,
+    /// `{prefix}.seed` and `{prefix}.snapshot_bytes` (the byte count), and the f32 tensor
+    /// `{prefix}.snapshot` of `ceil(bytes / 3)` values, each holding three bytes as the integer
+    /// `b0 + 256 b1 + 65536 b2` (exact in f32, never NaN), the last one zero-padded; and the current
+    /// observations as `{prefix}.obs.{part}` (`[N, dim]` per [`Part`]), since observing again would
+    /// draw the noisy scan anew.
     fn save_state(&self, ckpt: &mut Checkpoint, prefix: &str) {
-        ckpt.set_meta(format!("{prefix}.format"), "wary-task-env/levels-1");
+        let bytes = self.task.snapshot();
+        ckpt.set_meta(format!("{prefix}.format"), STATE_FORMAT);
         ckpt.set_meta(format!("{prefix}.seed"), self.seed.to_string());
-        let levels: Vec<String> = (0..self.task.num_envs())
-            .map(|i| self.task.level(i).to_string())
+        ckpt.set_meta(format!("{prefix}.snapshot_bytes"), bytes.len().to_string());
+        let data: Vec<f32> = bytes
+            .chunks(3)
+            .map(|c| {
+                let v = c.iter().rev().fold(0u32, |acc, &b| (acc << 8) | b as u32);
+                v as f32
+            })
             .collect();
-        ckpt.set_meta(format!("{prefix}.levels"), levels.join(","));
+        let n = data.len();
+        ckpt.insert(
+            format!("{prefix}.snapshot"),
+            wary_nn::Tensor::from_vec(data, &[n][..]),
+        );
+        // The current observations: observing again would draw the noisy scan anew.
+        let envs = self.task.num_envs();
+        for p in Part::ALL {
+            ckpt.insert(
+                format!("{prefix}.obs.{}", p.name()),
+                wary_nn::Tensor::from_vec(self.parts[p.index()].clone(), &[envs, p.dim()][..]),
+            );
+        }
     }
 
     fn load_state(&mut self, ckpt: &Checkpoint, prefix: &str) -> wary_rl::Result<()> {
-        let bad = |reason: String| wary_rl::Error::Checkpoint {
+        let bad = |key: &str, reason: String| wary_rl::Error::Checkpoint {
             path: ckpt.path().into(),
-            reason,
+            reason: format!("`{key}`: {reason}"),
         };
-        let key = format!("{prefix}.levels");
-        let raw = ckpt
-            .meta(&key)
-            .ok_or_else(|| bad(format!("metadata `{key}` is missing")))?;
-        let levels: Vec<usize> = raw
-            .split(',')
-            .map(|x| x.parse::<usize>())
-            .collect::<Result<_, _>>()
-            .map_err(|e| bad(format!("metadata `{key}`: {e}")))?;
-        let n = self.task.num_envs();
-        let max = self.task.terrain().levels();
-        if levels.len() != n || levels.iter().any(|&l| l >= max) {
-            return Err(bad(format!(
-                "`{key}` has {} levels (max {:?}), the task has {n} envs and {max} levels",
-                levels.len(),
-                levels.iter().max()
-            )));
+        let key = format!("{prefix}.format");
+        match ckpt.meta(&key) {
+            Some(STATE_FORMAT) => {}
+            other => {
+                return Err(bad(
+                    &key,
+                    format!("is {other:?}, expected {STATE_FORMAT:?}"),
+                ));
+            }
         }
         let seed: u64 = ckpt.meta_parse(&format!("{prefix}.seed"))?;
-        self.seed = seed;
-        self.task = Self::build(&self.cfg, seed).map_err(|e| bad(e.to_string()))?;
-        self.built_with = seed;
-        for (i, &l) in levels.iter().enumerate() {
-            self.task.set_level(i, l);
-            self.task.reset_env(i);
+        let len: usize = ckpt.meta_parse(&format!("{prefix}.snapshot_bytes"))?;
+        let key = format!("{prefix}.snapshot");
+        let t = ckpt.tensor_shaped(&key, &[len.div_ceil(3)])?;
+        let mut bytes = Vec::with_capacity(len + 2);
+        for &v in t.data() {
+            if !(v >= 0.0 && v < 16_777_216.0 && v.fract() == 0.0) {
+                return Err(bad(&key, format!("holds {v}, not a 3-byte integer")));
+            }
+            let v = v as u32;
+            bytes.extend([v as u8, (v >> 8) as u8, (v >> 16) as u8]);
         }
+        bytes.truncate(len);
+        let mut task = Self::build(&self.cfg, seed).map_err(|e| bad(&key, e.to_string()))?;
+        task.restore(&bytes).map_err(|e| bad(&key, e.to_string()))?;
+        let envs = task.num_envs();
+        let mut parts = Vec::with_capacity(Part::ALL.len());
+        for p in Part::ALL {
+            let t = ckpt.tensor_shaped(&format!("{prefix}.obs.{}", p.name()), &[envs, p.dim()])?;
+            parts.push(t.data().to_vec());
+        }
+        self.task = task;
+        for (dst, src) in self.parts.iter_mut().zip(parts) {
+            *dst = src;
+        }
+        compose(&self.parts, &self.spec, &mut self.res.obs);
+        self.seed = seed;
+        self.built_with = seed;
         self.fresh = false;
-        self.observe_into_obs();
         Ok(())
     }
 }

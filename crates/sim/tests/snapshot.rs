@@ -176,3 +176,29 @@ fn a_snapshot_that_does_not_fit_is_an_error_naming_the_part() {
     b.restore(&snap).unwrap();
     assert!(b.snapshot() == snap);
 }
+
+/// Size and time of a snapshot of the default 256-env task (prints them; not a timing assertion).
+#[test]
+#[ignore = "builds the full default terrain; run by hand: cargo test -p wary-sim --test integration snapshot_size -- --ignored --nocapture"]
+fn snapshot_size_of_256_envs() {
+    let cfg = TaskConfig {
+        num_envs: 256,
+        ..TaskConfig::default()
+    };
+    let mut a = LocomotionTask::new(cfg.clone(), 0).unwrap();
+    run(&mut a, &mut ChaCha8Rng::seed_from_u64(0), 20, false);
+    let t = std::time::Instant::now();
+    let snap = a.snapshot();
+    let save = t.elapsed();
+    let mut b = LocomotionTask::new(cfg, 0).unwrap();
+    let t = std::time::Instant::now();
+    b.restore(&snap).unwrap();
+    let load = t.elapsed();
+    println!(
+        "256 envs: snapshot {} bytes ({:.2} MB), save {:.1} ms, restore {:.1} ms",
+        snap.len(),
+        snap.len() as f64 / 1e6,
+        save.as_secs_f64() * 1e3,
+        load.as_secs_f64() * 1e3
+    );
+}
