@@ -393,7 +393,7 @@ impl VecEnv for TaskEnv {
         let t = ckpt.tensor_shaped(&key, &[len.div_ceil(3)])?;
         let mut bytes = Vec::with_capacity(len + 2);
         for &v in t.data() {
-            if !(v >= 0.0 && v < 16_777_216.0 && v.fract() == 0.0) {
+            if !((0.0..16_777_216.0).contains(&v) && v.fract() == 0.0) {
                 return Err(bad(&key, format!("holds {v}, not a 3-byte integer")));
             }
             let v = v as u32;
