@@ -1,2 +1,3 @@
 mod env;
+mod env_state;
 mod teacher_stage;

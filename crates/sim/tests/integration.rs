@@ -6,6 +6,7 @@ mod fixtures;
 mod noise;
 mod parry_agreement;
 mod scan;
+mod snapshot;
 mod task;
 mod terrain;
 mod urdf;
