@@ -37,7 +37,9 @@ impl Default for AdamConfig {
     }
 }
 
-/// Adam with bias correction, as `torch.optim.Adam(foreach=False)` computes it in f32.
+/// Adam with bias correction, as `torch.optim.Adam(foreach=False)` computes it: moments and
+/// parameters in f32, the step's scalars (bias corrections `1 − βᵗ`, step size, `1 − β`) in f64 and
+/// rounded to f32 where they meet the tensors ([`Adam::bias_correction`]).
 #[derive(Clone, Debug)]
 pub struct Adam {
     /// Hyper-parameters; `lr` may be changed between steps (schedules).
@@ -108,10 +110,19 @@ impl Adam {
         );
         self.step += 1;
         let c = self.cfg;
-        let t = self.step as i32;
-        let bc1 = 1.0 - c.beta1.powi(t);
-        let bc2_sqrt = (1.0 - c.beta2.powi(t)).sqrt();
-        let step_size = c.lr / bc1;
+        // PyTorch computes every scalar of the update from the Python floats of the hyper-parameters
+        // (f64 of the decimal the user wrote) and rounds it to f32 only where it meets the tensors.
+        let (lr, beta1, beta2) = (
+            decimal_f64(c.lr),
+            decimal_f64(c.beta1),
+            decimal_f64(c.beta2),
+        );
+        let bc1 = Self::bias_correction(c.beta1, self.step);
+        let bc2_sqrt = Self::bias_correction(c.beta2, self.step).sqrt() as f32;
+        let step_size = (lr / bc1) as f32;
+        let w1 = (1.0 - beta1) as f32;
+        let w2 = (1.0 - beta2) as f32;
+        let decay = (1.0 - lr * decimal_f64(c.weight_decay)) as f32;
         for id in store.ids() {
             let i = id.index();
             if self.frozen[i] {
@@ -124,17 +135,25 @@ impl Adam {
                 let mut gj = gr[j];
                 if c.weight_decay != 0.0 {
                     if c.decoupled {
-                        p[j] *= 1.0 - c.lr * c.weight_decay;
+                        p[j] *= decay;
                     } else {
                         gj += c.weight_decay * p[j];
                     }
                 }
-                m[j] += (gj - m[j]) * (1.0 - c.beta1);
-                v[j] = v[j] * c.beta2 + (1.0 - c.beta2) * gj * gj;
+                m[j] += (gj - m[j]) * w1;
+                v[j] = v[j] * c.beta2 + w2 * gj * gj;
                 let denom = v[j].sqrt() / bc2_sqrt + c.eps;
                 p[j] -= step_size * m[j] / denom;
             }
         }
+    }
+
+    /// The bias correction `1 − βᵗ` of step `t`, in f64 as PyTorch computes it (from the Python float
+    /// of β, i.e. the f64 of β's shortest decimal: `0.999_f32` counts as 0.999, not as
+    /// 0.99900001287…). An f32 `powi` is off by up to 10⁻⁵ relative after a thousand steps.
+    pub fn bias_correction(beta: f32, t: u64) -> f64 {
+        let t = i32::try_from(t).unwrap_or(i32::MAX);
+        1.0 - decimal_f64(beta).powi(t)
     }
 
     /// Store the moments under `{prefix}.exp_avg.{param}` / `{prefix}.exp_avg_sq.{param}` and the step
@@ -183,6 +202,12 @@ impl Adam {
         self.cfg.lr = lr;
         Ok(())
     }
+}
+
+/// The f64 of the shortest decimal that reads back as `x` (`0.9_f32` → `0.9_f64`): the Python float a
+/// PyTorch user would have written for this hyper-parameter.
+fn decimal_f64(x: f32) -> f64 {
+    x.to_string().parse().unwrap_or(x as f64)
 }
 
 /// Stochastic gradient descent with optional momentum and L2 weight decay (`torch.optim.SGD`,
