@@ -196,6 +196,8 @@ pub struct Tape {
     fresh: Vec<bool>,
     /// The pre-activation gradient of a fused [`Graph::linear_act`] node, reused.
     scratch: Vec<f32>,
+    /// Per node: the pre-activation of a recording fused ELU node (empty for every other node).
+    pre: Vec<Vec<f32>>,
     vars: Vec<Var>,
     idx: Vec<usize>,
     len: usize,
@@ -301,6 +303,25 @@ fn bcast_of(op: &str, a: Shape, b: Shape) -> Bcast {
     }
 }
 
+/// `max(x, 0)` keeping NaN (PyTorch's `relu(NaN)` is NaN; `f32::max` would return 0).
+#[inline(always)]
+fn relu(x: f32) -> f32 {
+    if x < 0.0 { 0.0 } else { x }
+}
+
+/// Whether `maximum(x, y)` is `x`: on ties, and when `x` is NaN. The result is NaN when either operand
+/// is (PyTorch's `maximum`), and the gradient goes to the operand returned.
+#[inline(always)]
+fn max_is_left(x: f32, y: f32) -> bool {
+    x >= y || x.is_nan()
+}
+
+/// Whether `minimum(x, y)` is `x`: on ties, and when `x` is NaN (as [`max_is_left`]).
+#[inline(always)]
+fn min_is_left(x: f32, y: f32) -> bool {
+    x <= y || x.is_nan()
+}
+
 /// `ln(1 + e^x)` as PyTorch computes it (linear above 20).
 #[inline(always)]
 fn softplus(x: f32) -> f32 {
@@ -332,7 +353,7 @@ fn unary_forward(f: Unary, x: &[f32], out: &mut [f32]) {
             Unary::Neg => map1(out, x, |v| -v),
             Unary::Tanh => map1(out, x, simd::tanh),
             Unary::Sigmoid => map1(out, x, simd::sigmoid),
-            Unary::Relu => map1(out, x, |v| v.max(0.0)),
+            Unary::Relu => map1(out, x, relu),
             Unary::Elu(a) => map1(out, x, |v| if v > 0.0 { v } else { a * simd::expm1(v) }),
             Unary::LeakyRelu(s) => map1(out, x, |v| if v > 0.0 { v } else { s * v }),
             Unary::Softplus => map1(out, x, softplus),
@@ -378,20 +399,32 @@ fn unary_backward_w<const W: bool>(f: Unary, x: &[f32], y: &[f32], gy: &[f32], g
             Unary::Log => acc_unary::<W>(gx, gy, x, y, |x, _| 1.0 / x),
             Unary::Sqrt => acc_unary::<W>(gx, gy, x, y, |_, y| 0.5 / y),
             Unary::Square => acc_unary::<W>(gx, gy, x, y, |x, _| 2.0 * x),
+            // sign(x): 0 at ±0, NaN at NaN
             Unary::Abs => acc_unary::<W>(gx, gy, x, y, |x, _| {
                 if x > 0.0 {
                     1.0
                 } else if x < 0.0 {
                     -1.0
                 } else {
-                    0.0
+                    x * 0.0
                 }
             }),
             Unary::Neg => acc_unary::<W>(gx, gy, x, y, |_, _| -1.0),
             Unary::Tanh => acc_unary::<W>(gx, gy, x, y, |_, y| 1.0 - y * y),
             Unary::Sigmoid => acc_unary::<W>(gx, gy, x, y, |_, y| y * (1.0 - y)),
             Unary::Relu => acc_unary::<W>(gx, gy, x, y, |x, _| if x > 0.0 { 1.0 } else { 0.0 }),
-            Unary::Elu(a) => acc_unary::<W>(gx, gy, x, y, |x, y| if x > 0.0 { 1.0 } else { y + a }),
+            // α·e^x, not `y + α`: that sum cancels for x below about −6 (100 % error below −17)
+            Unary::Elu(a) => {
+                acc_unary::<W>(
+                    gx,
+                    gy,
+                    x,
+                    y,
+                    |x, _| {
+                        if x > 0.0 { 1.0 } else { a * simd::exp(x) }
+                    },
+                )
+            }
             Unary::LeakyRelu(s) => {
                 acc_unary::<W>(gx, gy, x, y, |x, _| if x > 0.0 { 1.0 } else { s })
             }
@@ -455,8 +488,22 @@ fn bin_forward(op: Bin, bc: Bcast, a: &[f32], b: &[f32], out: &mut [f32], c: usi
             Bin::Sub => bin_loop(out, a, b, bc, c, |x, y| x - y),
             Bin::Mul => bin_loop(out, a, b, bc, c, |x, y| x * y),
             Bin::Div => bin_loop(out, a, b, bc, c, |x, y| x / y),
-            Bin::Min => bin_loop(out, a, b, bc, c, f32::min),
-            Bin::Max => bin_loop(out, a, b, bc, c, f32::max),
+            Bin::Min => bin_loop(
+                out,
+                a,
+                b,
+                bc,
+                c,
+                |x, y| if min_is_left(x, y) { x } else { y },
+            ),
+            Bin::Max => bin_loop(
+                out,
+                a,
+                b,
+                bc,
+                c,
+                |x, y| if max_is_left(x, y) { x } else { y },
+            ),
         },
     )
 }
@@ -585,55 +632,19 @@ fn bin_backward_w<const W: bool>(
             (Bin::Mul, false) => bin_back_loop::<W>(side, bc, a, b, g, dst, c, |x, _| x),
             (Bin::Div, true) => bin_back_loop::<W>(side, bc, a, b, g, dst, c, |_, y| 1.0 / y),
             (Bin::Div, false) => bin_back_loop::<W>(side, bc, a, b, g, dst, c, |x, y| -x / (y * y)),
-            // ties go to the left operand
-            (Bin::Min, true) => {
-                bin_back_loop::<W>(
-                    side,
-                    bc,
-                    a,
-                    b,
-                    g,
-                    dst,
-                    c,
-                    |x, y| if x <= y { 1.0 } else { 0.0 },
-                )
-            }
-            (Bin::Min, false) => {
-                bin_back_loop::<W>(
-                    side,
-                    bc,
-                    a,
-                    b,
-                    g,
-                    dst,
-                    c,
-                    |x, y| if x <= y { 0.0 } else { 1.0 },
-                )
-            }
-            (Bin::Max, true) => {
-                bin_back_loop::<W>(
-                    side,
-                    bc,
-                    a,
-                    b,
-                    g,
-                    dst,
-                    c,
-                    |x, y| if x >= y { 1.0 } else { 0.0 },
-                )
-            }
-            (Bin::Max, false) => {
-                bin_back_loop::<W>(
-                    side,
-                    bc,
-                    a,
-                    b,
-                    g,
-                    dst,
-                    c,
-                    |x, y| if x >= y { 0.0 } else { 1.0 },
-                )
-            }
+            // the gradient goes to the operand the forward pass returned (ties: the left one)
+            (Bin::Min, true) => bin_back_loop::<W>(side, bc, a, b, g, dst, c, |x, y| {
+                if min_is_left(x, y) { 1.0 } else { 0.0 }
+            }),
+            (Bin::Min, false) => bin_back_loop::<W>(side, bc, a, b, g, dst, c, |x, y| {
+                if min_is_left(x, y) { 0.0 } else { 1.0 }
+            }),
+            (Bin::Max, true) => bin_back_loop::<W>(side, bc, a, b, g, dst, c, |x, y| {
+                if max_is_left(x, y) { 1.0 } else { 0.0 }
+            }),
+            (Bin::Max, false) => bin_back_loop::<W>(side, bc, a, b, g, dst, c, |x, y| {
+                if max_is_left(x, y) { 0.0 } else { 1.0 }
+            }),
         },
     )
 }
@@ -649,19 +660,24 @@ pub fn sigmoid(x: f32) -> f32 {
     }
 }
 
-/// `f'` expressed through the output `y = f(x)`, for the functions where that is exact; `None` for the
-/// others. ELU and leaky ReLU need a positive α / slope (then `y > 0 ⇔ x > 0`).
+/// Whether [`Graph::linear_act`] fuses `f`: those whose derivative is exact as a function of the output
+/// `y = f(x)` (leaky ReLU needs a positive slope, so that `y > 0 ⇔ x > 0`), and ELU with a positive α,
+/// whose derivative is computed from the pre-activation the node keeps ([`elu_keeps_input`]).
 #[inline(always)]
-fn act_from_output(f: Unary, y: f32) -> Option<f32> {
+fn fusable(f: Unary) -> bool {
     match f {
-        Unary::Exp => Some(y),
-        Unary::Tanh => Some(1.0 - y * y),
-        Unary::Sigmoid => Some(y * (1.0 - y)),
-        Unary::Relu => Some(if y > 0.0 { 1.0 } else { 0.0 }),
-        Unary::Elu(a) if a > 0.0 => Some(if y > 0.0 { 1.0 } else { y + a }),
-        Unary::LeakyRelu(s) if s > 0.0 => Some(if y > 0.0 { 1.0 } else { s }),
-        _ => None,
+        Unary::Exp | Unary::Tanh | Unary::Sigmoid | Unary::Relu => true,
+        Unary::Elu(a) => a > 0.0,
+        Unary::LeakyRelu(s) => s > 0.0,
+        _ => false,
     }
+}
+
+/// Whether a fused node of `f` keeps its pre-activation for the backward pass: ELU, whose derivative
+/// α·e^x written through the output, `y + α`, cancels for x below about −6.
+#[inline(always)]
+fn elu_keeps_input(f: Unary) -> bool {
+    matches!(f, Unary::Elu(_))
 }
 
 #[inline(always)]
@@ -679,7 +695,51 @@ fn bias_act_rows(out: &mut [f32], bias: Option<&[f32]>, n: usize, f: impl Fn(f32
     }
 }
 
-/// `out = f(out + bias)` row by row, in one vectorised pass (`f` one of [`act_from_output`]'s).
+/// `pre = out + bias` and `out = f(pre)` row by row, in one vectorised pass.
+#[inline(always)]
+fn bias_act_rows_keep(
+    out: &mut [f32],
+    pre: &mut [f32],
+    bias: Option<&[f32]>,
+    n: usize,
+    f: impl Fn(f32) -> f32,
+) {
+    let pre = &mut pre[..out.len()];
+    match bias {
+        Some(b) => {
+            let b = &b[..n];
+            for (row, z) in out.chunks_exact_mut(n).zip(pre.chunks_exact_mut(n)) {
+                for j in 0..n {
+                    z[j] = row[j] + b[j];
+                    row[j] = f(z[j]);
+                }
+            }
+        }
+        None => {
+            for (o, z) in out.iter_mut().zip(pre) {
+                *z = *o;
+                *o = f(*z);
+            }
+        }
+    }
+}
+
+/// ELU's fused forward that also keeps the pre-activation in `pre` (for its backward pass).
+fn bias_elu_forward_keep(a: f32, out: &mut [f32], pre: &mut [f32], bias: Option<&[f32]>, n: usize) {
+    if out.is_empty() {
+        return;
+    }
+    simd::dispatch(
+        #[inline(always)]
+        || {
+            bias_act_rows_keep(out, pre, bias, n, |v| {
+                if v > 0.0 { v } else { a * simd::expm1(v) }
+            })
+        },
+    )
+}
+
+/// `out = f(out + bias)` row by row, in one vectorised pass (`f` one of [`fusable`]'s).
 fn bias_act_forward(f: Unary, out: &mut [f32], bias: Option<&[f32]>, n: usize) {
     if out.is_empty() {
         return;
@@ -690,7 +750,7 @@ fn bias_act_forward(f: Unary, out: &mut [f32], bias: Option<&[f32]>, n: usize) {
             Unary::Exp => bias_act_rows(out, bias, n, simd::exp),
             Unary::Tanh => bias_act_rows(out, bias, n, simd::tanh),
             Unary::Sigmoid => bias_act_rows(out, bias, n, simd::sigmoid),
-            Unary::Relu => bias_act_rows(out, bias, n, |v| v.max(0.0)),
+            Unary::Relu => bias_act_rows(out, bias, n, relu),
             Unary::Elu(a) => {
                 bias_act_rows(
                     out,
@@ -741,7 +801,8 @@ fn act_back_rows(
     }
 }
 
-/// `gz = gy · f'(y)` and, when given, `gb += Σ_rows gz` (the bias gradient), vectorised.
+/// `gz = gy · f'` and, when given, `gb += Σ_rows gz` (the bias gradient), vectorised. `y` is the
+/// output, or for ELU ([`elu_keeps_input`]) the pre-activation.
 fn act_backward(f: Unary, gy: &[f32], y: &[f32], gz: &mut [f32], gb: Option<&mut [f32]>, n: usize) {
     simd::dispatch(
         #[inline(always)]
@@ -750,7 +811,10 @@ fn act_backward(f: Unary, gy: &[f32], y: &[f32], gz: &mut [f32], gb: Option<&mut
             Unary::Tanh => act_back_rows(gz, gy, y, gb, n, |y| 1.0 - y * y),
             Unary::Sigmoid => act_back_rows(gz, gy, y, gb, n, |y| y * (1.0 - y)),
             Unary::Relu => act_back_rows(gz, gy, y, gb, n, |y| if y > 0.0 { 1.0 } else { 0.0 }),
-            Unary::Elu(a) => act_back_rows(gz, gy, y, gb, n, |y| if y > 0.0 { 1.0 } else { y + a }),
+            // `y` holds the pre-activation here
+            Unary::Elu(a) => act_back_rows(gz, gy, y, gb, n, |z| {
+                if z > 0.0 { 1.0 } else { a * simd::exp(z) }
+            }),
             Unary::LeakyRelu(s) => {
                 act_back_rows(gz, gy, y, gb, n, |y| if y > 0.0 { 1.0 } else { s })
             }
@@ -876,6 +940,7 @@ impl<'t> Graph<'t> {
             t.nodes.push(node);
             t.values.push(Vec::new());
             t.grads.push(Vec::new());
+            t.pre.push(Vec::new());
         }
         let mut buf = std::mem::take(&mut t.values[i]);
         let n = if matches!(op, Op::Param(_) | Op::Copy { .. } | Op::Borrowed(_)) {
@@ -1125,16 +1190,17 @@ impl<'t> Graph<'t> {
     }
 
     /// An affine map followed by an elementwise function, `f(x · wᵀ + b)`, as one node: the bias add
-    /// and `f` run in one pass over the product, and the backward pass needs no pre-activation buffer.
-    /// Shapes as [`Graph::linear`]. Functions whose derivative is not a function of their output
-    /// (e.g. `Exp` is, `Abs` is not) fall back to [`Graph::linear`] then [`Graph::unary`]; the values and
-    /// gradients are the same either way.
+    /// and `f` run in one pass over the product, and the backward pass needs no pre-activation buffer
+    /// (except ELU's, which a recording pass writes in that same pass: its derivative α·eˣ written
+    /// through the output, `y + α`, would cancel for x below about −6). Shapes as [`Graph::linear`].
+    /// Functions whose derivative is not a function of their output (e.g. `Exp` is, `Abs` is not) fall
+    /// back to [`Graph::linear`] then [`Graph::unary`]; the values and gradients are the same either way.
     ///
     /// # Panics
     /// As [`Graph::linear`].
     #[track_caller]
     pub fn linear_act(&mut self, x: Var, w: Var, b: Option<Var>, f: Unary) -> Var {
-        if act_from_output(f, 1.0).is_none() {
+        if !fusable(f) {
             let y = self.linear(x, w, b);
             return self.unary(y, f);
         }
@@ -1144,8 +1210,23 @@ impl<'t> Graph<'t> {
             b,
             f,
         });
-        let bias = b.map(|b| self.value(b));
-        bias_act_forward(f, &mut buf, bias, n);
+        match f {
+            // a recording ELU node keeps its pre-activation for the backward pass
+            Unary::Elu(a) if self.rg(v) => {
+                let mut pre = std::mem::take(&mut self.tape.pre[v.i()]);
+                if pre.capacity() < buf.len() {
+                    self.tape.grows += 1;
+                }
+                pre.resize(buf.len(), 0.0);
+                let bias = b.map(|b| self.value(b));
+                bias_elu_forward_keep(a, &mut buf, &mut pre, bias, n);
+                self.tape.pre[v.i()] = pre;
+            }
+            _ => {
+                let bias = b.map(|b| self.value(b));
+                bias_act_forward(f, &mut buf, bias, n);
+            }
+        }
         self.put(v, buf)
     }
 
@@ -1376,14 +1457,29 @@ impl<'t> Graph<'t> {
         self.unary(a, Unary::Softplus)
     }
 
-    /// Clamp to `[lo, hi]`. The gradient passes where `lo ≤ a ≤ hi` and is zero outside (PyTorch's
-    /// `clamp`).
+    /// Clamp to `[lo, hi]`, as PyTorch's `clamp`: `min(max(a, lo), hi)`, so `lo > hi` gives `hi`
+    /// everywhere, and NaN in `a`, `lo` or `hi` gives NaN. The gradient passes where `lo ≤ a ≤ hi`,
+    /// bounds included (PyTorch's `clamp_backward`: `where(self >= min & self <= max, grad, 0)`), and
+    /// is zero outside, at NaN and everywhere when `lo > hi`.
     pub fn clamp(&mut self, a: Var, lo: f32, hi: f32) -> Var {
         let sa = self.shape(a);
         let rg = self.rg(a);
         let (v, mut buf) = self.alloc(Op::Clamp { a, lo, hi }, sa, rg);
-        for (o, &x) in buf.iter_mut().zip(self.value(a)) {
-            *o = x.clamp(lo, hi);
+        let av = self.value(a);
+        if lo.is_nan() || hi.is_nan() {
+            buf.fill(f32::NAN);
+        } else {
+            simd::dispatch(
+                #[inline(always)]
+                || {
+                    for (o, &x) in buf.iter_mut().zip(av) {
+                        // `f32::clamp` panics when lo > hi; max/min vectorise and NaN is put back
+                        #[allow(clippy::manual_clamp)]
+                        let c = x.max(lo).min(hi);
+                        *o = if x.is_nan() { x } else { c };
+                    }
+                },
+            );
         }
         self.put(v, buf)
     }
@@ -1670,6 +1766,7 @@ impl<'t> Graph<'t> {
             grads: gbufs,
             fresh,
             scratch,
+            pre,
             vars,
             idx,
             ..
@@ -1774,6 +1871,8 @@ impl<'t> Graph<'t> {
                     }
                     let mut gz = std::mem::take(scratch);
                     let gzs = &mut gz[..gout.len()];
+                    // ELU's derivative is computed from the kept pre-activation
+                    let y = if elu_keeps_input(f) { &pre[i][..] } else { y };
                     match b.filter(|b| nodes[b.i()].rg) {
                         Some(b) => {
                             let mut gb = std::mem::take(&mut gbufs[b.i()]);

@@ -42,6 +42,11 @@
 //!   scalar ops, exp, log, sqrt, square, pow, abs, neg, tanh, sigmoid, relu, elu, leaky_relu, softplus,
 //!   clamp, sum/mean (all or along an axis), concat/slice along features and rows, reshape, row gather,
 //!   stop_gradient.
+//! - Special values as PyTorch: NaN stays NaN through every elementwise op (relu, min/max and the
+//!   polynomial exp/tanh/sigmoid/elu kernels included), ±inf give PyTorch's limits (`exp(−inf) = 0`,
+//!   `sigmoid(±inf) = 1/0`, `tanh(±inf) = ±1`, `elu(−inf) = −α`); the gradient of relu, leaky relu and
+//!   clamp at NaN follows PyTorch's masks, that of min/max goes to the operand returned (the NaN one).
+//!   ELU's gradient is α·eˣ from the input, not `y + α` (which cancels below x ≈ −6).
 //! - A value-only mode ([`Tape::no_grad`]) running the same forward code; buffers are reused across
 //!   passes, so a warm forward pass allocates nothing.
 //! - Layers ([`layers`]): [`Linear`], [`Mlp`], [`GruCell`] with a sequence runner (reset masks,

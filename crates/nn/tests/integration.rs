@@ -5,5 +5,6 @@ mod checkpoint;
 mod dropout;
 mod golden;
 mod grad;
+mod numerics;
 mod optim;
 mod shapes;
