@@ -25,7 +25,8 @@
 //!
 //! Trains for at most `--steps` env steps (default 100k), evaluating every `--eval-every`
 //! iterations and after the last one, and writes `config.toml`, `metrics.csv`, `eval.csv`,
-//! TensorBoard events, checkpoints and `learning_curve.png` / `eval_curve.png` into `--out` (default
+//! TensorBoard events, checkpoints and `learning_curve.png` (training episodes, unscaled return) /
+//! `eval_curve.png` into `--out` (default
 //! `runs/ppo_pendulum`). The last line prints the final mean return, the env steps and the wall time
 //! (training and evaluation, in one thread).
 //!
@@ -249,6 +250,16 @@ fn main() -> anyhow::Result<()> {
         }
     })?;
     std::fs::write(out.join("eval.csv"), &eval_csv)?;
+    // The runner drew `learning_curve.png` in the training reward (scaled by `reward_scale`); redraw it
+    // in Pendulum's own units so it reads like `eval_curve.png`.
+    if let Err(e) = wary_rl::plot::learning_curve_scaled(
+        &out.join("learning_curve.png"),
+        runner.history(),
+        1.0 / args.reward_scale as f64,
+        "mean training episode return (unscaled)",
+    ) {
+        eprintln!("learning curve not redrawn: {e}");
+    }
     let train: Vec<(f64, f64)> = runner
         .history()
         .iter()

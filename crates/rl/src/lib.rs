@@ -65,7 +65,8 @@
 //! - Logging ([`log`]): `config.toml`, `metrics.csv`, TensorBoard event files from an own
 //!   [`tensorboard`] writer (TFRecord framing, masked CRC32C, hand-encoded `Event` protos); with the
 //!   `progress` feature an indicatif progress bar (return, steps/s), with the `plot` feature a
-//!   `learning_curve.png`.
+//!   `learning_curve.png` (training episodes' mean return in the training reward;
+//!   `plot::learning_curve_scaled` redraws it in other units).
 //!
 //! ## Limitations
 //! - Single process, CPU; the envs of a [`envs::Batched`] are stepped serially.

@@ -1,4 +1,5 @@
-//! The PNG learning curve (feature `plot`): mean episode return against env steps.
+//! The PNG learning curve (feature `plot`): the mean return of the training episodes against env
+//! steps, in the reward the agent was trained on (a wrapper's scaled reward, if any), or rescaled.
 
 use std::path::Path;
 
@@ -32,18 +33,44 @@ fn init_font() -> Result<(), String> {
     .clone()
 }
 
-/// Draw `mean_return` against `global_step` to `path` (iterations before the first finished
-/// episode are left out).
+/// Draw the training episodes' `mean_return` against `global_step` to `path` (iterations before the
+/// first finished episode are left out). The return is the one the agent was trained on, so the axis
+/// says "training reward": with a reward-scaling wrapper it is the scaled return; see
+/// [`learning_curve_scaled`] to plot it in other units.
 pub fn learning_curve(path: &Path, history: &[IterationLog]) -> Result<(), String> {
-    init_font()?;
+    learning_curve_scaled(
+        path,
+        history,
+        1.0,
+        "mean training episode return (training reward)",
+    )
+}
+
+/// [`learning_curve`] with the returns multiplied by `scale` (e.g. `1 / reward_scale` to undo a
+/// reward-scaling wrapper) under the y-axis label `y_label`.
+///
+/// # Errors
+/// No finished episode, a non-finite or zero `scale`, no usable font, or a drawing/writing failure.
+pub fn learning_curve_scaled(
+    path: &Path,
+    history: &[IterationLog],
+    scale: f64,
+    y_label: &str,
+) -> Result<(), String> {
+    if !(scale.is_finite() && scale != 0.0) {
+        return Err(format!(
+            "learning curve scale {scale} is not finite and non-zero"
+        ));
+    }
     let pts: Vec<(f64, f64)> = history
         .iter()
         .filter(|h| h.mean_return.is_finite())
-        .map(|h| (h.global_step, h.mean_return))
+        .map(|h| (h.global_step, h.mean_return * scale))
         .collect();
     if pts.is_empty() {
         return Err("no finished episode to plot".into());
     }
+    init_font()?;
     let (x1, mut y0, mut y1) = pts
         .iter()
         .fold((1.0f64, f64::MAX, f64::MIN), |(x1, y0, y1), &(x, y)| {
@@ -67,7 +94,7 @@ pub fn learning_curve(path: &Path, history: &[IterationLog]) -> Result<(), Strin
     chart
         .configure_mesh()
         .x_desc("env steps")
-        .y_desc("mean episode return")
+        .y_desc(y_label)
         .draw()
         .map_err(|x| e(&x))?;
     chart
@@ -75,4 +102,38 @@ pub fn learning_curve(path: &Path, history: &[IterationLog]) -> Result<(), Strin
         .map_err(|x| e(&x))?;
     root.present().map_err(|x| e(&x))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn history() -> Vec<IterationLog> {
+        (0..5)
+            .map(|i| IterationLog {
+                global_step: 100.0 * i as f64,
+                mean_return: if i == 0 { f64::NAN } else { -50.0 + i as f64 },
+                ..IterationLog::default()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn learning_curve_scaled_rejects_a_bad_scale_and_draws_a_rescaled_curve() {
+        let dir = std::env::temp_dir().join(format!("wary-rl-plot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("curve.png");
+        for bad in [0.0, f64::NAN, f64::INFINITY] {
+            let e = learning_curve_scaled(&path, &history(), bad, "y").unwrap_err();
+            assert!(e.contains("scale"), "scale {bad}: {e}");
+        }
+        let e = learning_curve_scaled(&path, &history()[..1], 10.0, "y").unwrap_err();
+        assert!(e.contains("no finished episode"), "{e}");
+        // drawing needs a font; without one the error says so
+        match learning_curve_scaled(&path, &history(), 10.0, "mean return (unscaled)") {
+            Ok(()) => assert!(std::fs::metadata(&path).unwrap().len() > 0),
+            Err(e) => assert!(e.contains("font"), "{e}"),
+        }
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }
