@@ -18,6 +18,12 @@ pub enum Error {
     /// A training loss or gradient became NaN or infinite.
     #[error("non-finite training state: {0}")]
     NonFinite(String),
+    /// Training data that cannot be used (non-finite values, no rows).
+    #[error("data: {0}")]
+    Data(String),
+    /// A checkpoint could not be written or read, or does not fit the estimator it describes.
+    #[error("checkpoint: {0}")]
+    Checkpoint(#[from] wary_nn::Error),
 }
 
 /// `Result` with [`Error`].

@@ -50,8 +50,12 @@
 //!   [`Welford`] for streaming passes) with a stable two-pass reduction, never `E[y²] − E[y]²`.
 //! - [`estimator`]: one API ([`PassModel`], [`predict`], [`Estimator`] with [`EstimatorConfig`])
 //!   returning a [`Prediction`] (mean, epistemic, aleatoric, total per output) for heteroscedastic only,
-//!   MC dropout, ensembles or ensemble × MC dropout; serde configs with `deny_unknown_fields` and a
-//!   `validate()` that names the bad field.
+//!   MC dropout (on a heteroscedastic head, or on the MSE head with a noise variance fitted after
+//!   training: [`EstimatorConfig::mc_dropout_mse`]), ensembles or ensemble × MC dropout; serde configs
+//!   with `deny_unknown_fields` and a `validate()` that names the bad field.
+//! - Raw-unit data: [`Estimator`] standardises inputs and targets by default ([`Standardization`],
+//!   computed on the first `fit`, stored with the model and in its checkpoint, [`Estimator::save`] /
+//!   [`Estimator::load`]) and predicts in the original units; `standardize = false` turns it off.
 //! - [`calibration`](mod@calibration): Gaussian NLL, RMSE, coverage of the central 50/90/95 %
 //!   intervals, the regression calibration curve with its ECE, and sharpness.
 //! - [`toy`]: the cubic and heteroscedastic-sine toy problems and their uncertainty metrics
@@ -83,8 +87,8 @@ pub mod toy;
 pub use calibration::{Calibration, calibration};
 pub use error::{Error, Result};
 pub use estimator::{
-    Estimator, EstimatorConfig, Method, PassModel, RegressionNet, TrainConfig, predict,
-    predict_into,
+    Estimator, EstimatorConfig, Method, PassModel, RegressionNet, Standardization, TrainConfig,
+    predict, predict_into,
 };
 pub use mc_dropout::{MaskSharing, McDropout, PassDropout, VariationalMasks, tile_passes};
 pub use moments::{PassLayout, Prediction, Welford, combine, combine_into};

@@ -5,4 +5,5 @@ mod calibration;
 mod estimator;
 mod moments;
 mod nll;
+mod standardize;
 mod toy;
