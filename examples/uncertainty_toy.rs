@@ -5,14 +5,20 @@
 //! cargo run --release --example uncertainty_toy [-- --out DIR --seed N --seeds 3]
 //! ```
 //!
-//! Estimators: heteroscedastic head only, MC dropout (p 0.1, 50 passes), an ensemble of 5, and an
-//! ensemble of 5 × MC dropout 8 — all MLP 1→100→100→2 (mean, log σ²), ReLU, Adam 1e-3. Problems: the
-//! deep-ensembles cubic (20 points) and a heteroscedastic sine with a gap (see `wary_uncertainty::toy`).
+//! Estimators: heteroscedastic head only; MC dropout (p 0.1, 50 passes) twice, on a heteroscedastic
+//! head (mean, log σ²) and on the common MSE head with one noise variance fitted to the training
+//! residuals afterwards (`EstimatorConfig::mc_dropout_mse`); an ensemble of 5; and an ensemble of 5 ×
+//! MC dropout 8 — all MLP 1→100→100→(2 or 1), ReLU, Adam 1e-3. Problems: the deep-ensembles cubic
+//! (20 points, 500 full-batch steps) and a heteroscedastic sine with a gap (500 points, 6000 steps of
+//! minibatches of 100; see `wary_uncertainty::toy`). The estimators standardise x and y (their
+//! default) and report in the original units.
 //!
 //! Writes into `--out` (default `runs/uncertainty_toy`): `cubic.png`, `sine.png` (data, mean, ±2σ bands
 //! split into aleatoric and the epistemic addition, and the std curves against the true noise) and
 //! `metrics.json` (held-out NLL, RMSE, coverage, calibration curve, ECE, sharpness, epistemic std
-//! out/in, aleatoric error, per seed and averaged over seeds), then prints a table and one summary line.
+//! out/in, aleatoric error, per seed, and their median, min and max over seeds), then prints a table
+//! of medians (NLL and 90 % coverage with their [min, max] over seeds: a single bad seed can dominate a
+//! mean of the NLL) and one summary line.
 
 use std::path::Path;
 use std::time::Instant;
@@ -34,11 +40,11 @@ use wary_uncertainty::{Estimator, EstimatorConfig, MaskSharing, Prediction, Trai
 struct Args {
     #[command(flatten)]
     run: RunArgs,
-    /// Seeds averaged in the metrics table (the plot shows the first).
-    #[arg(long, default_value_t = 3)]
+    /// Seeds summarised in the metrics table (the plot shows the first).
+    #[arg(long, default_value_t = 5)]
     seeds: u64,
     /// Adam steps on the cubic (full batch of 20 points).
-    #[arg(long, default_value_t = 3000)]
+    #[arg(long, default_value_t = 500)]
     cubic_steps: usize,
     /// Adam steps on the sine (minibatches of 100 of the 500 points).
     #[arg(long, default_value_t = 6000)]
@@ -48,8 +54,9 @@ struct Args {
     problems: Vec<String>,
 }
 
-/// The four estimators of the issue, with display names. The D dropout passes share one mask per pass
-/// over the batch, so each pass is one sub-network and the curves over the grid are smooth.
+/// The estimators of the issue (MC dropout with either head), with display names. The D dropout passes
+/// share one mask per pass over the batch, so each pass is one sub-network and the curves over the
+/// grid are smooth.
 fn estimators() -> Vec<(&'static str, &'static str, EstimatorConfig)> {
     let per_pass = |cfg: EstimatorConfig| EstimatorConfig {
         mask_sharing: MaskSharing::PerPass,
@@ -63,8 +70,13 @@ fn estimators() -> Vec<(&'static str, &'static str, EstimatorConfig)> {
         ),
         (
             "mc_dropout",
-            "MC dropout (p 0.1, 50 passes)",
+            "MC dropout (p 0.1, 50 passes), heteroscedastic head",
             EstimatorConfig::mc_dropout(0.1, 50),
+        ),
+        (
+            "mc_dropout_mse",
+            "MC dropout (p 0.1, 50 passes), MSE head + fitted noise",
+            EstimatorConfig::mc_dropout_mse(0.1, 50),
         ),
         ("ensemble", "ensemble of 5", EstimatorConfig::ensemble(5)),
         (
@@ -99,18 +111,52 @@ struct RunRecord {
     metrics: ToyMetrics,
 }
 
+/// The median of a metric over seeds and its spread.
+#[derive(Serialize)]
+struct Stat {
+    median: f64,
+    min: f64,
+    max: f64,
+}
+
+impl Stat {
+    /// Over the finite values (NaN when there are none).
+    fn of(values: impl Iterator<Item = f64>) -> Self {
+        let mut v: Vec<f64> = values.filter(|x| x.is_finite()).collect();
+        if v.is_empty() {
+            return Self {
+                median: f64::NAN,
+                min: f64::NAN,
+                max: f64::NAN,
+            };
+        }
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        let median = if n % 2 == 1 {
+            v[n / 2]
+        } else {
+            0.5 * (v[n / 2 - 1] + v[n / 2])
+        };
+        Self {
+            median,
+            min: v[0],
+            max: v[n - 1],
+        }
+    }
+}
+
 #[derive(Serialize)]
 struct Summary {
-    nll: f64,
-    rmse: f64,
-    coverage_50: f64,
-    coverage_90: f64,
-    coverage_95: f64,
-    ece: f64,
-    sharpness: f64,
-    epistemic_out_in: f64,
-    epistemic_std_gap: f64,
-    aleatoric_rel_error: f64,
+    nll: Stat,
+    rmse: Stat,
+    coverage_50: Stat,
+    coverage_90: Stat,
+    coverage_95: Stat,
+    ece: Stat,
+    sharpness: Stat,
+    epistemic_out_in: Stat,
+    epistemic_std_gap: Stat,
+    aleatoric_rel_error: Stat,
 }
 
 #[derive(Serialize)]
@@ -118,7 +164,7 @@ struct EstimatorRecord {
     name: &'static str,
     config: EstimatorConfig,
     train: TrainConfig,
-    mean_over_seeds: Summary,
+    over_seeds: Summary,
     runs: Vec<RunRecord>,
 }
 
@@ -132,8 +178,7 @@ struct ProblemRecord {
 }
 
 fn summarize(runs: &[RunRecord]) -> Summary {
-    let n = runs.len() as f64;
-    let avg = |f: &dyn Fn(&ToyMetrics) -> f64| runs.iter().map(|r| f(&r.metrics)).sum::<f64>() / n;
+    let avg = |f: &dyn Fn(&ToyMetrics) -> f64| Stat::of(runs.iter().map(|r| f(&r.metrics)));
     Summary {
         nll: avg(&|m| m.held_out.nll),
         rmse: avg(&|m| m.held_out.rmse),
@@ -162,9 +207,13 @@ fn main() -> Result<()> {
     let mut records = Vec::new();
     let mut summary_bits = Vec::new();
     println!(
-        "| problem / estimator | held-out NLL | RMSE | coverage 50/90/95 | ECE | epistemic std out/in | aleatoric rel. error |"
+        "medians over {} seeds, [min, max] for the NLL and the 90 % coverage",
+        args.seeds
     );
-    println!("|---|---|---|---|---|---|---|");
+    println!(
+        "| problem / estimator | held-out NLL | RMSE | coverage 50/90/95 | 90 % range | ECE | epistemic std out/in | aleatoric rel. error |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
     for problem in [Problem::Cubic, Problem::Sine] {
         if !args.problems.iter().any(|p| p == problem.name()) {
             continue;
@@ -216,32 +265,38 @@ fn main() -> Result<()> {
                 }
             };
             println!(
-                "| {}, {} | {:.2} | {:.3} | {:.2}/{:.2}/{:.2} | {:.3} | {} | {:.2} |",
+                "| {}, {} | {:.2} [{:.2}, {:.2}] | {:.3} | {:.2}/{:.2}/{:.2} | [{:.2}, {:.2}] | {:.3} | {} | {:.2} |",
                 problem.name(),
                 label,
-                m.nll,
-                m.rmse,
-                m.coverage_50,
-                m.coverage_90,
-                m.coverage_95,
-                m.ece,
-                fmt_ratio(m.epistemic_out_in),
-                m.aleatoric_rel_error
+                m.nll.median,
+                m.nll.min,
+                m.nll.max,
+                m.rmse.median,
+                m.coverage_50.median,
+                m.coverage_90.median,
+                m.coverage_95.median,
+                m.coverage_90.min,
+                m.coverage_90.max,
+                m.ece.median,
+                fmt_ratio(m.epistemic_out_in.median),
+                m.aleatoric_rel_error.median
             );
             if key == "ensemble_x_dropout" {
                 summary_bits.push(format!(
-                    "{} ens×drop NLL {:.2} cov90 {:.2} epi out/in {:.1}",
+                    "{} ens×drop median NLL {:.2} [{:.2}, {:.2}] cov90 {:.2} epi out/in {:.1}",
                     problem.name(),
-                    m.nll,
-                    m.coverage_90,
-                    m.epistemic_out_in
+                    m.nll.median,
+                    m.nll.min,
+                    m.nll.max,
+                    m.coverage_90.median,
+                    m.epistemic_out_in.median
                 ));
             }
             est_records.push(EstimatorRecord {
                 name: key,
                 config: cfg,
                 train,
-                mean_over_seeds: m,
+                over_seeds: m,
                 runs,
             });
         }
@@ -287,7 +342,7 @@ fn draw_problem(
     y: &Tensor,
     panels: &[Panel],
 ) -> Result<()> {
-    let (w, h) = (1600u32, 1240u32);
+    let (w, h) = (1600u32, 1820u32);
     let root = BitMapBackend::new(path, (w, h)).into_drawing_area();
     root.fill(&WHITE)?;
     let title = match problem {
@@ -295,7 +350,7 @@ fn draw_problem(
         Problem::Sine => "sine: y = sin x + N(0, (0.05 + 0.2|x|)²) on [−3, 3] without [0.5, 1.5]",
     };
     let root = root.titled(title, ("sans-serif", 30))?;
-    let cells = root.split_evenly((2, 2));
+    let cells = root.split_evenly((3, 2));
     let (ylo, yhi, slo, shi) = match problem {
         Problem::Cubic => (-160.0f32, 160.0f32, 0.0f32, 40.0f32),
         Problem::Sine => (-3.0, 3.0, 0.0, 1.6),

@@ -35,7 +35,9 @@ pub enum ClampKind {
     Soft,
 }
 
-/// The documented range of `s = log σ²` and how it is enforced (see the [module docs](self)).
+/// The documented range of `s = log σ²` and how it is enforced (see the [module docs](self)). The
+/// bounds apply in the network's units: an [`crate::Estimator`] standardises its targets by default,
+/// so there the default range means `6.7e-3 ≤ σ / std(y) ≤ 148`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LogVarRange {
