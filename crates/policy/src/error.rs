@@ -21,6 +21,14 @@ pub enum Error {
         /// What is wrong with it.
         reason: String,
     },
+    /// A NaN or infinite observation.
+    #[error("non-finite {what} observation of env {env}")]
+    NonFinite {
+        /// The observation group.
+        what: String,
+        /// The first env (row) holding it.
+        env: usize,
+    },
     /// From wary-nn (shapes, checkpoint tensors).
     #[error(transparent)]
     Nn(#[from] wary_nn::Error),

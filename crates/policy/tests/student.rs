@@ -1,0 +1,326 @@
+//! Contract of the student network: config validation names the field; the batched `M`-pass control
+//! step equals the naive loop of `M` forwards given the same masks (within 1e-5), for the
+//! uncertainty-aware student and the baseline, over several recurrent steps; episode resets zero
+//! only the flagged envs; checkpoints round-trip and reject other shapes naming the tensor and both
+//! shapes; finite-difference gradients through the gated belief head and one GRU step of the batched
+//! ensemble.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use wary_nn::gradcheck::{GradCheck, assert_gradients};
+use wary_nn::{Tensor, Var};
+use wary_policy::inference::MaskBuffers;
+use wary_policy::obs::{HEIGHTS_DIM, PROPRIO_DIM};
+use wary_policy::student::{Dropout, PassMasks, tile_indices};
+use wary_policy::{
+    InferenceMode, Student, StudentConfig, StudentInference, StudentState, naive_step,
+};
+
+fn tiny() -> StudentConfig {
+    StudentConfig {
+        extero_hidden: vec![8],
+        extero_out: 3,
+        members: 2,
+        dropout_passes: 3,
+        gru_hidden: 6,
+        belief_hidden: 5,
+        decoder_hidden: 7,
+        action_hidden: vec![9],
+        ..StudentConfig::default()
+    }
+}
+
+fn inputs(n: usize, seed: u64) -> (Vec<f32>, Vec<f32>) {
+    let mut r = ChaCha8Rng::seed_from_u64(seed);
+    let p = Tensor::randn([n, PROPRIO_DIM], &mut r).into_vec();
+    let h = Tensor::randn([n, HEIGHTS_DIM], &mut r).into_vec();
+    (p, h)
+}
+
+fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+#[test]
+fn config_validation_names_the_field() {
+    assert!(StudentConfig::default().validate().is_ok());
+    let e = StudentConfig {
+        dropout: 1.0,
+        ..StudentConfig::default()
+    }
+    .validate()
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("student.dropout"), "{e}");
+    let e = StudentConfig {
+        members: 0,
+        ..StudentConfig::default()
+    }
+    .validate()
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("student.members"), "{e}");
+    let e = StudentConfig::from_toml_str("members = 3\nbogus = 1\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("bogus"), "{e}");
+    let c =
+        StudentConfig::from_toml_str("members = 3\n[log_var]\nmin = -4.0\nmax = 4.0\n").unwrap();
+    assert_eq!((c.members, c.log_var.min), (3, -4.0));
+    let e = StudentConfig::from_toml_str("[log_var]\nmin = 5.0\nmax = 4.0\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("student.log_var.max"), "{e}");
+}
+
+#[test]
+fn reference_sizes_and_the_baseline_drops_the_variance_input() {
+    let mut r = ChaCha8Rng::seed_from_u64(0);
+    let s = Student::new(&StudentConfig::default(), &mut r).unwrap();
+    let p = s.params();
+    let dims = |n: &str| p.get(p.id(n).unwrap()).dims().to_vec();
+    assert_eq!(dims("extero.0.weight"), [80, 52]);
+    assert_eq!(dims("belief.gru.weight_ih"), [5, 768, 373]);
+    assert_eq!(dims("belief.gru.weight_hh"), [5, 768, 256]);
+    assert_eq!(dims("belief.gate.weight"), [5, 240, 256]);
+    assert_eq!(dims("belief.head.2.weight"), [5, 240, 256]);
+    assert_eq!(dims("decoder.heights.2.weight"), [5, 416, 256]);
+    assert_eq!(dims("decoder.privileged.2.weight"), [5, 100, 256]);
+    assert_eq!(dims("action.0.weight"), [256, 133 + 240 + 208]);
+    assert_eq!(dims("action.6.weight"), [16, 128]);
+    let b = Student::new(&StudentConfig::baseline(), &mut r).unwrap();
+    let p = b.params();
+    assert_eq!(
+        p.get(p.id("action.0.weight").unwrap()).dims(),
+        [256, 133 + 240]
+    );
+}
+
+fn batched_equals_naive(cfg: StudentConfig) {
+    let mut r = ChaCha8Rng::seed_from_u64(1);
+    let s = Student::new(&cfg, &mut r).unwrap();
+    let (n, d) = (3, cfg.dropout_passes);
+    let mut st_a = StudentState::new(&s, n);
+    let mut st_b = StudentState::new(&s, n);
+    let mut inf = StudentInference::new();
+    let mut masks = MaskBuffers::default();
+    for step in 0..3 {
+        let (p, h) = inputs(n, 10 + step);
+        masks.sample(&s, d, n, &mut r);
+        let a = inf
+            .step_with_masks(&s, &mut st_a, &p, &h, d, masks.as_masks())
+            .unwrap()
+            .clone();
+        let b = naive_step(&s, &mut st_b, &p, &h, d, Some(masks.as_masks()));
+        for (what, x, y) in [
+            ("actions", &a.actions, &b.actions),
+            ("belief", &a.belief_mean, &b.belief_mean),
+            ("heights", &a.heights_mean, &b.heights_mean),
+            ("variance", &a.total_variance, &b.total_variance),
+            (
+                "hidden",
+                &st_a.hidden().data().to_vec(),
+                &st_b.hidden().data().to_vec(),
+            ),
+        ] {
+            let e = max_diff(x, y);
+            assert!(e <= 1e-5, "step {step}: {what} differs by {e}");
+        }
+        assert!(a.total_variance.iter().all(|v| *v > 0.0));
+    }
+    // deterministic: dropout off, one pass per member
+    let (p, h) = inputs(n, 99);
+    let a = inf
+        .step(&s, &mut st_a, &p, &h, InferenceMode::Deterministic, &mut r)
+        .unwrap()
+        .clone();
+    let b = naive_step(&s, &mut st_b, &p, &h, 1, None);
+    assert!(max_diff(&a.actions, &b.actions) <= 1e-5);
+    assert!(max_diff(&a.total_variance, &b.total_variance) <= 1e-5);
+}
+
+#[test]
+fn batched_step_equals_the_naive_loop() {
+    batched_equals_naive(StudentConfig {
+        members: 3,
+        dropout_passes: 4,
+        ..StudentConfig::default()
+    });
+}
+
+#[test]
+fn batched_step_equals_the_naive_loop_for_the_baseline() {
+    batched_equals_naive(StudentConfig {
+        variance_input: false,
+        ..tiny()
+    });
+}
+
+#[test]
+fn stochastic_mode_is_seeded_and_its_variance_exceeds_the_deterministic_one() {
+    let mut r = ChaCha8Rng::seed_from_u64(2);
+    let s = Student::new(&tiny(), &mut r).unwrap();
+    let (p, h) = inputs(4, 3);
+    let run = |mode, seed| {
+        let mut st = StudentState::new(&s, 4);
+        let mut inf = StudentInference::new();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        inf.step(&s, &mut st, &p, &h, mode, &mut rng)
+            .unwrap()
+            .clone()
+    };
+    let m = InferenceMode::configured(&s);
+    assert_eq!(m, InferenceMode::Stochastic { passes: 3 });
+    assert_eq!(run(m, 5), run(m, 5));
+    assert_ne!(run(m, 5).actions, run(m, 6).actions);
+    // the model part of eq. 3 grows with the dropout passes on average
+    let sum = |v: &[f32]| v.iter().map(|x| *x as f64).sum::<f64>();
+    let det = sum(&run(InferenceMode::Deterministic, 0).total_variance);
+    let sto = sum(&run(InferenceMode::Stochastic { passes: 8 }, 0).total_variance);
+    assert!(sto > det, "stochastic {sto} vs deterministic {det}");
+}
+
+#[test]
+fn reset_zeroes_only_the_flagged_envs() {
+    let mut r = ChaCha8Rng::seed_from_u64(3);
+    let s = Student::new(&tiny(), &mut r).unwrap();
+    let mut st = StudentState::new(&s, 3);
+    let mut inf = StudentInference::new();
+    let (p, h) = inputs(3, 4);
+    inf.step(&s, &mut st, &p, &h, InferenceMode::Deterministic, &mut r)
+        .unwrap();
+    let before = st.hidden().clone();
+    st.reset(&[false, true, false]);
+    let (k, n, hs) = (2, 3, 6);
+    for m in 0..k {
+        for e in 0..n {
+            let row = |t: &Tensor| t.data()[(m * n + e) * hs..(m * n + e + 1) * hs].to_vec();
+            if e == 1 {
+                assert!(row(st.hidden()).iter().all(|v| *v == 0.0));
+            } else {
+                assert_eq!(row(st.hidden()), row(&before));
+                assert!(row(&before).iter().any(|v| *v != 0.0));
+            }
+        }
+    }
+    // a NaN observation is an error naming the group and env, and changes nothing
+    let mut bad = h.clone();
+    bad[HEIGHTS_DIM + 5] = f32::NAN;
+    let snapshot = st.clone();
+    let e = inf
+        .step(&s, &mut st, &p, &bad, InferenceMode::Deterministic, &mut r)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("heights") && e.contains("env 1"), "{e}");
+    assert_eq!(st, snapshot);
+}
+
+#[test]
+fn checkpoints_round_trip_and_reject_other_shapes() {
+    let dir = std::env::temp_dir().join(format!("wary-student-ckpt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("student.safetensors");
+    let mut r = ChaCha8Rng::seed_from_u64(4);
+    let s = Student::new(&tiny(), &mut r).unwrap();
+    s.save(&path).unwrap();
+    let modified = std::fs::metadata(&path).unwrap().modified().unwrap();
+    let l = Student::load(&path).unwrap();
+    assert_eq!(l.config(), s.config());
+    for ((_, n1, t1), (_, n2, t2)) in s.params().iter().zip(l.params().iter()) {
+        assert_eq!((n1, t1), (n2, t2));
+    }
+    // loading for evaluation never writes
+    assert_eq!(
+        std::fs::metadata(&path).unwrap().modified().unwrap(),
+        modified
+    );
+    let mut other = Student::new(
+        &StudentConfig {
+            gru_hidden: 7,
+            ..tiny()
+        },
+        &mut r,
+    )
+    .unwrap();
+    let before: Vec<Tensor> = other.params().iter().map(|(_, _, t)| t.clone()).collect();
+    let e = other.load_weights(&path).unwrap_err().to_string();
+    assert!(
+        e.contains("belief.gru.weight_ih")
+            && e.contains("[2, 18, 145]")
+            && e.contains("[2, 21, 145]"),
+        "{e}"
+    );
+    let after: Vec<Tensor> = other.params().iter().map(|(_, _, t)| t.clone()).collect();
+    assert_eq!(before, after, "a failed load changed the network");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Gradients of a scalar of every output of one batched step (two passes per member, given masks)
+/// with respect to the inputs, the carried GRU states and every parameter touched.
+#[test]
+fn gradients_through_the_gated_belief_head_and_one_gru_step() {
+    let cfg = StudentConfig {
+        extero_hidden: vec![4],
+        extero_out: 2,
+        members: 2,
+        gru_hidden: 3,
+        belief_hidden: 3,
+        decoder_hidden: 3,
+        action_hidden: vec![4],
+        ..StudentConfig::default()
+    };
+    let mut r = ChaCha8Rng::seed_from_u64(5);
+    let s = Student::new(&cfg, &mut r).unwrap();
+    let (b, d, k) = (2, 2, 2);
+    let mut masks = MaskBuffers::default();
+    masks.sample(&s, d, b, &mut r);
+    let mut pm = vec![0.0; k * d * b * 3];
+    wary_nn::layers::fill_mask(&mut pm, 0.1, &mut r);
+    let mut tile = Vec::new();
+    tile_indices(k, d, b, &mut tile);
+    let (p, h) = inputs(b, 6);
+    let h0 = Tensor::randn([k, b, 3], &mut r);
+    let proj = Tensor::randn([1, 2 * 4], &mut r);
+    let mut store = s.params().clone();
+    assert_gradients(
+        &mut store,
+        &[
+            Tensor::from_vec(p, [b, PROPRIO_DIM]),
+            Tensor::from_vec(h, [b, HEIGHTS_DIM]),
+            h0,
+        ],
+        GradCheck::default(),
+        |g, x: &[Var]| {
+            let masks = PassMasks {
+                belief: &masks.belief,
+                heights: &masks.heights,
+                privileged: Some(pm.as_slice()),
+            };
+            let bv = s.belief_step(
+                g,
+                x[0],
+                x[1],
+                x[2],
+                d,
+                &mut Dropout::Given(masks),
+                &tile,
+                true,
+            );
+            let pr = g.input(&proj);
+            let bm = g.mul(bv.belief_mean, pr);
+            let l1 = g.sum(bm);
+            let l2 = g.square(bv.heights);
+            let l2 = g.mean(l2);
+            let l3 = g.square(bv.privileged.unwrap());
+            let l3 = g.mean(l3);
+            let l4 = g.sum(bv.hidden);
+            let l = g.add(l1, l2);
+            let l = g.add(l, l3);
+            g.add(l, l4)
+        },
+    );
+}
