@@ -50,12 +50,14 @@
 //! ```
 //!
 //! Where the paper's equations are implemented:
+//! - eq. 1 (Gaussian NLL of the reconstruction, `s = log σ²` clamped to
+//!   [`StudentConfig::log_var`], default `[-10, 10]`): [`distill`]'s height and privileged losses.
 //! - eq. 2 (`M` stochastic passes `ŷ_m, s_m = f_θm(x)`, θ_m = member × dropout mask):
 //!   [`student::Student::belief_step`].
 //! - eq. 3 (total variance = model + data, two-pass): [`student::Student::variance_input`] via
 //!   `wary_uncertainty::combine_into`, and [`inference::naive_step`].
 //! - eq. 4 (the policy on `õ, b, Var(b)`): [`student::Student::act`], trained by PPO through
-//!   PPO (fine-tuning, next).
+//!   [`finetune::FinetunePolicy`].
 //!
 //! ## Contents
 //! - [`obs`]: the observation sizes and offsets the networks read.
@@ -65,22 +67,37 @@
 //!   beside the weights.
 //! - [`inference`]: [`StudentState`] (`[K, N, H]`, per-env reset), [`InferenceMode`], the batched
 //!   control step [`StudentInference`] (no allocation when warm) and the naive loop [`naive_step`].
+//! - [`distill`]: [`Distiller`] (stage 2): action MSE + λ_h·NLL(heights) + λ_s·NLL(privileged),
+//!   truncated BPTT with carried states, per-member column subsets, Adam.
+//! - [`finetune`]: [`FinetunePolicy`] (stage 3) and [`BeliefEnv`] / [`BeliefObserver`], which turn raw
+//!   observations and GRU states into the actor observation `[o_p | b̄ | Var]`.
 //!
 //! ## Limitations
 //! - The observation sizes (133, 4 × 52, 50, 16) are fixed in [`obs`]; only network widths, K, D and p
 //!   are configurable. The belief head, the decoders and the gate have one hidden layer each.
-//! - [`InferenceMode::Deterministic`] computes it from the M = K dropout-free passes, a
+//! - The variance input of the action net is detached in distillation (its gradient comes from eq. 1
+//!   only); [`InferenceMode::Deterministic`] computes it from the M = K dropout-free passes, a
 //!   different (smaller) variance than the `K·D` passes the action net is usually trained with.
+//! - Ensemble diversity in distillation comes from independent initialisation, independent dropout
+//!   masks and per-member column subsets of each batch, not from separate minibatch streams (the
+//!   action loss needs all members on the same samples).
+//! - Fine-tuning freezes the belief encoder/decoder (it runs inside [`BeliefEnv`], outside the PPO
+//!   parameters); training it with PPO (BPTT through the GRUs with stored masks) is not implemented.
+//!   [`BeliefEnv::reset_env`](wary_rl::env::VecEnv::reset_env) re-encodes all envs to refresh one.
 //! - The naive loop supports ELU students only. Single-threaded products (the policy runs one env
 //!   batch per control step).
 
+pub mod distill;
 pub mod error;
+pub mod finetune;
 pub mod inference;
 pub mod obs;
 pub mod student;
 pub mod teacher;
 
+pub use distill::{DistillBatch, DistillConfig, DistillLosses, Distiller};
 pub use error::{Error, Result};
+pub use finetune::{BeliefEnv, BeliefObserver, FinetuneConfig, FinetunePolicy};
 pub use inference::{InferenceMode, StepOutput, StudentInference, StudentState, naive_step};
 pub use student::{Student, StudentConfig};
 pub use teacher::{Teacher, TeacherConfig};

@@ -1,0 +1,493 @@
+//! Fine-tuning the distilled student with PPO (paper eq. 4, Fig. 7 stage 3; ARCHITECTURE.md §5).
+//!
+//! The belief encoder/decoder is frozen (ours: so that the uncertainty estimate stays calibrated), so
+//! the belief and its variance are computed during the rollout, by a [`BeliefObserver`], and stored as
+//! observations: PPO then trains a feed-forward policy and needs no BPTT.
+//!
+//! ```text
+//! raw env: actor [o_p | h~] (341), critic [o_p | h* | s] (391)
+//!   └─ BeliefEnv: frozen student encoder + GRU states [K, N, H] ─► actor [o_p | b̄ | Var(ĥ)] (581)
+//! FinetunePolicy: actor = the distilled action net (581→256→160→128→16), log-std (small, config)
+//!                 critic = MLP on the privileged observation (391→256→160→128→1)
+//! ```
+//!
+//! For the baseline student the actor observation is `[o_p | b̄]` (373).
+//!
+//! Unfreezing: the belief encoder lives in the [`BeliefEnv`], outside the PPO parameters, so it cannot
+//! be trained by this policy; [`FinetuneConfig::train_action_net`] = `false` freezes the action net
+//! too (critic warm-up). Training the encoder in stage 3 would need the recurrent path (BPTT over the
+//! rollout with the stored masks) and is not implemented.
+
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use wary_nn::{Activation, Checkpoint, Graph, Init, Mlp, ParamId, ParamStore, Tensor, Var};
+use wary_rl::actor_critic::{ActorOut, CriticOut, Memory, Policy};
+use wary_rl::env::{ACTOR, CRITIC, Observations, StepResult, VecEnv};
+use wary_rl::rng::RngState;
+
+use crate::error::{Result, bad};
+use crate::inference::{InferenceMode, StudentInference, StudentState};
+use crate::obs::{ACTION_DIM, HEIGHTS_DIM, PROPRIO_DIM, TEACHER_OBS_DIM};
+use crate::student::Student;
+use crate::teacher::{check_log_std, check_widths};
+
+/// The raw actor observation the [`BeliefEnv`] reads from its inner env: `[o_p | noisy heights]`.
+pub const RAW_ACTOR_DIM: usize = PROPRIO_DIM + HEIGHTS_DIM;
+
+/// Settings of [`FinetunePolicy`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FinetuneConfig {
+    /// Hidden sizes of the critic (on `[o_p | h* | s]`).
+    pub critic_hidden: Vec<usize>,
+    /// Initial action standard deviation: small, so the first updates do not destroy the distilled
+    /// behaviour.
+    pub init_noise_std: f32,
+    /// Lower clamp of the learned log-std.
+    pub log_std_min: f32,
+    /// Upper clamp of the learned log-std.
+    pub log_std_max: f32,
+    /// Let PPO change the action net (`false`: only the critic and log-std learn).
+    pub train_action_net: bool,
+}
+
+impl Default for FinetuneConfig {
+    fn default() -> Self {
+        Self {
+            critic_hidden: vec![256, 160, 128],
+            init_noise_std: 0.2,
+            log_std_min: -5.0,
+            log_std_max: 2.0,
+            train_action_net: true,
+        }
+    }
+}
+
+impl FinetuneConfig {
+    /// Check every field; the error names the first bad one (`finetune.<field>`).
+    pub fn validate(&self) -> Result<()> {
+        check_widths("finetune.critic_hidden", &self.critic_hidden)?;
+        check_log_std(
+            "finetune",
+            self.init_noise_std,
+            self.log_std_min,
+            self.log_std_max,
+        )
+    }
+}
+
+/// The stage-3 policy: the distilled action net on `[o_p | b̄ | Var]`, a privileged critic and a
+/// log-std. Parameter names: `actor.*` (the student's `action.*`), `critic.*`, `log_std`.
+#[derive(Clone, Debug)]
+pub struct FinetunePolicy {
+    store: ParamStore,
+    actor: Mlp,
+    critic: Mlp,
+    log_std: ParamId,
+    actor_dim: usize,
+    cfg: FinetuneConfig,
+}
+
+impl FinetunePolicy {
+    /// A policy whose actor starts from `student`'s action net and whose critic is new.
+    ///
+    /// # Errors
+    /// If the config is invalid.
+    pub fn new(
+        student: &Student,
+        cfg: &FinetuneConfig,
+        rng: &mut (impl Rng + ?Sized),
+    ) -> Result<Self> {
+        cfg.validate()?;
+        let sc = student.config();
+        let mut store = ParamStore::new();
+        let mut dims = vec![sc.action_input()];
+        dims.extend_from_slice(&sc.action_hidden);
+        dims.push(ACTION_DIM);
+        let i = Init::TorchDefault;
+        let actor = Mlp::new(&mut store, "actor", &dims, sc.activation, i, i, rng);
+        for (_, name, t) in student.params().iter() {
+            if let Some(rest) = name.strip_prefix("action.") {
+                let id = store
+                    .id(&format!("actor.{rest}"))
+                    .ok_or_else(|| bad("finetune.actor", format!("no actor.{rest}")))?;
+                store.get_mut(id).data_mut().copy_from_slice(t.data());
+            }
+        }
+        let mut cd = vec![TEACHER_OBS_DIM];
+        cd.extend_from_slice(&cfg.critic_hidden);
+        cd.push(1);
+        let critic = Mlp::new(&mut store, "critic", &cd, Activation::Elu, i, i, rng);
+        let log_std = store.add(
+            "log_std",
+            Tensor::full([1, ACTION_DIM], cfg.init_noise_std.ln()),
+        );
+        Ok(Self {
+            store,
+            actor,
+            critic,
+            log_std,
+            actor_dim: sc.action_input(),
+            cfg: cfg.clone(),
+        })
+    }
+
+    /// The config.
+    pub fn config(&self) -> &FinetuneConfig {
+        &self.cfg
+    }
+
+    /// Copy the fine-tuned action net back into `student`'s `action.*` (for deployment with the
+    /// student's own control step).
+    ///
+    /// # Errors
+    /// If the student's action net has another shape.
+    pub fn write_action_net(&self, student: &mut Student) -> Result<()> {
+        let mut ckpt = Checkpoint::new();
+        for (_, name, t) in self.store.iter() {
+            if let Some(rest) = name.strip_prefix("actor.") {
+                ckpt.insert(format!("action.{rest}"), t.clone());
+            }
+        }
+        let names: Vec<String> = student
+            .params()
+            .iter()
+            .filter(|(_, n, _)| n.starts_with("action."))
+            .map(|(_, n, _)| n.to_string())
+            .collect();
+        for n in names {
+            let id = student.params().id(&n).expect("own name");
+            let dims = student.params().get(id).dims().to_vec();
+            let src = ckpt.tensor_shaped(&n, &dims)?.clone();
+            student
+                .params_mut()
+                .get_mut(id)
+                .data_mut()
+                .copy_from_slice(src.data());
+        }
+        Ok(())
+    }
+}
+
+impl Policy for FinetunePolicy {
+    fn params(&self) -> &ParamStore {
+        &self.store
+    }
+    fn params_mut(&mut self) -> &mut ParamStore {
+        &mut self.store
+    }
+    fn actor_dim(&self) -> usize {
+        self.actor_dim
+    }
+    fn critic_dim(&self) -> usize {
+        TEACHER_OBS_DIM
+    }
+    fn action_dim(&self) -> usize {
+        ACTION_DIM
+    }
+    fn actor(&self, g: &mut Graph, obs: Var, _: Option<Memory<'_>>) -> ActorOut {
+        let mean = if self.cfg.train_action_net {
+            self.actor.forward(g, obs)
+        } else {
+            self.actor.forward_frozen(g, obs)
+        };
+        let ls = g.param(self.log_std);
+        let log_std = g.clamp(ls, self.cfg.log_std_min, self.cfg.log_std_max);
+        ActorOut {
+            mean,
+            log_std,
+            hidden: None,
+        }
+    }
+    fn critic(&self, g: &mut Graph, obs: Var, _: Option<Memory<'_>>) -> CriticOut {
+        CriticOut {
+            value: self.critic.forward(g, obs),
+            hidden: None,
+        }
+    }
+}
+
+/// The frozen belief encoder/decoder of the rollout: turns raw observations `(o_p, noisy heights)`
+/// and the GRU states into the fine-tuning actor observation `[o_p | b̄ | Var]` (`[o_p | b̄]` for the
+/// baseline).
+pub struct BeliefObserver {
+    student: Student,
+    state: StudentState,
+    infer: StudentInference,
+    mode: InferenceMode,
+    rng: ChaCha8Rng,
+}
+
+impl BeliefObserver {
+    /// An observer for `num_envs` envs running `student` (a frozen copy) in `mode`, masks from
+    /// `rng`.
+    pub fn new(student: Student, num_envs: usize, mode: InferenceMode, rng: ChaCha8Rng) -> Self {
+        Self {
+            state: StudentState::new(&student, num_envs),
+            infer: StudentInference::new(),
+            student,
+            mode,
+            rng,
+        }
+    }
+
+    /// The frozen student.
+    pub fn student(&self) -> &Student {
+        &self.student
+    }
+
+    /// The GRU states `[K, N, H]`.
+    pub fn state(&self) -> &StudentState {
+        &self.state
+    }
+
+    /// The GRU states, mutable (checkpoint restore).
+    pub fn state_mut(&mut self) -> &mut StudentState {
+        &mut self.state
+    }
+
+    /// The actor observation size.
+    pub fn obs_dim(&self) -> usize {
+        self.student.config().action_input()
+    }
+
+    /// One step: `proprio: [N, 133]`, `heights: [N, 208]` → `out: [N, obs_dim]`; advances the GRU
+    /// states.
+    ///
+    /// # Errors
+    /// If an observation is not finite (nothing is updated).
+    ///
+    /// # Panics
+    /// If the slices do not have N rows.
+    #[track_caller]
+    pub fn observe(&mut self, proprio: &[f32], heights: &[f32], out: &mut [f32]) -> Result<()> {
+        let n = self.state.num_envs();
+        let (bd, dim) = (self.student.config().belief_dim(), self.obs_dim());
+        assert_eq!(
+            out.len(),
+            n * dim,
+            "BeliefObserver::observe: output of {} values for {n} envs × {dim}",
+            out.len()
+        );
+        let o = self.infer.step(
+            &self.student,
+            &mut self.state,
+            proprio,
+            heights,
+            self.mode,
+            &mut self.rng,
+        )?;
+        for e in 0..n {
+            let row = &mut out[e * dim..(e + 1) * dim];
+            row[..PROPRIO_DIM].copy_from_slice(&proprio[e * PROPRIO_DIM..(e + 1) * PROPRIO_DIM]);
+            row[PROPRIO_DIM..PROPRIO_DIM + bd]
+                .copy_from_slice(&o.belief_mean[e * bd..(e + 1) * bd]);
+            if dim > PROPRIO_DIM + bd {
+                row[PROPRIO_DIM + bd..]
+                    .copy_from_slice(&o.total_variance[e * HEIGHTS_DIM..(e + 1) * HEIGHTS_DIM]);
+            }
+        }
+        Ok(())
+    }
+
+    /// [`BeliefObserver::observe`] on raw rows `[N, 133 + 208]` = `[o_p | noisy heights]`.
+    ///
+    /// # Errors
+    /// As [`BeliefObserver::observe`].
+    pub fn observe_raw(&mut self, raw: &[f32], out: &mut [f32]) -> Result<()> {
+        let n = self.state.num_envs();
+        let mut p = Vec::with_capacity(n * PROPRIO_DIM);
+        let mut h = Vec::with_capacity(n * HEIGHTS_DIM);
+        for row in raw.chunks_exact(RAW_ACTOR_DIM) {
+            p.extend_from_slice(&row[..PROPRIO_DIM]);
+            h.extend_from_slice(&row[PROPRIO_DIM..]);
+        }
+        self.observe(&p, &h, out)
+    }
+}
+
+/// A [`VecEnv`] over a raw env (actor `[o_p | h~]`, critic `[o_p | h* | s]`) whose actor observation
+/// is the [`BeliefObserver`]'s `[o_p | b̄ | Var]`. GRU states are zeroed for envs whose episode ended
+/// before the first observation of the next one is encoded. The actor rows of `final_obs` are left
+/// zero (the runner bootstraps from the critic rows only).
+pub struct BeliefEnv<E> {
+    /// The raw env.
+    pub inner: E,
+    /// The frozen encoder and its states.
+    pub observer: BeliefObserver,
+    obs: Observations,
+    result: StepResult,
+    done: Vec<bool>,
+}
+
+impl<E: VecEnv> BeliefEnv<E> {
+    /// Wrap `inner`.
+    ///
+    /// # Errors
+    /// If the inner env's groups are not `actor` 341 and `critic` 391, or the observer has another
+    /// number of envs.
+    pub fn new(inner: E, observer: BeliefObserver) -> Result<Self> {
+        let n = inner.num_envs();
+        let o = inner.observations();
+        if o.dim(ACTOR) != Some(RAW_ACTOR_DIM) {
+            return Err(bad(
+                "env.actor",
+                format!(
+                    "{:?} features, expected [o_p | h~] = {RAW_ACTOR_DIM}",
+                    o.dim(ACTOR)
+                ),
+            ));
+        }
+        if o.dim(CRITIC) != Some(TEACHER_OBS_DIM) {
+            return Err(bad(
+                "env.critic",
+                format!("{:?} features, expected {TEACHER_OBS_DIM}", o.dim(CRITIC)),
+            ));
+        }
+        if observer.state().num_envs() != n {
+            return Err(bad(
+                "env.num_envs",
+                format!("{n} envs, the observer has {}", observer.state().num_envs()),
+            ));
+        }
+        let groups = [(ACTOR, observer.obs_dim()), (CRITIC, TEACHER_OBS_DIM)];
+        Ok(Self {
+            obs: Observations::new(n, &groups),
+            result: StepResult::new(n, &groups),
+            done: vec![false; n],
+            inner,
+            observer,
+        })
+    }
+
+    fn encode(&mut self, into_result: bool) {
+        let src = self.inner.observations();
+        let raw = src.get(ACTOR).to_vec();
+        let critic = src.get(CRITIC).to_vec();
+        let dst = if into_result {
+            &mut self.result.obs
+        } else {
+            &mut self.obs
+        };
+        if self.observer.observe_raw(&raw, dst.get_mut(ACTOR)).is_err() {
+            // a non-finite raw observation: pass NaN on so that the runner quarantines the env
+            dst.get_mut(ACTOR).fill(f32::NAN);
+        }
+        dst.get_mut(CRITIC).copy_from_slice(&critic);
+    }
+}
+
+impl<E: VecEnv> VecEnv for BeliefEnv<E> {
+    fn num_envs(&self) -> usize {
+        self.inner.num_envs()
+    }
+    fn action_dim(&self) -> usize {
+        self.inner.action_dim()
+    }
+    fn seed(&mut self, seed: u64) {
+        self.inner.seed(seed);
+    }
+    fn reset(&mut self) -> &Observations {
+        self.inner.reset();
+        self.observer.state_mut().reset_all();
+        self.encode(false);
+        &self.obs
+    }
+    fn observations(&self) -> &Observations {
+        &self.obs
+    }
+    fn step(&mut self, actions: &[f32]) -> &StepResult {
+        let r = self.inner.step(actions);
+        for (i, d) in self.done.iter_mut().enumerate() {
+            *d = r.terminated[i] || r.truncated[i];
+        }
+        self.result.rewards.copy_from_slice(&r.rewards);
+        self.result.terminated.copy_from_slice(&r.terminated);
+        self.result.truncated.copy_from_slice(&r.truncated);
+        self.result
+            .final_obs
+            .get_mut(CRITIC)
+            .copy_from_slice(r.final_obs.get(CRITIC));
+        self.observer.state_mut().reset(&self.done);
+        self.encode(true);
+        self.obs = self.result.obs.clone();
+        &self.result
+    }
+    fn reset_env(&mut self, env: usize) {
+        self.inner.reset_env(env);
+        let mut mask = vec![false; self.num_envs()];
+        mask[env] = true;
+        self.observer.state_mut().reset(&mask);
+        // re-encode every env would advance all GRUs: only this env's row is refreshed, with its
+        // state zeroed, from a copy of the observer
+        let raw = self.inner.observations().get(ACTOR).to_vec();
+        let mut tmp = vec![0.0; self.obs.get(ACTOR).len()];
+        let saved = self.observer.state().clone();
+        if self.observer.observe_raw(&raw, &mut tmp).is_ok() {
+            let dim = self.observer.obs_dim();
+            self.obs
+                .row_mut(ACTOR, env)
+                .copy_from_slice(&tmp[env * dim..(env + 1) * dim]);
+            let mut st = saved;
+            // keep the other envs' states as they were; take this env's new state
+            let (k, n, h) = {
+                let d = st.hidden().dims();
+                (d[0], d[1], d[2])
+            };
+            let newh = self.observer.state().hidden().data().to_vec();
+            for m in 0..k {
+                let r = (m * n + env) * h..(m * n + env + 1) * h;
+                st.hidden_mut().data_mut()[r.clone()].copy_from_slice(&newh[r]);
+            }
+            *self.observer.state_mut() = st;
+        }
+        let c = self.inner.observations().row(CRITIC, env).to_vec();
+        self.obs.row_mut(CRITIC, env).copy_from_slice(&c);
+    }
+    fn save_state(&self, ckpt: &mut Checkpoint, prefix: &str) {
+        self.inner.save_state(ckpt, &format!("{prefix}.inner"));
+        ckpt.insert(
+            format!("{prefix}.belief_hidden"),
+            self.observer.state().hidden().clone(),
+        );
+        let n = self.num_envs();
+        let a = self.obs.get(ACTOR);
+        ckpt.insert(
+            format!("{prefix}.actor_obs"),
+            Tensor::from_slice(a, [n, a.len() / n]),
+        );
+        let rng = serde_json::to_string(&RngState::of(&self.observer.rng)).unwrap_or_default();
+        ckpt.set_meta(format!("{prefix}.mask_rng"), rng);
+    }
+    fn load_state(&mut self, ckpt: &Checkpoint, prefix: &str) -> wary_rl::Result<()> {
+        let key = format!("{prefix}.mask_rng");
+        let bad_key = |reason: &str| wary_rl::Error::Checkpoint {
+            path: ckpt.path().into(),
+            reason: format!("`{key}`: {reason}"),
+        };
+        let raw = ckpt.meta(&key).ok_or_else(|| bad_key("missing"))?;
+        let st: RngState = serde_json::from_str(raw).map_err(|e| bad_key(&e.to_string()))?;
+        let rng = st.restore().ok_or_else(|| bad_key("malformed"))?;
+        let dims = self.observer.state().hidden().dims().to_vec();
+        let h = ckpt
+            .tensor_shaped(&format!("{prefix}.belief_hidden"), &dims)?
+            .clone();
+        let n = self.num_envs();
+        let obs_dims = [n, self.observer.obs_dim()];
+        let a = ckpt
+            .tensor_shaped(&format!("{prefix}.actor_obs"), &obs_dims)?
+            .clone();
+        self.inner.load_state(ckpt, &format!("{prefix}.inner"))?;
+        self.observer
+            .state_mut()
+            .hidden_mut()
+            .data_mut()
+            .copy_from_slice(h.data());
+        self.observer.rng = rng;
+        self.obs.get_mut(ACTOR).copy_from_slice(a.data());
+        let c = self.inner.observations().get(CRITIC).to_vec();
+        self.obs.get_mut(CRITIC).copy_from_slice(&c);
+        Ok(())
+    }
+}

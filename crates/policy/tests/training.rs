@@ -1,0 +1,369 @@
+//! Contract of the training steps on a synthetic setting (no physics).
+//!
+//! A hidden variable `z ~ U(−1, 1)` is drawn per episode; the true heights are `z` plus a fixed
+//! pattern, the privileged state is `z·cos(0.7 i)`, and the teacher acts `a_i = z·cos(i)`. The student sees
+//! the heights through noise made of a part common to all points of a step (which only averaging over
+//! time removes) and an independent part per point, each with σ = 0.02 in quiet episodes and σ = 1.0 in noisy ones (half of them, at random).
+//!
+//! - Distillation (tiny config, 600 chunks of 8 steps × 16 envs, truncated BPTT across chunks, a few
+//!   seconds) drives the action MSE on quiet episodes below 0.02 (the teacher actions' variance is
+//!   about 0.17) and cuts the training action loss by 4×, and the predicted total height variance
+//!   (mean over the 208 points, from steps 4.. of fresh episodes) is at least twice as high in noisy
+//!   episodes as in quiet ones.
+//! - Fine-tuning with PPO on the same task (through `BeliefEnv`) runs, keeps the frozen belief
+//!   encoder bit-identical and changes the action net.
+
+use rand::{Rng, RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use wary_nn::{Checkpoint, Tensor};
+use wary_policy::finetune::RAW_ACTOR_DIM;
+use wary_policy::obs::{ACTION_DIM, HEIGHTS_DIM, PRIVILEGED_DIM, PROPRIO_DIM, TEACHER_OBS_DIM};
+use wary_policy::{
+    BeliefEnv, BeliefObserver, DistillBatch, DistillConfig, Distiller, FinetuneConfig,
+    FinetunePolicy, InferenceMode, Student, StudentConfig, StudentInference, StudentState,
+};
+use wary_rl::actor_critic::Policy;
+use wary_rl::config::RunnerConfig;
+use wary_rl::envs::{Batched, Env};
+use wary_rl::ppo::PpoConfig;
+use wary_rl::runner::Runner;
+use wary_uncertainty::LogVarRange;
+
+const EPISODE: usize = 16;
+const QUIET: f32 = 0.02;
+const NOISY: f32 = 1.0;
+
+fn tiny() -> StudentConfig {
+    StudentConfig {
+        extero_hidden: vec![16],
+        extero_out: 4,
+        members: 2,
+        dropout_passes: 2,
+        gru_hidden: 16,
+        belief_hidden: 16,
+        decoder_hidden: 32,
+        action_hidden: vec![32],
+        // σ ≥ 0.05: the targets are exact functions of z, so the NLL would otherwise drive s to the
+        // default bound −10 and the clipped gradients would be all e^{-s}(ŷ − y)
+        log_var: LogVarRange {
+            min: -6.0,
+            ..LogVarRange::default()
+        },
+        ..StudentConfig::default()
+    }
+}
+
+fn teacher(z: f32, a: &mut [f32]) {
+    for (i, v) in a.iter_mut().enumerate() {
+        *v = z * (i as f32).cos();
+    }
+}
+
+/// One synthetic episode's state.
+#[derive(Clone, Debug, Default)]
+struct Synth {
+    z: f32,
+    sigma: f32,
+    t: usize,
+    offset: f32,
+    point: Vec<f32>,
+}
+
+impl Synth {
+    fn reset(&mut self, rng: &mut (impl Rng + ?Sized)) {
+        self.z = rng.random_range(-1.0..1.0);
+        self.sigma = if rng.random::<bool>() { NOISY } else { QUIET };
+        self.t = 0;
+        self.point.resize(HEIGHTS_DIM, 0.0);
+        self.next(rng);
+    }
+    fn next(&mut self, rng: &mut (impl Rng + ?Sized)) {
+        let n: f32 = rand_distr::Distribution::sample(&rand_distr::StandardNormal, rng);
+        self.offset = self.sigma * n;
+        for v in self.point.iter_mut() {
+            let n: f32 = rand_distr::Distribution::sample(&rand_distr::StandardNormal, rng);
+            *v = self.sigma * n;
+        }
+    }
+    fn proprio(&self, p: &mut [f32]) {
+        p.fill(0.0);
+        p[0] = 1.0;
+        p[1] = self.t as f32 / EPISODE as f32;
+    }
+    fn true_heights(&self, h: &mut [f32]) {
+        for (j, v) in h.iter_mut().enumerate() {
+            *v = self.z + 0.1 * (j as f32 * 0.3).sin();
+        }
+    }
+    fn noisy_heights(&self, h: &mut [f32]) {
+        self.true_heights(h);
+        for (v, p) in h.iter_mut().zip(&self.point) {
+            *v += self.offset + p;
+        }
+    }
+    fn privileged(&self, s: &mut [f32]) {
+        for (i, v) in s.iter_mut().enumerate() {
+            *v = self.z * (0.7 * i as f32).cos();
+        }
+    }
+}
+
+#[test]
+fn distillation_learns_the_teacher_and_the_variance_follows_the_noise() {
+    let (b, t_len) = (16, 8);
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let mut student = Student::new(&tiny(), &mut rng).unwrap();
+    let cfg = DistillConfig {
+        learning_rate: 3e-3,
+        ..DistillConfig::default()
+    };
+    let mut dist = Distiller::new(cfg, &student, b).unwrap();
+    let mut envs = vec![Synth::default(); b];
+    envs.iter_mut().for_each(|e| e.reset(&mut rng));
+    let r = t_len * b;
+    let (mut p, mut h, mut th, mut s, mut a, mut resets) = (
+        vec![0.0; r * PROPRIO_DIM],
+        vec![0.0; r * HEIGHTS_DIM],
+        vec![0.0; r * HEIGHTS_DIM],
+        vec![0.0; r * PRIVILEGED_DIM],
+        vec![0.0; r * ACTION_DIM],
+        vec![0.0; r],
+    );
+    let mut first = None;
+    let mut last = Default::default();
+    for _ in 0..600 {
+        for t in 0..t_len {
+            for (j, e) in envs.iter_mut().enumerate() {
+                let i = t * b + j;
+                resets[i] = if e.t == 0 { 1.0 } else { 0.0 };
+                e.proprio(&mut p[i * PROPRIO_DIM..(i + 1) * PROPRIO_DIM]);
+                e.noisy_heights(&mut h[i * HEIGHTS_DIM..(i + 1) * HEIGHTS_DIM]);
+                e.true_heights(&mut th[i * HEIGHTS_DIM..(i + 1) * HEIGHTS_DIM]);
+                e.privileged(&mut s[i * PRIVILEGED_DIM..(i + 1) * PRIVILEGED_DIM]);
+                teacher(e.z, &mut a[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
+                e.t += 1;
+                if e.t == EPISODE {
+                    e.reset(&mut rng);
+                } else {
+                    e.next(&mut rng);
+                }
+            }
+        }
+        let batch = DistillBatch {
+            steps: t_len,
+            envs: b,
+            proprio: &p,
+            heights: &h,
+            true_heights: &th,
+            privileged: &s,
+            teacher_actions: &a,
+            resets: &resets,
+        };
+        last = dist.step(&mut student, &batch).unwrap();
+        first.get_or_insert(last);
+    }
+    let first = first.unwrap();
+    assert!(
+        last.action < first.action / 4.0 && last.heights_nll < first.heights_nll,
+        "first {first:?}, last {last:?}"
+    );
+
+    // evaluate with the control step: fresh episodes, every mode's variance from its own passes
+    let n = 32;
+    let mut st = StudentState::new(&student, n);
+    let mut inf = StudentInference::new();
+    let mut eval = vec![Synth::default(); n];
+    eval.iter_mut().for_each(|e| e.reset(&mut rng));
+    let (mut p, mut h) = (vec![0.0; n * PROPRIO_DIM], vec![0.0; n * HEIGHTS_DIM]);
+    let mut teach = vec![0.0; ACTION_DIM];
+    let (mut quiet_err, mut quiet_n) = (0.0f64, 0usize);
+    let (mut var_q, mut var_n) = ((0.0f64, 0usize), (0.0f64, 0usize));
+    let mode = InferenceMode::configured(&student);
+    for t in 0..EPISODE {
+        for (j, e) in eval.iter().enumerate() {
+            e.proprio(&mut p[j * PROPRIO_DIM..(j + 1) * PROPRIO_DIM]);
+            e.noisy_heights(&mut h[j * HEIGHTS_DIM..(j + 1) * HEIGHTS_DIM]);
+        }
+        let out = inf.step(&student, &mut st, &p, &h, mode, &mut rng).unwrap();
+        for (j, e) in eval.iter_mut().enumerate() {
+            if t >= 4 {
+                let v: f64 = out.total_variance[j * HEIGHTS_DIM..(j + 1) * HEIGHTS_DIM]
+                    .iter()
+                    .map(|x| *x as f64)
+                    .sum::<f64>()
+                    / HEIGHTS_DIM as f64;
+                let slot = if e.sigma == QUIET {
+                    &mut var_q
+                } else {
+                    &mut var_n
+                };
+                slot.0 += v;
+                slot.1 += 1;
+                if e.sigma == QUIET {
+                    teacher(e.z, &mut teach);
+                    let a = &out.actions[j * ACTION_DIM..(j + 1) * ACTION_DIM];
+                    quiet_err += a
+                        .iter()
+                        .zip(&teach)
+                        .map(|(x, y)| ((x - y) as f64).powi(2))
+                        .sum::<f64>()
+                        / ACTION_DIM as f64;
+                    quiet_n += 1;
+                }
+            }
+            e.t += 1;
+            e.next(&mut rng);
+        }
+    }
+    let quiet_mse = quiet_err / quiet_n.max(1) as f64;
+    let (vq, vn) = (
+        var_q.0 / var_q.1.max(1) as f64,
+        var_n.0 / var_n.1.max(1) as f64,
+    );
+    eprintln!(
+        "quiet action MSE {quiet_mse:.4}, variance quiet {vq:.4} noisy {vn:.4}, last {last:?}"
+    );
+    assert!(quiet_n > 0 && var_q.1 > 0 && var_n.1 > 0);
+    assert!(quiet_mse < 0.02, "quiet-episode action MSE {quiet_mse}");
+    assert!(vn >= 2.0 * vq, "variance noisy {vn} vs quiet {vq}");
+}
+
+/// The synthetic task as a raw env for fine-tuning: actor `[o_p | h~]`, critic `[o_p | h* | s]`,
+/// reward `−mean((a − a_T)²)`.
+#[derive(Clone, Debug, Default)]
+struct SynthEnv(Synth);
+
+impl Env for SynthEnv {
+    fn actor_dim(&self) -> usize {
+        RAW_ACTOR_DIM
+    }
+    fn critic_dim(&self) -> usize {
+        TEACHER_OBS_DIM
+    }
+    fn action_dim(&self) -> usize {
+        ACTION_DIM
+    }
+    fn max_episode_steps(&self) -> usize {
+        EPISODE
+    }
+    fn reset(&mut self, rng: &mut ChaCha8Rng) {
+        self.0.reset(rng);
+    }
+    fn step(&mut self, action: &[f32], rng: &mut ChaCha8Rng) -> (f32, bool) {
+        let mut a = [0.0; ACTION_DIM];
+        teacher(self.0.z, &mut a);
+        let r = -action
+            .iter()
+            .zip(&a)
+            .map(|(x, y)| (x - y).powi(2))
+            .sum::<f32>()
+            / ACTION_DIM as f32;
+        self.0.t += 1;
+        self.0.next(rng);
+        (r, false)
+    }
+    fn observe(&self, actor: &mut [f32], critic: &mut [f32]) {
+        self.0.proprio(&mut actor[..PROPRIO_DIM]);
+        self.0.noisy_heights(&mut actor[PROPRIO_DIM..]);
+        self.0.proprio(&mut critic[..PROPRIO_DIM]);
+        self.0
+            .true_heights(&mut critic[PROPRIO_DIM..PROPRIO_DIM + HEIGHTS_DIM]);
+        self.0.privileged(&mut critic[PROPRIO_DIM + HEIGHTS_DIM..]);
+    }
+    fn state(&self) -> Vec<f64> {
+        let s = &self.0;
+        vec![s.z as f64, s.sigma as f64, s.t as f64, s.offset as f64]
+    }
+    fn set_state(&mut self, st: &[f64]) -> bool {
+        if st.len() != 4 {
+            return false;
+        }
+        self.0 = Synth {
+            z: st[0] as f32,
+            sigma: st[1] as f32,
+            t: st[2] as usize,
+            offset: st[3] as f32,
+            point: vec![0.0; HEIGHTS_DIM],
+        };
+        true
+    }
+}
+
+#[test]
+fn finetuning_keeps_the_belief_frozen_and_changes_the_action_net() {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let student = Student::new(&tiny(), &mut rng).unwrap();
+    let frozen: Vec<(String, Tensor)> = student
+        .params()
+        .iter()
+        .map(|(_, n, t)| (n.to_string(), t.clone()))
+        .collect();
+    let n = 8;
+    let inner = Batched::new(n, 0, |_| SynthEnv::default());
+    let observer = BeliefObserver::new(
+        student.clone(),
+        n,
+        InferenceMode::configured(&student),
+        ChaCha8Rng::seed_from_u64(2),
+    );
+    let env = BeliefEnv::new(inner, observer).unwrap();
+    let policy = FinetunePolicy::new(&student, &FinetuneConfig::default(), &mut rng).unwrap();
+    assert_eq!(policy.actor_dim(), 133 + 16 + 208);
+    let actor0: Vec<Tensor> = policy
+        .params()
+        .iter()
+        .filter(|(_, n, _)| n.starts_with("actor."))
+        .map(|(_, _, t)| t.clone())
+        .collect();
+    // the actor starts from the distilled action net
+    let sp = student.params();
+    assert_eq!(
+        &actor0[0],
+        sp.get(sp.id("action.0.weight").unwrap()),
+        "actor.0.weight is not the student's action.0.weight"
+    );
+    let rc = RunnerConfig {
+        num_steps_per_env: 16,
+        seed: 0,
+        ..RunnerConfig::default()
+    };
+    let ppo = PpoConfig {
+        num_mini_batches: 2,
+        num_learning_epochs: 2,
+        ..PpoConfig::default()
+    };
+    let mut runner = Runner::new(env, policy, rc, ppo).unwrap();
+    for _ in 0..2 {
+        runner.step_iteration().unwrap();
+    }
+    for ((n1, t1), (_, n2, t2)) in frozen
+        .iter()
+        .zip(runner.env.observer.student().params().iter())
+    {
+        assert_eq!(n1, n2);
+        assert!(
+            t1.data()
+                .iter()
+                .zip(t2.data())
+                .all(|(a, b)| a.to_bits() == b.to_bits()),
+            "frozen parameter {n1} changed"
+        );
+    }
+    let actor1: Vec<Tensor> = runner
+        .policy
+        .params()
+        .iter()
+        .filter(|(_, n, _)| n.starts_with("actor."))
+        .map(|(_, _, t)| t.clone())
+        .collect();
+    assert!(
+        actor0.iter().zip(&actor1).any(|(a, b)| a != b),
+        "PPO did not change the action net"
+    );
+    // env state round-trips through a checkpoint (GRU states, encoded observations, mask stream)
+    let mut ckpt = Checkpoint::new();
+    wary_rl::env::VecEnv::save_state(&runner.env, &mut ckpt, "env");
+    let h = runner.env.observer.state().clone();
+    wary_rl::env::VecEnv::load_state(&mut runner.env, &ckpt, "env").unwrap();
+    assert_eq!(runner.env.observer.state(), &h);
+}
