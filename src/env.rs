@@ -100,6 +100,26 @@ impl ObsSpec {
         }
     }
 
+    /// The students': the actor sees `[proprio | heights_noisy]` (what the student's encoder reads,
+    /// wary_policy's `RAW_ACTOR_DIM`), the critic the teacher's `[proprio | heights_true |
+    /// privileged]` (the teacher labels from it in stage 2; the privileged critic of stage 3).
+    pub fn student() -> Self {
+        Self {
+            actor: vec![Part::Proprio, Part::HeightsNoisy],
+            critic: vec![Part::Proprio, Part::HeightsTrue, Part::Privileged],
+        }
+    }
+
+    /// Width of the actor group.
+    pub fn actor_dim(&self) -> usize {
+        Self::dim(&self.actor)
+    }
+
+    /// Width of the critic group.
+    pub fn critic_dim(&self) -> usize {
+        Self::dim(&self.critic)
+    }
+
     fn dim(parts: &[Part]) -> usize {
         parts.iter().map(|p| p.dim()).sum()
     }
@@ -109,6 +129,61 @@ impl ObsSpec {
         g.push((ACTOR, Self::dim(&self.actor)));
         g.push((CRITIC, Self::dim(&self.critic)));
         g
+    }
+}
+
+/// A fixed per-column normalisation of one observation group, `clamp((x − mean) · scale, ±clip)`
+/// computed in f64 exactly as `wary_rl::normalizer::Normalizer::normalize` does, so a group
+/// normalised here equals the same columns normalised by the normaliser it was taken from. Columns
+/// with `scale = 1, mean = 0` pass through.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct GroupNorm {
+    /// Per-column mean.
+    pub mean: Vec<f64>,
+    /// Per-column `1 / (std + eps)`.
+    pub scale: Vec<f64>,
+    /// Clip of the normalised values (infinite: none).
+    pub clip: f32,
+}
+
+impl GroupNorm {
+    /// The identity on `dim` columns.
+    pub fn identity(dim: usize) -> Self {
+        Self {
+            mean: vec![0.0; dim],
+            scale: vec![1.0; dim],
+            clip: f32::INFINITY,
+        }
+    }
+
+    /// Columns `src_cols` of `norm`'s statistics placed at `dst_start..` of a `dim`-column identity.
+    pub fn from_normalizer(
+        norm: &wary_rl::normalizer::Normalizer,
+        src_cols: std::ops::Range<usize>,
+        dim: usize,
+        dst_start: usize,
+    ) -> Self {
+        let mut g = Self::identity(dim);
+        g.clip = norm.clip;
+        for (k, j) in src_cols.enumerate() {
+            g.mean[dst_start + k] = norm.mean()[j];
+            g.scale[dst_start + k] = 1.0 / (norm.var()[j].sqrt() + norm.eps);
+        }
+        g
+    }
+
+    /// Normalise rows `x: [rows, dim]` in place.
+    pub fn apply(&self, x: &mut [f32]) {
+        let d = self.mean.len();
+        for row in x.chunks_exact_mut(d) {
+            for j in 0..d {
+                if self.scale[j] == 1.0 && self.mean[j] == 0.0 {
+                    continue;
+                }
+                let z = ((row[j] as f64 - self.mean[j]) * self.scale[j]) as f32;
+                row[j] = z.clamp(-self.clip, self.clip);
+            }
+        }
     }
 }
 
@@ -164,6 +239,8 @@ pub struct TaskEnv {
     built_with: u64,
     fresh: bool,
     parts: [Vec<f32>; 5],
+    /// Fixed normalisation of the actor and critic groups.
+    norms: [Option<GroupNorm>; 2],
     res: StepResult,
     stats: EnvStats,
 }
@@ -211,6 +288,7 @@ impl TaskEnv {
             built_with: seed,
             fresh: true,
             parts,
+            norms: [None, None],
             stats: EnvStats::default(),
         };
         env.observe_into_obs();
@@ -245,6 +323,23 @@ impl TaskEnv {
     /// The observation spec.
     pub fn spec(&self) -> &ObsSpec {
         &self.spec
+    }
+
+    /// Normalise the actor (`critic = false`) or critic group with `norm` from now on (stages 2 and 3
+    /// feed the students the teacher's statistics).
+    ///
+    /// # Panics
+    /// If `norm` does not have the group's width.
+    #[track_caller]
+    pub fn set_group_norm(&mut self, critic: bool, norm: GroupNorm) {
+        let dim = if critic {
+            self.spec.critic_dim()
+        } else {
+            self.spec.actor_dim()
+        };
+        assert_eq!(norm.mean.len(), dim, "set_group_norm: the group has {dim} columns");
+        self.norms[critic as usize] = Some(norm);
+        compose(&self.parts, &self.spec, &self.norms, &mut self.res.obs);
     }
 
     /// Re-read every observation of the current state (after changing the task from outside).
@@ -315,15 +410,23 @@ impl TaskEnv {
     /// Observe and write every group of `res.obs`.
     fn observe_into_obs(&mut self) {
         self.observe_parts();
-        compose(&self.parts, &self.spec, &mut self.res.obs);
+        compose(&self.parts, &self.spec, &self.norms, &mut self.res.obs);
     }
 }
 
-fn compose(parts: &[Vec<f32>; 5], spec: &ObsSpec, obs: &mut Observations) {
+fn compose(
+    parts: &[Vec<f32>; 5],
+    spec: &ObsSpec,
+    norms: &[Option<GroupNorm>; 2],
+    obs: &mut Observations,
+) {
     for p in Part::ALL {
         obs.get_mut(p.name()).copy_from_slice(&parts[p.index()]);
     }
-    for (group, list) in [(ACTOR, &spec.actor), (CRITIC, &spec.critic)] {
+    for (k, (group, list)) in [(ACTOR, &spec.actor), (CRITIC, &spec.critic)]
+        .into_iter()
+        .enumerate()
+    {
         let dim = ObsSpec::dim(list);
         let out = obs.get_mut(group);
         for (i, row) in out.chunks_exact_mut(dim).enumerate() {
@@ -333,6 +436,9 @@ fn compose(parts: &[Vec<f32>; 5], spec: &ObsSpec, obs: &mut Observations) {
                 row[at..at + d].copy_from_slice(&parts[p.index()][i * d..(i + 1) * d]);
                 at += d;
             }
+        }
+        if let Some(norm) = &norms[k] {
+            norm.apply(out);
         }
     }
 }
@@ -492,7 +598,7 @@ impl VecEnv for TaskEnv {
         for (dst, src) in self.parts.iter_mut().zip(parts) {
             *dst = src;
         }
-        compose(&self.parts, &self.spec, &mut self.res.obs);
+        compose(&self.parts, &self.spec, &self.norms, &mut self.res.obs);
         self.seed = seed;
         self.built_with = seed;
         self.fresh = false;

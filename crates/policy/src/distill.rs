@@ -244,6 +244,21 @@ impl Distiller {
         &self.hidden
     }
 
+    /// Replace the carried GRU states (restoring a checkpoint).
+    ///
+    /// # Errors
+    /// If `hidden` is not `[K, B, H]` of this distiller.
+    pub fn set_hidden(&mut self, hidden: Tensor) -> Result<()> {
+        if hidden.dims() != self.hidden.dims() {
+            return Err(bad(
+                "distiller.hidden",
+                format!("shape {:?}, expected {:?}", hidden.dims(), self.hidden.dims()),
+            ));
+        }
+        self.hidden = hidden;
+        Ok(())
+    }
+
     /// Zero every carried state (e.g. a new set of episodes).
     pub fn reset_hidden(&mut self) {
         self.hidden.data_mut().fill(0.0);
