@@ -13,10 +13,17 @@
 //!
 //! For the baseline student the actor observation is `[o_p | b̄]` (373).
 //!
-//! Unfreezing: the belief encoder lives in the [`BeliefEnv`], outside the PPO parameters, so it cannot
-//! be trained by this policy; [`FinetuneConfig::train_action_net`] = `false` freezes the action net
-//! too (critic warm-up). Training the encoder in stage 3 would need the recurrent path (BPTT over the
-//! rollout with the stored masks) and is not implemented.
+//! [`FinetuneConfig::train_action_net`] = `false` freezes the action net too (critic warm-up).
+//!
+//! Unfreezing: [`UnfrozenPolicy`] is the same stage with the belief encoder/decoder trainable. It is a
+//! recurrent [`Policy`] on the raw observation `[o_p | h~]` (use the raw env directly, no
+//! [`BeliefEnv`]) whose state is the K member GRU states (`hidden_dim = K·H`), so PPO runs truncated
+//! BPTT over the rollout window. Its passes run with dropout off (`M = K`): the log-probabilities of the
+//! update must reproduce the rollout's, which fresh dropout masks would not. The variance input is
+//! detached, as in distillation, so the decoders get no gradient and stay as distilled while the
+//! encoder they read moves: the variance is no longer held to eq. 1 (the reason the frozen variant is
+//! the default). Use a smaller learning rate than for the frozen variant: the GRUs move the whole
+//! belief at once.
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -29,7 +36,7 @@ use wary_rl::rng::RngState;
 use crate::error::{Result, bad};
 use crate::inference::{InferenceMode, StudentInference, StudentState};
 use crate::obs::{ACTION_DIM, HEIGHTS_DIM, PROPRIO_DIM, TEACHER_OBS_DIM};
-use crate::student::Student;
+use crate::student::{Dropout, Student};
 use crate::teacher::{check_log_std, check_widths};
 
 /// The raw actor observation the [`BeliefEnv`] reads from its inner env: `[o_p | noisy heights]`.
@@ -489,5 +496,173 @@ impl<E: VecEnv> VecEnv for BeliefEnv<E> {
         let c = self.inner.observations().get(CRITIC).to_vec();
         self.obs.get_mut(CRITIC).copy_from_slice(&c);
         Ok(())
+    }
+}
+
+/// Fine-tuning with the belief encoder/decoder trainable (see the [module docs](self)): a recurrent
+/// policy on `[o_p | h~]` (341) with state `[B, K·H]` (member-major inside a row), actor = the
+/// student's belief step (dropout off) and action net, critic on `[o_p | h* | s]` (391).
+///
+/// Parameter names: the student's (`extero.*`, `belief.*`, `decoder.*`, `action.*`), `critic.*`,
+/// `log_std`.
+#[derive(Clone, Debug)]
+pub struct UnfrozenPolicy {
+    store: ParamStore,
+    /// Layer handles; its parameter ids index `store` (the student's own store is not used).
+    student: Student,
+    critic: Mlp,
+    log_std: ParamId,
+    cfg: FinetuneConfig,
+}
+
+impl UnfrozenPolicy {
+    /// A policy starting from `student` (all of its weights) with a new critic.
+    ///
+    /// # Errors
+    /// If the config is invalid.
+    pub fn new(
+        student: &Student,
+        cfg: &FinetuneConfig,
+        rng: &mut (impl Rng + ?Sized),
+    ) -> Result<Self> {
+        cfg.validate()?;
+        // the student's parameters keep their ids: they come first, in the same order
+        let mut store = student.params().clone();
+        let mut cd = vec![TEACHER_OBS_DIM];
+        cd.extend_from_slice(&cfg.critic_hidden);
+        cd.push(1);
+        let i = Init::TorchDefault;
+        let critic = Mlp::new(&mut store, "critic", &cd, Activation::Elu, i, i, rng);
+        let log_std = store.add(
+            "log_std",
+            Tensor::full([1, ACTION_DIM], cfg.init_noise_std.ln()),
+        );
+        Ok(Self {
+            store,
+            student: student.clone(),
+            critic,
+            log_std,
+            cfg: cfg.clone(),
+        })
+    }
+
+    /// The student with the fine-tuned weights (all of them).
+    pub fn student(&self) -> Student {
+        let mut s = self.student.clone();
+        let ids: Vec<ParamId> = self.student.params().ids().collect();
+        for id in ids {
+            s.params_mut()
+                .get_mut(id)
+                .data_mut()
+                .copy_from_slice(self.store.get(id).data());
+        }
+        s
+    }
+}
+
+/// `[B, K·H]` ↔ `[K, B, H]` row orders for `gather_rows` on the `[B·K, H]` / `[K·B, H]` views.
+fn member_major(k: usize, b: usize) -> Vec<usize> {
+    (0..k)
+        .flat_map(|m| (0..b).map(move |j| j * k + m))
+        .collect()
+}
+
+fn env_major(k: usize, b: usize) -> Vec<usize> {
+    (0..b)
+        .flat_map(|j| (0..k).map(move |m| m * b + j))
+        .collect()
+}
+
+impl Policy for UnfrozenPolicy {
+    fn params(&self) -> &ParamStore {
+        &self.store
+    }
+    fn params_mut(&mut self) -> &mut ParamStore {
+        &mut self.store
+    }
+    fn actor_dim(&self) -> usize {
+        RAW_ACTOR_DIM
+    }
+    fn critic_dim(&self) -> usize {
+        TEACHER_OBS_DIM
+    }
+    fn action_dim(&self) -> usize {
+        ACTION_DIM
+    }
+    fn hidden_dim(&self) -> usize {
+        self.student.members() * self.student.hidden()
+    }
+    /// `obs: [T·B, 341]` time-major with `mem` (required: this policy is recurrent).
+    ///
+    /// # Panics
+    /// Without a [`Memory`].
+    fn actor(&self, g: &mut Graph, obs: Var, mem: Option<Memory<'_>>) -> ActorOut {
+        let mem = mem.expect("UnfrozenPolicy::actor: recurrent policy called without a Memory");
+        let s = &self.student;
+        let (k, hs) = (s.members(), s.hidden());
+        let b = g.shape(mem.h0).rows();
+        let h0 = g.reshape(mem.h0, [b * k, hs]);
+        let h0 = g.gather_rows(h0, &member_major(k, b));
+        let mut h = g.reshape(h0, [k, b, hs]);
+        let mut means = Vec::with_capacity(mem.steps);
+        for t in 0..mem.steps {
+            if let Some(r) = mem.resets {
+                let flags = &r[t * b..(t + 1) * b];
+                if flags.iter().any(|&f| f != 0.0) {
+                    let keep = g.constant_with([k * b, 1], |kv| {
+                        for (i, v) in kv.iter_mut().enumerate() {
+                            *v = 1.0 - flags[i % b];
+                        }
+                    });
+                    h = g.mul(h, keep);
+                }
+            }
+            let x = g.slice_rows(obs, t * b, b);
+            let op = g.slice(x, 0, PROPRIO_DIM);
+            let ht = g.slice(x, PROPRIO_DIM, HEIGHTS_DIM);
+            let bv = s.belief_step(g, op, ht, h, 1, &mut Dropout::Off, &[], false);
+            h = bv.hidden;
+            let var = s.config().variance_input.then(|| {
+                // eq. 3 over the K passes, in the graph, detached
+                let mu = g.slice(bv.heights, 0, HEIGHTS_DIM);
+                let mu = g.reshape(mu, [k, b * HEIGHTS_DIM]);
+                let mean = g.mean_axis(mu, 0);
+                let dev = g.sub(mu, mean);
+                let dev = g.square(dev);
+                let epi = g.mean_axis(dev, 0);
+                let ls = g.slice(bv.heights, HEIGHTS_DIM, HEIGHTS_DIM);
+                let ls = s.config().log_var.apply(g, ls);
+                let v = g.exp(ls);
+                let v = g.reshape(v, [k, b * HEIGHTS_DIM]);
+                let ale = g.mean_axis(v, 0);
+                let tot = g.add(epi, ale);
+                let tot = g.reshape(tot, [b, HEIGHTS_DIM]);
+                g.stop_gradient(tot)
+            });
+            means.push(s.act(g, op, bv.belief_mean, var));
+        }
+        let mean = if means.len() == 1 {
+            means[0]
+        } else {
+            g.concat_rows(&means)
+        };
+        let hk = g.reshape(h, [k * b, hs]);
+        let hb = g.gather_rows(hk, &env_major(k, b));
+        let hidden = g.reshape(hb, [b, k * hs]);
+        let ls = g.param(self.log_std);
+        let log_std = g.clamp(ls, self.cfg.log_std_min, self.cfg.log_std_max);
+        ActorOut {
+            mean,
+            log_std,
+            hidden: Some(hidden),
+        }
+    }
+    /// Feed-forward on the privileged observation; a given [`Memory`]'s state is passed through
+    /// unchanged (the runner keeps a critic state of `hidden_dim` for every recurrent policy).
+    fn critic(&self, g: &mut Graph, obs: Var, mem: Option<Memory<'_>>) -> CriticOut {
+        CriticOut {
+            value: self.critic.forward(g, obs),
+            hidden: mem.map(|m| m.h0),
+        }
     }
 }

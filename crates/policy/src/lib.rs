@@ -70,7 +70,8 @@
 //! - [`distill`]: [`Distiller`] (stage 2): action MSE + λ_h·NLL(heights) + λ_s·NLL(privileged),
 //!   truncated BPTT with carried states, per-member column subsets, Adam.
 //! - [`finetune`]: [`FinetunePolicy`] (stage 3) and [`BeliefEnv`] / [`BeliefObserver`], which turn raw
-//!   observations and GRU states into the actor observation `[o_p | b̄ | Var]`.
+//!   observations and GRU states into the actor observation `[o_p | b̄ | Var]`; [`UnfrozenPolicy`],
+//!   the option with the belief encoder/decoder trainable.
 //!
 //! ## Limitations
 //! - The observation sizes (133, 4 × 52, 50, 16) are fixed in [`obs`]; only network widths, K, D and p
@@ -81,8 +82,9 @@
 //! - Ensemble diversity in distillation comes from independent initialisation, independent dropout
 //!   masks and per-member column subsets of each batch, not from separate minibatch streams (the
 //!   action loss needs all members on the same samples).
-//! - Fine-tuning freezes the belief encoder/decoder (it runs inside [`BeliefEnv`], outside the PPO
-//!   parameters); training it with PPO (BPTT through the GRUs with stored masks) is not implemented.
+//! - Fine-tuning freezes the belief encoder/decoder by default (it runs inside [`BeliefEnv`], outside
+//!   the PPO parameters); [`UnfrozenPolicy`] trains it too, with dropout off in PPO (M = K) and
+//!   without eq. 1 holding its variance calibrated.
 //!   [`BeliefEnv::reset_env`](wary_rl::env::VecEnv::reset_env) re-encodes all envs to refresh one.
 //! - The naive loop supports ELU students only. Single-threaded products (the policy runs one env
 //!   batch per control step).
@@ -97,7 +99,7 @@ pub mod teacher;
 
 pub use distill::{DistillBatch, DistillConfig, DistillLosses, Distiller};
 pub use error::{Error, Result};
-pub use finetune::{BeliefEnv, BeliefObserver, FinetuneConfig, FinetunePolicy};
+pub use finetune::{BeliefEnv, BeliefObserver, FinetuneConfig, FinetunePolicy, UnfrozenPolicy};
 pub use inference::{InferenceMode, StepOutput, StudentInference, StudentState, naive_step};
 pub use student::{Student, StudentConfig};
 pub use teacher::{Teacher, TeacherConfig};

@@ -11,7 +11,8 @@
 //!   (mean over the 208 points, from steps 4.. of fresh episodes) is at least twice as high in noisy
 //!   episodes as in quiet ones.
 //! - Fine-tuning with PPO on the same task (through `BeliefEnv`) runs, keeps the frozen belief
-//!   encoder bit-identical and changes the action net.
+//!   encoder bit-identical and changes the action net; the unfrozen option trains the encoder too,
+//!   recurrently, and its update reproduces the rollout's action distribution (first-minibatch KL ≈ 0).
 
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -21,6 +22,7 @@ use wary_policy::obs::{ACTION_DIM, HEIGHTS_DIM, PRIVILEGED_DIM, PROPRIO_DIM, TEA
 use wary_policy::{
     BeliefEnv, BeliefObserver, DistillBatch, DistillConfig, Distiller, FinetuneConfig,
     FinetunePolicy, InferenceMode, Student, StudentConfig, StudentInference, StudentState,
+    UnfrozenPolicy,
 };
 use wary_rl::actor_critic::Policy;
 use wary_rl::config::RunnerConfig;
@@ -366,4 +368,109 @@ fn finetuning_keeps_the_belief_frozen_and_changes_the_action_net() {
     let h = runner.env.observer.state().clone();
     wary_rl::env::VecEnv::load_state(&mut runner.env, &ckpt, "env").unwrap();
     assert_eq!(runner.env.observer.state(), &h);
+}
+
+#[test]
+fn unfrozen_finetuning_trains_the_encoder_and_reproduces_the_rollout() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let student = Student::new(&tiny(), &mut rng).unwrap();
+    let env = Batched::new(8, 0, |_| SynthEnv::default());
+    let policy = UnfrozenPolicy::new(&student, &FinetuneConfig::default(), &mut rng).unwrap();
+    assert_eq!(policy.hidden_dim(), 2 * 16);
+    let rc = RunnerConfig {
+        num_steps_per_env: 12,
+        seed: 0,
+        ..RunnerConfig::default()
+    };
+    let ppo = PpoConfig {
+        num_mini_batches: 2,
+        num_learning_epochs: 2,
+        ..PpoConfig::default()
+    };
+    let mut runner = Runner::new(env, policy, rc, ppo).unwrap();
+    for _ in 0..2 {
+        let log = runner.step_iteration().unwrap();
+        // 1.6e-4 is the f32 floor of this KL at σ = 0.2: the feed-forward policy above shows the same
+        assert!(
+            log.kl_first.abs() < 1e-3,
+            "update and rollout disagree: first-minibatch KL {}",
+            log.kl_first
+        );
+    }
+    let tuned = runner.policy.student();
+    let w = |s: &Student, n: &str| s.params().get(s.params().id(n).unwrap()).clone();
+    for name in [
+        "extero.0.weight",
+        "belief.gru.weight_hh",
+        "belief.head.2.weight",
+        "action.0.weight",
+    ] {
+        assert_ne!(w(&tuned, name), w(&student, name), "{name} did not change");
+    }
+    // the variance input is detached: the decoders receive no gradient from PPO
+    let name = "decoder.heights.0.weight";
+    assert_eq!(w(&tuned, name), w(&student, name), "{name} changed");
+}
+
+/// The unfrozen actor over a window of T steps equals T single steps with the state carried (the
+/// rollout's way), episode resets included.
+#[test]
+fn unfrozen_actor_window_equals_single_steps() {
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let student = Student::new(&tiny(), &mut rng).unwrap();
+    let policy = UnfrozenPolicy::new(&student, &FinetuneConfig::default(), &mut rng).unwrap();
+    let (t_len, b, hd) = (5, 3, policy.hidden_dim());
+    let obs = Tensor::randn([t_len * b, RAW_ACTOR_DIM], &mut rng);
+    let h0 = Tensor::randn([b, hd], &mut rng);
+    let mut resets = vec![0.0; t_len * b];
+    resets[2 * b + 1] = 1.0;
+    resets[4 * b] = 1.0;
+    let mut tape = wary_nn::Tape::new();
+    let (window, h_last) = {
+        let mut g = tape.no_grad(policy.params());
+        let o = g.input(&obs);
+        let h = g.input(&h0);
+        let mem = wary_rl::actor_critic::Memory {
+            h0: h,
+            resets: Some(&resets),
+            steps: t_len,
+        };
+        let a = policy.actor(&mut g, o, Some(mem));
+        (
+            g.value(a.mean).to_vec(),
+            g.value(a.hidden.unwrap()).to_vec(),
+        )
+    };
+    let mut h = h0.data().to_vec();
+    let mut steps = Vec::new();
+    for t in 0..t_len {
+        let mut g = tape.no_grad(policy.params());
+        let o = g.input_slice(
+            &obs.data()[t * b * RAW_ACTOR_DIM..(t + 1) * b * RAW_ACTOR_DIM],
+            [b, RAW_ACTOR_DIM],
+        );
+        let hv = g.input_slice(&h, [b, hd]);
+        let mem = wary_rl::actor_critic::Memory {
+            h0: hv,
+            resets: Some(&resets[t * b..(t + 1) * b]),
+            steps: 1,
+        };
+        let a = policy.actor(&mut g, o, Some(mem));
+        steps.extend_from_slice(g.value(a.mean));
+        h = g.value(a.hidden.unwrap()).to_vec();
+    }
+    let d = window
+        .iter()
+        .zip(&steps)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max);
+    let dh = h_last
+        .iter()
+        .zip(&h)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max);
+    assert!(
+        d <= 1e-5 && dh <= 1e-5,
+        "window vs steps: actions {d}, hidden {dh}"
+    );
 }
