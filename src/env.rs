@@ -337,7 +337,11 @@ impl TaskEnv {
         } else {
             self.spec.actor_dim()
         };
-        assert_eq!(norm.mean.len(), dim, "set_group_norm: the group has {dim} columns");
+        assert_eq!(
+            norm.mean.len(),
+            dim,
+            "set_group_norm: the group has {dim} columns"
+        );
         self.norms[critic as usize] = Some(norm);
         compose(&self.parts, &self.spec, &self.norms, &mut self.res.obs);
     }

@@ -1,5 +1,6 @@
 //! The training stages of the paper (Fig. 7), as library functions the examples call.
 
+pub mod finetune;
 pub mod student;
 pub mod teacher;
 

@@ -100,7 +100,10 @@ impl Default for DistillStage {
 impl DistillStage {
     /// Check every section; errors name the field.
     pub fn validate(&self) -> anyhow::Result<()> {
-        anyhow::ensure!(self.iterations > 0, "invalid config `iterations`: must be ≥ 1");
+        anyhow::ensure!(
+            self.iterations > 0,
+            "invalid config `iterations`: must be ≥ 1"
+        );
         anyhow::ensure!(
             self.steps_per_iteration > 0,
             "invalid config `steps_per_iteration`: must be ≥ 1"
@@ -110,7 +113,10 @@ impl DistillStage {
             "invalid config `beta_start`: {} must be in [0, 1]",
             self.beta_start
         );
-        anyhow::ensure!(self.save_interval > 0, "invalid config `save_interval`: must be ≥ 1");
+        anyhow::ensure!(
+            self.save_interval > 0,
+            "invalid config `save_interval`: must be ≥ 1"
+        );
         self.task
             .validate()
             .map_err(|e| anyhow::anyhow!("task: {e}"))?;
@@ -182,7 +188,11 @@ impl TeacherLabels {
 
 /// The students' env: the stage's task with the students' observation groups, normalised with the
 /// teacher's statistics.
-pub fn student_env(task: &TaskConfig, labels: &TeacherLabels, seed: u64) -> anyhow::Result<TaskEnv> {
+pub fn student_env(
+    task: &TaskConfig,
+    labels: &TeacherLabels,
+    seed: u64,
+) -> anyhow::Result<TaskEnv> {
     let mut env = TaskEnv::new(task.clone(), ObsSpec::student(), seed)?;
     env.set_group_norm(false, labels.actor_norm());
     env.set_group_norm(true, labels.critic_norm());
@@ -302,10 +312,13 @@ fn save(dir: &Path, st: &State, env: &TaskEnv) -> anyhow::Result<()> {
     let mut c = Checkpoint::new();
     c.set_meta("format", "wary-distill-run/1");
     c.insert_params("student", st.student.params());
-    st.distiller.optimizer.save_into(&mut c, "optim", st.student.params());
+    st.distiller
+        .optimizer
+        .save_into(&mut c, "optim", st.student.params());
     c.insert("distiller.hidden", st.distiller.hidden().clone());
     c.insert("rollout.hidden", st.state.hidden().clone());
-    let rng = |r: &rand_chacha::ChaCha8Rng| serde_json::to_string(&RngState::of(r)).unwrap_or_default();
+    let rng =
+        |r: &rand_chacha::ChaCha8Rng| serde_json::to_string(&RngState::of(r)).unwrap_or_default();
     c.set_meta("rng.mixture", rng(&st.rng));
     c.set_meta("rng.distiller", rng(st.distiller.rng()));
     c.set_meta("iteration", st.iteration.to_string());
@@ -317,7 +330,11 @@ fn save(dir: &Path, st: &State, env: &TaskEnv) -> anyhow::Result<()> {
         .filter_map(|e| e.ok())
         .filter_map(|e| {
             let n = e.file_name().to_string_lossy().to_string();
-            let it = n.strip_prefix("distill_")?.strip_suffix(".safetensors")?.parse().ok()?;
+            let it = n
+                .strip_prefix("distill_")?
+                .strip_suffix(".safetensors")?
+                .parse()
+                .ok()?;
             Some((it, e.path()))
         })
         .collect();
@@ -334,7 +351,11 @@ fn restore(dir: &Path, st: &mut State, env: &mut TaskEnv) -> anyhow::Result<Opti
             .filter_map(|e| e.ok())
             .filter_map(|e| {
                 let n = e.file_name().to_string_lossy().to_string();
-                let it = n.strip_prefix("distill_")?.strip_suffix(".safetensors")?.parse().ok()?;
+                let it = n
+                    .strip_prefix("distill_")?
+                    .strip_suffix(".safetensors")?
+                    .parse()
+                    .ok()?;
                 Some((it, e.path()))
             })
             .collect(),
@@ -344,21 +365,30 @@ fn restore(dir: &Path, st: &mut State, env: &mut TaskEnv) -> anyhow::Result<Opti
     for (_, path) in all {
         let attempt = (|| -> anyhow::Result<()> {
             let c = Checkpoint::load(&path)?;
-            anyhow::ensure!(c.meta("format") == Some("wary-distill-run/1"), "not a distillation checkpoint");
+            anyhow::ensure!(
+                c.meta("format") == Some("wary-distill-run/1"),
+                "not a distillation checkpoint"
+            );
             let mut store = st.student.params().clone();
             c.load_params("student", &mut store)?;
             let mut optim = st.distiller.optimizer.clone();
             optim.load_from(&c, "optim", &store)?;
             let rng = |k: &str| -> anyhow::Result<rand_chacha::ChaCha8Rng> {
-                let raw = c.meta(k).ok_or_else(|| anyhow::anyhow!("metadata `{k}` is missing"))?;
+                let raw = c
+                    .meta(k)
+                    .ok_or_else(|| anyhow::anyhow!("metadata `{k}` is missing"))?;
                 serde_json::from_str::<RngState>(raw)
                     .ok()
                     .and_then(|s| s.restore())
                     .ok_or_else(|| anyhow::anyhow!("metadata `{k}` is malformed"))
             };
             let (mix, dis) = (rng("rng.mixture")?, rng("rng.distiller")?);
-            let dh = c.tensor_shaped("distiller.hidden", st.distiller.hidden().dims())?.clone();
-            let rh = c.tensor_shaped("rollout.hidden", st.state.hidden().dims())?.clone();
+            let dh = c
+                .tensor_shaped("distiller.hidden", st.distiller.hidden().dims())?
+                .clone();
+            let rh = c
+                .tensor_shaped("rollout.hidden", st.state.hidden().dims())?
+                .clone();
             let iteration: usize = c.meta_parse("iteration")?;
             let samples: u64 = c.meta_parse("samples")?;
             env.load_state(&c, "env")?;
@@ -387,7 +417,8 @@ pub fn distill(
     dir: &Path,
     resume: bool,
 ) -> anyhow::Result<DistillSummary> {
-    std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
+    std::fs::create_dir_all(dir)
+        .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
     let labels = TeacherLabels::load(&cfg.teacher)?;
     let mut scfg = cfg.student.clone();
     scfg.variance_input = variant == Variant::Uncertainty;
@@ -407,7 +438,10 @@ pub fn distill(
     if resume {
         match restore(dir, &mut st, &mut env)? {
             Some(p) => eprintln!("resumed from {} (iteration {})", p.display(), st.iteration),
-            None => eprintln!("--resume: no checkpoint in {} yet, starting fresh", dir.display()),
+            None => eprintln!(
+                "--resume: no checkpoint in {} yet, starting fresh",
+                dir.display()
+            ),
         }
     } else {
         anyhow::ensure!(
@@ -420,7 +454,13 @@ pub fn distill(
     crate::cli::write_json(&dir.join(NORM_FILE), &labels.actor_norm())?;
     let csv_path = dir.join("distill_metrics.csv");
     let mut rows: Vec<DistillRow> = std::fs::read_to_string(&csv_path)
-        .map(|t| t.lines().skip(1).filter_map(DistillRow::parse).filter(|r| r.iteration <= st.iteration).collect())
+        .map(|t| {
+            t.lines()
+                .skip(1)
+                .filter_map(DistillRow::parse)
+                .filter(|r| r.iteration <= st.iteration)
+                .collect()
+        })
         .unwrap_or_default();
     {
         let mut text = format!("{}\n", DistillRow::HEADER);
@@ -464,8 +504,10 @@ pub fn distill(
                 let a = &actor[i * da..(i + 1) * da];
                 let c = &critic[i * dc..(i + 1) * dc];
                 let r = t * n + i;
-                buf.proprio[r * PROPRIO_DIM..(r + 1) * PROPRIO_DIM].copy_from_slice(&a[..PROPRIO_DIM]);
-                buf.heights[r * HEIGHTS_DIM..(r + 1) * HEIGHTS_DIM].copy_from_slice(&a[PROPRIO_DIM..]);
+                buf.proprio[r * PROPRIO_DIM..(r + 1) * PROPRIO_DIM]
+                    .copy_from_slice(&a[..PROPRIO_DIM]);
+                buf.heights[r * HEIGHTS_DIM..(r + 1) * HEIGHTS_DIM]
+                    .copy_from_slice(&a[PROPRIO_DIM..]);
                 buf.privileged[r * PRIVILEGED_DIM..(r + 1) * PRIVILEGED_DIM]
                     .copy_from_slice(&c[toff::PRIVILEGED[0]..toff::PRIVILEGED[0] + PRIVILEGED_DIM]);
                 buf.resets[r] = if starts[i] { 1.0 } else { 0.0 };
@@ -479,8 +521,13 @@ pub fn distill(
             let out = inference.step(&st.student, &mut st.state, p, h, mode, &mut st.rng)?;
             for i in 0..n {
                 let use_teacher = beta > 0.0 && st.rng.random::<f32>() < beta;
-                let src = if use_teacher { &teacher_a } else { &out.actions };
-                exec[i * ACTION_DIM..(i + 1) * ACTION_DIM].copy_from_slice(&src[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
+                let src = if use_teacher {
+                    &teacher_a
+                } else {
+                    &out.actions
+                };
+                exec[i * ACTION_DIM..(i + 1) * ACTION_DIM]
+                    .copy_from_slice(&src[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
             }
             for (k, (m, v)) in out.heights_mean.iter().zip(&out.total_variance).enumerate() {
                 let y = truth[k];
@@ -605,10 +652,50 @@ pub fn plot_distill(path: &Path, rows: &[DistillRow]) -> anyhow::Result<()> {
         (1400, 900),
         2,
         &[
-            Panel { title: "action MSE against the teacher", x_label: x, y_label: "MSE", series: vec![Series { label: "action", points: &a, color: PALETTE[0] }], log_y: true },
-            Panel { title: "height reconstruction RMSE (rollout)", x_label: x, y_label: "RMSE (m)", series: vec![Series { label: "RMSE", points: &rm, color: PALETTE[1] }], log_y: false },
-            Panel { title: "height NLL (eq. 1)", x_label: x, y_label: "NLL", series: vec![Series { label: "NLL", points: &nll, color: PALETTE[2] }], log_y: false },
-            Panel { title: "mean predicted σ (sqrt of eq. 3 total variance)", x_label: x, y_label: "σ (m)", series: vec![Series { label: "σ", points: &var, color: PALETTE[3] }], log_y: false },
+            Panel {
+                title: "action MSE against the teacher",
+                x_label: x,
+                y_label: "MSE",
+                series: vec![Series {
+                    label: "action",
+                    points: &a,
+                    color: PALETTE[0],
+                }],
+                log_y: true,
+            },
+            Panel {
+                title: "height reconstruction RMSE (rollout)",
+                x_label: x,
+                y_label: "RMSE (m)",
+                series: vec![Series {
+                    label: "RMSE",
+                    points: &rm,
+                    color: PALETTE[1],
+                }],
+                log_y: false,
+            },
+            Panel {
+                title: "height NLL (eq. 1)",
+                x_label: x,
+                y_label: "NLL",
+                series: vec![Series {
+                    label: "NLL",
+                    points: &nll,
+                    color: PALETTE[2],
+                }],
+                log_y: false,
+            },
+            Panel {
+                title: "mean predicted σ (sqrt of eq. 3 total variance)",
+                x_label: x,
+                y_label: "σ (m)",
+                series: vec![Series {
+                    label: "σ",
+                    points: &var,
+                    color: PALETTE[3],
+                }],
+                log_y: false,
+            },
         ],
     )
 }

@@ -252,7 +252,11 @@ impl Distiller {
         if hidden.dims() != self.hidden.dims() {
             return Err(bad(
                 "distiller.hidden",
-                format!("shape {:?}, expected {:?}", hidden.dims(), self.hidden.dims()),
+                format!(
+                    "shape {:?}, expected {:?}",
+                    hidden.dims(),
+                    self.hidden.dims()
+                ),
             ));
         }
         self.hidden = hidden;

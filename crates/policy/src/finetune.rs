@@ -368,6 +368,27 @@ impl<E: VecEnv> BeliefEnv<E> {
         })
     }
 
+    /// The wrapped env.
+    pub fn inner(&self) -> &E {
+        &self.inner
+    }
+
+    /// The wrapped env, mutable (commands, scenarios); call [`BeliefEnv::refresh`] after changing
+    /// its observations from outside.
+    pub fn inner_mut(&mut self) -> &mut E {
+        &mut self.inner
+    }
+
+    /// The observer (the frozen student and its GRU states).
+    pub fn observer(&self) -> &BeliefObserver {
+        &self.observer
+    }
+
+    /// Re-encode the current observations of the inner env (advances the GRU states one step).
+    pub fn refresh(&mut self) {
+        self.encode(false);
+    }
+
     fn encode(&mut self, into_result: bool) {
         let src = self.inner.observations();
         let raw = src.get(ACTOR).to_vec();

@@ -1,0 +1,74 @@
+//! Stage 2: distil the shipped teacher into a student (DAgger; action MSE + eq. 1 NLLs).
+//!
+//! ```sh
+//! cargo run --release --example distill_student -- --variant uncertainty
+//! cargo run --release --example distill_student -- --variant baseline --resume
+//! ```
+//!
+//! Writes `distill_metrics.csv`, `distill_curves.png`, checkpoints (`distill_*.safetensors`,
+//! exact resume), `student.safetensors` + `student_norm.json` and `summary.json` into `--out`
+//! (default `runs/distill_<variant>`).
+
+use std::path::PathBuf;
+
+use clap::Parser;
+use wary::cli::{RunArgs, write_json};
+use wary::stages::student::{DistillStage, Variant, distill};
+
+#[derive(Parser)]
+#[command(about = "Distil the teacher into a student (stage 2)")]
+struct Args {
+    #[command(flatten)]
+    run: RunArgs,
+    /// The stage config (TOML).
+    #[arg(long, default_value = "configs/distill.toml")]
+    config: PathBuf,
+    /// Which student.
+    #[arg(long, value_enum, default_value = "uncertainty")]
+    variant: Variant,
+    /// Continue the run in --out from its newest loadable checkpoint.
+    #[arg(long)]
+    resume: bool,
+    /// Train until this many iterations (default: the config's).
+    #[arg(long)]
+    iterations: Option<usize>,
+    /// Threads (default: every core).
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    let mut cfg = DistillStage::load(&args.config)?;
+    if args.run.seed != 0 {
+        cfg.seed = args.run.seed;
+    }
+    if let Some(it) = args.iterations {
+        cfg.iterations = it;
+    }
+    let threads = args
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build_global()?;
+    let name = format!("distill_{}", args.variant.name());
+    let out = args.run.out_dir(&name)?;
+    let s = distill(&cfg, args.variant, &out, args.resume)?;
+    write_json(&out.join("summary.json"), &s)?;
+    println!(
+        "{} student: {} iterations, {:.2e} samples in {:.0} s (env {:.0} s, inference {:.0} s, update {:.0} s); action MSE {:.4}, height RMSE {:.3} m, NLL {:.3}; {}",
+        args.variant.name(),
+        s.iterations,
+        s.samples as f64,
+        s.wall_s,
+        s.time_split_s[0],
+        s.time_split_s[1],
+        s.time_split_s[2],
+        s.action_mse,
+        s.heights_rmse,
+        s.heights_nll,
+        s.student.display()
+    );
+    Ok(())
+}
