@@ -1,3 +1,4 @@
 mod env;
 mod env_state;
+mod student_stages;
 mod teacher_stage;

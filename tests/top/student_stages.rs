@@ -1,0 +1,106 @@
+//! Stages 2 and 3 end to end on tiny configs: a 2-iteration teacher, a 3-iteration distillation with
+//! resume, a 2-iteration fine-tuning that keeps the frozen belief weights.
+
+use wary::stages::finetune::{FinetuneStage, finetune};
+use wary::stages::student::{DistillStage, STUDENT_FILE, Variant, distill};
+use wary::stages::teacher::{TeacherStage, train};
+use wary_policy::{Student, StudentConfig};
+
+fn tiny_student() -> StudentConfig {
+    StudentConfig {
+        extero_hidden: vec![8],
+        extero_out: 6,
+        members: 2,
+        dropout_passes: 2,
+        gru_hidden: 8,
+        belief_hidden: 8,
+        decoder_hidden: 8,
+        action_hidden: vec![8],
+        ..StudentConfig::default()
+    }
+}
+
+#[test]
+fn distil_and_finetune_tiny_students() {
+    let root = std::env::temp_dir().join(format!("wary-students-{}", std::process::id()));
+    std::fs::remove_dir_all(&root).ok();
+    // A teacher to learn from (untrained: the test checks the plumbing, not the gait).
+    let mut t = TeacherStage {
+        iterations: 1,
+        task: super::env::tiny_task(),
+        ..TeacherStage::default()
+    };
+    t.runner.num_steps_per_env = 4;
+    t.runner.empirical_normalization = true;
+    t.ppo.num_mini_batches = 1;
+    t.ppo.num_learning_epochs = 1;
+    t.teacher.actor_hidden = vec![8];
+    t.teacher.critic_hidden = vec![8];
+    let tdir = root.join("teacher");
+    train(&t, &tdir, false).unwrap();
+
+    let mut d = DistillStage {
+        iterations: 2,
+        steps_per_iteration: 3,
+        teacher: tdir.clone(),
+        beta_iterations: 2,
+        save_interval: 1,
+        task: super::env::tiny_task(),
+        student: tiny_student(),
+        ..DistillStage::default()
+    };
+    d.task.termination.episode_seconds = 0.1;
+    let students = root.join("students");
+    for v in [Variant::Uncertainty, Variant::Baseline] {
+        let dir = students.join(format!("distill_{}", v.name()));
+        let s = distill(&d, v, &dir, false).unwrap();
+        assert_eq!(s.iterations, 2);
+        assert!(s.action_mse.is_finite() && s.heights_nll.is_finite());
+        // Resume continues the counters and appends to the CSV.
+        let mut more = d.clone();
+        more.iterations = 3;
+        let s = distill(&more, v, &dir, true).unwrap();
+        assert_eq!(s.iterations, 3);
+        assert_eq!(s.samples, 3 * 3 * 4);
+        let rows = std::fs::read_to_string(dir.join("distill_metrics.csv")).unwrap();
+        assert_eq!(rows.lines().count(), 4, "{rows}");
+        let st = Student::load(dir.join(STUDENT_FILE)).unwrap();
+        assert_eq!(st.config().variance_input, v == Variant::Uncertainty);
+    }
+
+    let mut f = FinetuneStage {
+        iterations: 2,
+        teacher: tdir.clone(),
+        students: students.clone(),
+        task: d.task.clone(),
+        ..FinetuneStage::default()
+    };
+    f.runner.num_steps_per_env = 4;
+    f.ppo.num_mini_batches = 1;
+    f.ppo.num_learning_epochs = 1;
+    f.finetune.critic_hidden = vec![8];
+    let dir = root.join("finetune_uncertainty");
+    let runner = finetune(&f, Variant::Uncertainty, &dir, false).unwrap();
+    assert_eq!(runner.iteration(), 2);
+    let before = Student::load(f.student_path(Variant::Uncertainty)).unwrap();
+    let after = Student::load(dir.join(STUDENT_FILE)).unwrap();
+    let mut action_changed = false;
+    for ((_, name, a), (_, _, b)) in before.params().iter().zip(after.params().iter()) {
+        if name.starts_with("action.") {
+            action_changed |= a != b;
+        } else {
+            assert_eq!(a, b, "frozen `{name}` changed in stage 3");
+        }
+    }
+    assert!(action_changed, "PPO did not change the action net");
+    // Stage 3 refuses the empirical normaliser (the inputs are fixed by distillation).
+    let mut bad = f.clone();
+    bad.runner.empirical_normalization = true;
+    assert!(
+        bad.validate()
+            .unwrap_err()
+            .to_string()
+            .contains("empirical_normalization")
+    );
+    std::fs::remove_dir_all(&root).ok();
+}
