@@ -7,7 +7,7 @@
 //! - every env's bookkeeping (its `ChaCha8Rng` stream as key, stream and word position; FTG phases;
 //!   command; clock, push and resample timers; histories; curriculum level; spawn; last state,
 //!   contacts, rewards and done flags; pending deferred reset),
-//! - every env's [`NoiseField`](crate::noise::NoiseField) (stream, partition, clock, fixed regions),
+//! - every env's [`NoiseField`] (stream, partition, clock, fixed regions),
 //! - the [`TaskStats`] and the deferred-reset mode,
 //! - every rapier world ([`RobotWorld::snapshot`](crate::world::RobotWorld::snapshot)): bodies,
 //!   colliders, joints with their warm-start impulses, islands, broad phase and the narrow phase's
