@@ -222,6 +222,10 @@ pub struct Contacts {
     pub shank: [bool; NUM_LEGS],
     /// Base or hip touches the ground.
     pub base: bool,
+    /// Deepest penetration of any of the robot's colliders into the ground (m, >= 0), over the contact
+    /// points of the narrow phase's last update (whatever their force). A few millimetres while
+    /// walking; the health check ([`crate::task::HealthConfig::max_penetration`]) bounds it.
+    pub penetration: f32,
 }
 
 const FOOT_TAG: u128 = 1 << 8;
@@ -641,7 +645,7 @@ impl RobotWorld {
     }
 
     /// Ground contacts of every robot after the last physics step (a contact counts above
-    /// [`CONTACT_FORCE`]).
+    /// [`CONTACT_FORCE`]), and each robot's deepest penetration into the ground.
     ///
     /// # Panics
     /// If `out` does not have one entry per robot.
@@ -672,6 +676,11 @@ impl RobotWorld {
             let Some(out) = out.get_mut((tag >> ROBOT_SHIFT) as usize) else {
                 continue;
             };
+            for m in pair.manifolds() {
+                for p in &m.points {
+                    out.penetration = out.penetration.max(-p.dist);
+                }
+            }
             let force = sign * pair.total_impulse() * inv_dt;
             if force.length() < CONTACT_FORCE {
                 continue;

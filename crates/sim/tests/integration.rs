@@ -3,6 +3,7 @@
 
 mod configs;
 mod fixtures;
+mod health;
 mod noise;
 mod parry_agreement;
 mod scan;

@@ -1,5 +1,6 @@
 //! The locomotion task's contracts: observation shapes and finiteness, bitwise determinism for any rayon
-//! pool size, time-out as truncation, terminations, and a non-finite env reset without stopping the batch.
+//! pool size, time-out as truncation, terminations, and a non-finite env quarantined (terminated, reset)
+//! without stopping the batch (implausible states: `health.rs`).
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -8,7 +9,7 @@ use wary_sim::task::obs::{HEIGHTS_DIM, PRIVILEGED_DIM, PROPRIO_DIM};
 use wary_sim::task::{LocomotionTask, Observations, StepOutputs, TaskConfig};
 use wary_sim::terrain::TerrainConfig;
 
-fn small(num_envs: usize) -> TaskConfig {
+pub(crate) fn small(num_envs: usize) -> TaskConfig {
     TaskConfig {
         num_envs,
         terrain: TerrainConfig {
@@ -24,19 +25,19 @@ fn small(num_envs: usize) -> TaskConfig {
     }
 }
 
-struct Buffers {
-    proprio: Vec<f32>,
-    truth: Vec<f32>,
-    noisy: Vec<f32>,
-    missing: Vec<f32>,
-    privileged: Vec<f32>,
-    reward: Vec<f32>,
-    terminated: Vec<bool>,
-    truncated: Vec<bool>,
+pub(crate) struct Buffers {
+    pub(crate) proprio: Vec<f32>,
+    pub(crate) truth: Vec<f32>,
+    pub(crate) noisy: Vec<f32>,
+    pub(crate) missing: Vec<f32>,
+    pub(crate) privileged: Vec<f32>,
+    pub(crate) reward: Vec<f32>,
+    pub(crate) terminated: Vec<bool>,
+    pub(crate) truncated: Vec<bool>,
 }
 
 impl Buffers {
-    fn new(n: usize) -> Self {
+    pub(crate) fn new(n: usize) -> Self {
         Buffers {
             proprio: vec![0.0; n * PROPRIO_DIM],
             truth: vec![0.0; n * HEIGHTS_DIM],
@@ -49,7 +50,7 @@ impl Buffers {
         }
     }
 
-    fn step(&mut self, task: &mut LocomotionTask, actions: &[f32]) {
+    pub(crate) fn step(&mut self, task: &mut LocomotionTask, actions: &[f32]) {
         task.step(
             actions,
             StepOutputs {
@@ -61,7 +62,7 @@ impl Buffers {
         self.observe(task);
     }
 
-    fn observe(&mut self, task: &mut LocomotionTask) {
+    pub(crate) fn observe(&mut self, task: &mut LocomotionTask) {
         task.observe(Observations {
             proprio: &mut self.proprio,
             heights_true: &mut self.truth,
@@ -209,8 +210,12 @@ fn a_non_finite_env_is_reset_and_counted_while_the_batch_goes_on() {
     }
     b.step(&mut task, &actions);
     assert!(task.done_flags(1).non_finite, "{:?}", task.done_flags(1));
-    assert!(b.truncated[1] && !b.terminated[1]);
+    // A quarantine: terminated (nothing bootstraps from the meaningless state), zero reward, counted
+    // apart from the ordinary terminations.
+    assert!(b.terminated[1] && !b.truncated[1]);
+    assert_eq!(b.reward[1], 0.0);
     assert_eq!(task.stats().non_finite_resets, 1);
+    assert_eq!(task.stats().terminations, 0);
     for _ in 0..5 {
         b.step(&mut task, &actions);
     }

@@ -14,6 +14,10 @@
 //!   [`LocomotionTask::reset_done`], so the observation an episode ended in can be read (time-out
 //!   bootstrapping); [`LocomotionTask::reset_env`] and [`LocomotionTask::place`] start one env's
 //!   episode on demand (quarantine, evaluation scenarios).
+//! - After every policy step each env's state is checked: non-finite, or outside the plausible envelope
+//!   of [`HealthConfig`] (joint constraint error, ground penetration, base speed, base height), the env
+//!   is quarantined: reported as terminated with zero reward, reset inside the step (also with deferred
+//!   resets) and counted in [`TaskStats`] by cause ([`DoneFlags::unhealthy`]).
 
 pub mod obs;
 pub mod reward;
@@ -133,6 +137,104 @@ impl Default for TerminationConfig {
     }
 }
 
+/// Bounds of a physically plausible robot state, checked for every env after every policy step
+/// ([`LocomotionTask::step`]). An env outside them (or with a non-finite state) is quarantined: its
+/// transition is reported as **terminated** with zero reward, it is reset inside the step (no curriculum
+/// update, also with deferred resets) and counted in [`TaskStats`] by cause ([`Implausible`]), so that
+/// an exploding simulation never reaches the learner. `f32::INFINITY` disables a bound.
+///
+/// The bounds sit far outside what healthy robots reach. Measured envelope (`health_envelope` in
+/// `tests/health.rs`, run with `--ignored`): 64 envs × 1500 policy steps (30 s) of uniform random
+/// actions in [-1.5, 1.5] on the default terrain (levels 0–9, pushes on, seed 11), with the bounds
+/// off: joint error ≤ 20.6 mm, penetration ≤ 67 mm (99.9th percentile 33 mm), base speed ≤ 2.6 m/s,
+/// base angular speed ≤ 10.6 rad/s, base height above the terrain in [0.17, 1.29] m.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct HealthConfig {
+    /// Largest joint constraint error (m): the distance between a joint's anchors on its parent and
+    /// child body ([`RobotWorld::joint_error`]). The impulse joints' creep is 4.4 mm mean, 15.5 mm
+    /// worst with random actions (`examples/sim_speed.rs --joint-error`; 20.6 mm in the envelope
+    /// above); 0.1 m (five times the worst) means the joints have come apart, not that the solver is
+    /// soft.
+    pub max_joint_error: f32,
+    /// Largest base linear speed (m/s). ANYmal-D walks at up to ~1.5 m/s and a push adds
+    /// [`RandomizationConfig::push_velocity`] (2.6 m/s worst in the envelope above); a fall into the
+    /// deepest pit (2 m) from standing height reaches ~7 m/s. 15 m/s is only reached by a launched
+    /// robot.
+    pub max_base_speed: f32,
+    /// Largest base angular speed (rad/s). A tumbling robot turns at up to ~10 rad/s (10.6 worst in the
+    /// envelope above); 50 rad/s (8 turns per second) is only reached by a launched robot.
+    pub max_base_angular_speed: f32,
+    /// Range of the base height above the terrain surface under it (m), `[lo, hi]`. The base stands at
+    /// [`RobotConfig::base_height`] (0.6 m); over the deepest pit (2 m) it is at most ~2.6 m above the
+    /// pit floor. Below `lo` (-0.25 m) the base centre is inside the terrain (or the robot left the
+    /// map and fell); above `hi` (4 m) it flies.
+    pub base_height: [f32; 2],
+    /// Deepest penetration of any robot collider into the ground (m, [`Contacts::penetration`]).
+    /// The soft contacts let feet sink a few millimetres while walking and up to ~7 cm in hard
+    /// impacts (67 mm worst in the envelope above); 0.2 m (three times that, more than any link is
+    /// thick) means the contact solver lost the body.
+    pub max_penetration: f32,
+}
+
+impl Default for HealthConfig {
+    fn default() -> Self {
+        HealthConfig {
+            max_joint_error: 0.1,
+            max_base_speed: 15.0,
+            max_base_angular_speed: 50.0,
+            base_height: [-0.25, 4.0],
+            max_penetration: 0.2,
+        }
+    }
+}
+
+impl Validate for HealthConfig {
+    fn validate(&self) -> Result<(), SimError> {
+        for (field, v) in [
+            ("health.max_joint_error", self.max_joint_error),
+            ("health.max_base_speed", self.max_base_speed),
+            ("health.max_base_angular_speed", self.max_base_angular_speed),
+            ("health.max_penetration", self.max_penetration),
+        ] {
+            // `inf` disables the bound.
+            if v.is_nan() || v <= 0.0 {
+                return Err(SimError::invalid(
+                    field,
+                    format!("must be > 0 (inf disables it), got {v}"),
+                ));
+            }
+        }
+        let [lo, hi] = self.base_height;
+        if lo.is_nan() || hi.is_nan() || lo >= hi || lo == f32::INFINITY || hi == f32::NEG_INFINITY
+        {
+            return Err(SimError::invalid(
+                "health.base_height",
+                format!(
+                    "must be a range [lo, hi] with lo < hi (±inf disables a side), got {:?}",
+                    self.base_height
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Why the health check ([`HealthConfig`]) quarantined an env, in the order the checks run (the first
+/// that fails is the cause).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Implausible {
+    /// Joint constraint error above [`HealthConfig::max_joint_error`].
+    JointError,
+    /// Ground penetration deeper than [`HealthConfig::max_penetration`].
+    Penetration,
+    /// Base linear or angular speed above [`HealthConfig::max_base_speed`] /
+    /// [`HealthConfig::max_base_angular_speed`].
+    BaseSpeed,
+    /// Base height above the terrain outside [`HealthConfig::base_height`].
+    BaseHeight,
+}
+
 /// Everything the task needs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -163,6 +265,8 @@ pub struct TaskConfig {
     pub termination: TerminationConfig,
     /// Domain randomisation.
     pub randomization: RandomizationConfig,
+    /// Bounds of a plausible physics state (quarantine of exploding envs).
+    pub health: HealthConfig,
 }
 
 impl Default for TaskConfig {
@@ -181,6 +285,7 @@ impl Default for TaskConfig {
             rewards: RewardWeights::default(),
             termination: TerminationConfig::default(),
             randomization: RandomizationConfig::default(),
+            health: HealthConfig::default(),
         }
     }
 }
@@ -210,6 +315,7 @@ impl Validate for TaskConfig {
         self.terrain.validate()?;
         self.noise.validate()?;
         self.rewards.validate()?;
+        self.health.validate()?;
         let c = &self.commands;
         if c.resample_seconds.is_nan() || c.resample_seconds <= 0.0 {
             return Err(SimError::invalid(
@@ -274,9 +380,10 @@ pub struct Observations<'a> {
 pub struct StepOutputs<'a> {
     /// Reward of the step.
     pub reward: &'a mut [f32],
-    /// The episode ended by a termination (fall, contact, tilt); the env was reset.
+    /// The episode ended by a termination (fall, contact, tilt), or the env was quarantined for a
+    /// non-finite or implausible state (zero reward, no bootstrap); the env was reset.
     pub terminated: &'a mut [bool],
-    /// The episode ended by the time-out (or a non-finite state); the env was reset.
+    /// The episode ended by the time-out; the env was reset.
     pub truncated: &'a mut [bool],
 }
 
@@ -293,16 +400,29 @@ pub struct DoneFlags {
     pub timeout: bool,
     /// Non-finite physics state (the env was reset; counted in [`TaskStats::non_finite_resets`]).
     pub non_finite: bool,
+    /// Finite but physically implausible state ([`HealthConfig`]; the env was reset; counted in
+    /// [`TaskStats`] by cause).
+    pub implausible: Option<Implausible>,
 }
 
 impl DoneFlags {
-    /// A termination (not a time-out).
+    /// A termination (not a time-out): an ordinary one ([`DoneFlags::failed`]) or a quarantine
+    /// ([`DoneFlags::unhealthy`]). Terminated transitions are not bootstrapped.
     pub fn terminated(&self) -> bool {
+        self.failed() || self.unhealthy()
+    }
+    /// An ordinary termination: base contact, tilt or fall.
+    pub fn failed(&self) -> bool {
         self.base_contact || self.tilt || self.fall
     }
-    /// A truncation.
+    /// The env was quarantined: its physics state was non-finite or implausible. Such an env is reset
+    /// inside the step even with deferred resets, and its step has zero reward.
+    pub fn unhealthy(&self) -> bool {
+        self.non_finite || self.implausible.is_some()
+    }
+    /// A truncation (time-out, not terminated).
     pub fn truncated(&self) -> bool {
-        !self.terminated() && (self.timeout || self.non_finite)
+        !self.terminated() && self.timeout
     }
 }
 
@@ -311,12 +431,31 @@ impl DoneFlags {
 pub struct TaskStats {
     /// Policy steps taken (per env).
     pub steps: u64,
-    /// Episodes ended by termination.
+    /// Episodes ended by an ordinary termination ([`DoneFlags::failed`]; quarantines not included).
     pub terminations: u64,
     /// Episodes ended by time-out.
     pub timeouts: u64,
     /// Envs reset because their physics state became non-finite.
     pub non_finite_resets: u64,
+    /// Envs reset for a joint constraint error above [`HealthConfig::max_joint_error`].
+    pub implausible_joint_error: u64,
+    /// Envs reset for a penetration deeper than [`HealthConfig::max_penetration`].
+    pub implausible_penetration: u64,
+    /// Envs reset for a base speed above the [`HealthConfig`] bounds.
+    pub implausible_base_speed: u64,
+    /// Envs reset for a base height outside [`HealthConfig::base_height`].
+    pub implausible_base_height: u64,
+}
+
+impl TaskStats {
+    /// Every quarantine: non-finite and implausible resets.
+    pub fn unhealthy_resets(&self) -> u64 {
+        self.non_finite_resets
+            + self.implausible_joint_error
+            + self.implausible_penetration
+            + self.implausible_base_speed
+            + self.implausible_base_height
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -669,6 +808,20 @@ impl LocomotionTask {
         e.next_resample = f32::INFINITY;
     }
 
+    /// Push env `i`'s base with the world-frame `force` (N) for the next `seconds` of its episode, as a
+    /// randomised push would (evaluation scenarios, tests); a reset or the next randomised push ends it.
+    ///
+    /// # Panics
+    /// If `i >= num_envs`.
+    #[track_caller]
+    pub fn push(&mut self, i: usize, force: Vec3, seconds: f32) {
+        assert!(i < self.num_envs, "push: env {i} of {}", self.num_envs);
+        let e = self.env_mut(i);
+        e.push_until = e.time + seconds;
+        let (w, r) = self.world_mut(i);
+        w.robot_mut(r).external_force = force;
+    }
+
     /// The noise field of env `i` (e.g. to add the fixed evaluation regions).
     pub fn noise_field_mut(&mut self, i: usize) -> &mut NoiseField {
         &mut self.noise[i]
@@ -721,18 +874,25 @@ impl LocomotionTask {
             out.reward[i] = e.reward;
             out.terminated[i] = e.done.terminated();
             out.truncated[i] = e.done.truncated();
-            if e.done.terminated() {
-                self.stats.terminations += 1;
-            } else if e.done.timeout {
-                self.stats.timeouts += 1;
-            }
+            let st = &mut self.stats;
             if e.done.non_finite {
-                self.stats.non_finite_resets += 1;
+                st.non_finite_resets += 1;
+            } else if let Some(cause) = e.done.implausible {
+                *match cause {
+                    Implausible::JointError => &mut st.implausible_joint_error,
+                    Implausible::Penetration => &mut st.implausible_penetration,
+                    Implausible::BaseSpeed => &mut st.implausible_base_speed,
+                    Implausible::BaseHeight => &mut st.implausible_base_height,
+                } += 1;
+            } else if e.done.failed() {
+                st.terminations += 1;
+            } else if e.done.timeout {
+                st.timeouts += 1;
             }
             let ended = e.done.terminated() || e.done.truncated();
             if !ended {
                 self.noise[i].advance(dt);
-            } else if auto_reset || e.done.non_finite {
+            } else if auto_reset || e.done.unhealthy() {
                 self.noise[i].reset_episode();
             }
         }
@@ -742,8 +902,10 @@ impl LocomotionTask {
     /// Defer the resets of finished envs: with `true`, [`LocomotionTask::step`] leaves an env whose
     /// episode ended (termination or time-out) in its final state, so that [`LocomotionTask::observe`]
     /// shows the observation the episode ended in (needed to bootstrap time-outs); the caller then
-    /// calls [`LocomotionTask::reset_done`]. Envs with a non-finite physics state are still reset
-    /// inside the step (their final state is meaningless). Default: `false` (reset inside the step).
+    /// calls [`LocomotionTask::reset_done`]. Envs quarantined for a non-finite or implausible physics
+    /// state ([`DoneFlags::unhealthy`]) are still reset inside the step (their final state is
+    /// meaningless; they are reported as terminated, so nothing bootstraps from it). Default: `false`
+    /// (reset inside the step).
     pub fn set_deferred_reset(&mut self, deferred: bool) {
         self.deferred_reset = deferred;
     }
@@ -1089,6 +1251,11 @@ impl Ctx<'_> {
             && st.q.iter().chain(st.qd.iter()).all(|v| v.is_finite());
         if !finite {
             e.done.non_finite = true;
+        } else {
+            e.done.implausible = self.implausible(e, world, slot);
+        }
+        if e.done.unhealthy() {
+            // Quarantine: nothing of this state reaches the outputs.
             e.reward = 0.0;
             e.terms = RewardTerms::default();
             self.reset(e, world, slot, false);
@@ -1170,6 +1337,28 @@ impl Ctx<'_> {
             } else {
                 e.pending_reset = true;
             }
+        }
+    }
+
+    /// The first [`HealthConfig`] bound a finite env's state (after `post_step` read it) violates.
+    fn implausible(&self, e: &Env, world: &RobotWorld, slot: usize) -> Option<Implausible> {
+        let h = &self.cfg.health;
+        let st = &e.state;
+        let height = st.base_pos.z - self.terrain.grid().height(st.base_pos.x, st.base_pos.y);
+        // `within` is false for a NaN reading: it counts as implausible.
+        let within = |v: f32, max: f32| v <= max;
+        if !within(world.joint_error(slot), h.max_joint_error) {
+            Some(Implausible::JointError)
+        } else if !within(e.contacts.penetration, h.max_penetration) {
+            Some(Implausible::Penetration)
+        } else if !(within(st.base_linvel.length(), h.max_base_speed)
+            && within(st.base_angvel.length(), h.max_base_angular_speed))
+        {
+            Some(Implausible::BaseSpeed)
+        } else if !(height >= h.base_height[0] && height <= h.base_height[1]) {
+            Some(Implausible::BaseHeight)
+        } else {
+            None
         }
     }
 

@@ -29,7 +29,11 @@ use crate::SimError;
 use crate::noise::NoiseField;
 
 /// The format tag every task snapshot starts with; bumped whenever the layout changes.
-pub const SNAPSHOT_FORMAT: &str = "wary-sim/task-snapshot-1";
+///
+/// - `wary-sim/task-snapshot-2`: the health check (config `health`, [`Contacts::penetration`](crate::world::Contacts::penetration),
+///   `DoneFlags::implausible`, the `implausible_*` counters of [`TaskStats`]).
+/// - `wary-sim/task-snapshot-1`: the first exact format; no longer read.
+pub const SNAPSHOT_FORMAT: &str = "wary-sim/task-snapshot-2";
 
 #[derive(Serialize, Deserialize)]
 struct Header {
@@ -94,7 +98,8 @@ fn config_difference(a: &TaskConfig, b: &TaskConfig) -> Option<&'static str> {
         commands,
         rewards,
         termination,
-        randomization
+        randomization,
+        health
     );
     None
 }
