@@ -9,14 +9,18 @@
 //! The task runs with deferred resets ([`LocomotionTask::set_deferred_reset`]): after a step the
 //! adapter observes every env, keeps the rows of the envs whose episode ended as
 //! [`StepResult::final_obs`] (so time-outs bootstrap from the state they ended in), resets those envs
-//! and observes again.
+//! and observes again. Envs the task quarantined for a non-finite or implausible physics state
+//! ([`wary_sim::task::HealthConfig`]) come back terminated with zero reward and already reset; they are
+//! counted by cause in [`EnvStats`].
 
 use wary_nn::Checkpoint;
 use wary_rl::env::{ACTOR, CRITIC, Observations, StepResult, VecEnv};
 use wary_sim::robot::RobotModel;
 use wary_sim::task::obs::{HEIGHTS_DIM, PRIVILEGED_DIM, PROPRIO_DIM};
 use wary_sim::task::reward::RewardTerms;
-use wary_sim::task::{LocomotionTask, Observations as TaskObs, StepOutputs, TaskConfig};
+use wary_sim::task::{
+    Implausible, LocomotionTask, Observations as TaskObs, StepOutputs, TaskConfig,
+};
 use wary_sim::terrain::TerrainMap;
 
 /// Group name of the proprioception o_p.
@@ -204,11 +208,29 @@ pub struct EnvStats {
     pub fall: u64,
     /// Episodes ended by the time-out.
     pub timeout: u64,
-    /// Envs reset for a non-finite physics state.
+    /// Envs quarantined (reported as terminated, reset) for a non-finite physics state.
     pub non_finite: u64,
+    /// Envs quarantined for a joint constraint error above `health.max_joint_error`
+    /// ([`wary_sim::task::HealthConfig`]).
+    pub implausible_joint_error: u64,
+    /// Envs quarantined for a ground penetration deeper than `health.max_penetration`.
+    pub implausible_penetration: u64,
+    /// Envs quarantined for a base speed above `health.max_base_speed` / `max_base_angular_speed`.
+    pub implausible_base_speed: u64,
+    /// Envs quarantined for a base height outside `health.base_height`.
+    pub implausible_base_height: u64,
 }
 
 impl EnvStats {
+    /// Every quarantine: non-finite and implausible physics states.
+    pub fn unhealthy(&self) -> u64 {
+        self.non_finite
+            + self.implausible_joint_error
+            + self.implausible_penetration
+            + self.implausible_base_speed
+            + self.implausible_base_height
+    }
+
     /// Mean contribution per env step of each term, `(name, value)`.
     pub fn mean_terms(&self) -> Vec<(&'static str, f64)> {
         let n = self.steps.max(1) as f64;
@@ -505,6 +527,14 @@ impl VecEnv for TaskEnv {
             self.stats.fall += d.fall as u64;
             self.stats.timeout += (d.timeout && !d.terminated()) as u64;
             self.stats.non_finite += d.non_finite as u64;
+            if let Some(cause) = d.implausible {
+                *match cause {
+                    Implausible::JointError => &mut self.stats.implausible_joint_error,
+                    Implausible::Penetration => &mut self.stats.implausible_penetration,
+                    Implausible::BaseSpeed => &mut self.stats.implausible_base_speed,
+                    Implausible::BaseHeight => &mut self.stats.implausible_base_height,
+                } += 1;
+            }
             any_done |= self.res.terminated[i] || self.res.truncated[i];
         }
         self.stats.steps += n as u64;

@@ -160,12 +160,15 @@ pub struct TrialRecord {
     pub contacts: Vec<[bool; 4]>,
     /// Step of the first termination, if any.
     pub ended_at: Option<usize>,
-    /// Why it ended: `base_contact`, `tilt`, `fall` or `non_finite` (empty: it ran to the end).
+    /// Why it ended: `base_contact`, `tilt`, `fall`, `non_finite` or `implausible_joint_error`,
+    /// `implausible_penetration`, `implausible_base_speed`, `implausible_base_height` (the health
+    /// check's quarantines; empty: it ran to the end).
     pub end_cause: String,
 }
 
 impl TrialRecord {
-    /// Whether the trial ended by a termination (fall, base contact, tilt) or a non-finite state.
+    /// Whether the trial ended by a termination (fall, base contact, tilt) or a quarantine (a
+    /// non-finite or implausible physics state).
     pub fn terminated(&self) -> bool {
         self.ended_at.is_some()
     }
@@ -232,7 +235,8 @@ pub fn run_trials(
             let task = env.task();
             let flags = task.done_flags(i);
             let (term, _trunc) = ended[i];
-            if term || flags.non_finite {
+            if term || flags.unhealthy() {
+                use wary_sim::task::Implausible;
                 r.ended_at = Some(step);
                 r.end_cause = if flags.fall {
                     "fall"
@@ -241,7 +245,13 @@ pub fn run_trials(
                 } else if flags.tilt {
                     "tilt"
                 } else {
-                    "non_finite"
+                    match flags.implausible {
+                        Some(Implausible::JointError) => "implausible_joint_error",
+                        Some(Implausible::Penetration) => "implausible_penetration",
+                        Some(Implausible::BaseSpeed) => "implausible_base_speed",
+                        Some(Implausible::BaseHeight) => "implausible_base_height",
+                        None => "non_finite",
+                    }
                 }
                 .into();
                 continue;

@@ -96,21 +96,34 @@ pub struct TaskRow {
     pub mean_step_reward: f64,
     /// Mean weighted contribution of each reward term per env step, [`RewardTerms::NAMES`] order.
     pub terms: Vec<f64>,
-    /// Episodes ended by base contact, tilt, falling into a pit or gap, time-out, non-finite state.
-    pub ends: [u64; 5],
+    /// Episodes ended by base contact, tilt, falling into a pit or gap, time-out; envs quarantined for
+    /// a non-finite state, a joint error, a penetration, a base speed, a base height
+    /// ([`TaskRow::ENDS`] names the columns).
+    pub ends: [u64; 9],
 }
 
 impl TaskRow {
+    /// The column names of [`TaskRow::ends`].
+    pub const ENDS: [&'static str; 9] = [
+        "ends_base_contact",
+        "ends_tilt",
+        "ends_fall",
+        "ends_timeout",
+        "ends_non_finite",
+        "ends_implausible_joint_error",
+        "ends_implausible_penetration",
+        "ends_implausible_base_speed",
+        "ends_implausible_base_height",
+    ];
+
+    /// Columns of [`TaskRow::ends`] in files written before the health check (the first five); such
+    /// rows read back with zeros in the others.
+    const OLD_ENDS: usize = 5;
+
     fn header() -> String {
         let mut h = vec!["iteration", "global_step", "mean_level", "mean_step_reward"];
         h.extend(RewardTerms::NAMES);
-        h.extend([
-            "ends_base_contact",
-            "ends_tilt",
-            "ends_fall",
-            "ends_timeout",
-            "ends_non_finite",
-        ]);
+        h.extend(Self::ENDS);
         h.join(",")
     }
 
@@ -129,10 +142,10 @@ impl TaskRow {
     fn parse(line: &str) -> Option<Self> {
         let f: Vec<&str> = line.split(',').collect();
         let n = RewardTerms::NAMES.len();
-        if f.len() != 4 + n + 5 {
+        if f.len() != 4 + n + Self::ENDS.len() && f.len() != 4 + n + Self::OLD_ENDS {
             return None;
         }
-        let mut ends = [0u64; 5];
+        let mut ends = [0u64; 9];
         for (e, s) in ends.iter_mut().zip(&f[4 + n..]) {
             *e = s.parse().ok()?;
         }
@@ -162,6 +175,10 @@ impl TaskRow {
                 stats.fall,
                 stats.timeout,
                 stats.non_finite,
+                stats.implausible_joint_error,
+                stats.implausible_penetration,
+                stats.implausible_base_speed,
+                stats.implausible_base_height,
             ],
         }
     }
@@ -398,6 +415,19 @@ pub fn train(cfg: &TeacherStage, dir: &Path, resume: bool) -> anyhow::Result<Sum
         tu += log.update_s;
         let stats = runner.env.drain_stats();
         let level = runner.env.task().mean_level() as f64;
+        if stats.unhealthy() > 0 {
+            bar.println(format!(
+                "iteration {}: {} envs quarantined and reset (non-finite {}, joint error {}, \
+                 penetration {}, base speed {}, base height {})",
+                log.iteration,
+                stats.unhealthy(),
+                stats.non_finite,
+                stats.implausible_joint_error,
+                stats.implausible_penetration,
+                stats.implausible_base_speed,
+                stats.implausible_base_height
+            ));
+        }
         tlog.push(TaskRow::new(&log, &stats, level))?;
         bar.set_position(log.iteration as u64);
         bar.set_message(format!(

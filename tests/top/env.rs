@@ -95,3 +95,29 @@ fn ended_episodes_keep_their_final_observation() {
         assert_ne!(r.final_obs.row(ACTOR, i), r.obs.row(ACTOR, i));
     }
 }
+
+/// An env the task quarantines (a huge push tears its joints apart or launches it) comes back
+/// terminated with zero reward, already reset (its final observation is the new episode's first), and
+/// is counted by cause; the others step on.
+#[test]
+fn a_quarantined_env_is_terminated_and_counted() {
+    let mut env = TaskEnv::new(tiny_task(), ObsSpec::teacher(), 4).unwrap();
+    let n = env.num_envs();
+    let actions = vec![0.0f32; n * env.action_dim()];
+    env.step(&actions);
+    env.drain_stats();
+    env.task_mut()
+        .push(1, wary_sim::glam::Vec3::new(0.0, 1.0e5, 0.0), 0.1);
+    let r = env.step(&actions).clone();
+    assert!(r.terminated[1] && !r.truncated[1]);
+    assert_eq!(r.rewards[1], 0.0);
+    assert_eq!(r.final_obs.row(ACTOR, 1), r.obs.row(ACTOR, 1));
+    for i in [0, 2, 3] {
+        assert!(!r.terminated[i] && !r.truncated[i], "env {i}");
+    }
+    assert!(r.obs.row(ACTOR, 1).iter().all(|v| v.is_finite()));
+    let s = env.drain_stats();
+    assert_eq!(s.unhealthy(), 1, "{s:?}");
+    assert_eq!(s.non_finite, 0, "{s:?}");
+    assert_eq!(s.base_contact + s.tilt + s.fall + s.timeout, 0, "{s:?}");
+}

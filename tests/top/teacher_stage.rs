@@ -49,6 +49,19 @@ fn two_iterations_then_resume() {
     // Without --resume an existing run is not overwritten.
     let err = train(&cfg, &dir, false).unwrap_err().to_string();
     assert!(err.contains("--resume"), "{err}");
+    // A `task_metrics.csv` of a run from before the health check (its four `ends_implausible_*`
+    // columns missing) still resumes: its rows read back with zeros there.
+    let tm = dir.join("task_metrics.csv");
+    let text = std::fs::read_to_string(&tm).unwrap();
+    let old: Vec<String> = text
+        .lines()
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            f[..f.len() - 4].join(",")
+        })
+        .collect();
+    assert!(old[0].ends_with("ends_non_finite"), "{}", old[0]);
+    std::fs::write(&tm, old.join("\n") + "\n").unwrap();
     // Resume to iteration 3: one more row, the counters continue.
     let mut more = cfg.clone();
     more.iterations = 3;
@@ -57,6 +70,16 @@ fn two_iterations_then_resume() {
     assert_eq!(s.samples, 3 * 4 * 4);
     assert_eq!(rows("metrics.csv"), 3);
     assert_eq!(rows("task_metrics.csv"), 3);
+    let text = std::fs::read_to_string(&tm).unwrap();
+    let header = text.lines().next().unwrap();
+    assert!(header.ends_with("ends_implausible_base_height"), "{header}");
+    let width = header.split(',').count();
+    for line in text.lines().skip(1) {
+        assert_eq!(line.split(',').count(), width, "{line}");
+    }
+    for line in text.lines().skip(1).take(2) {
+        assert!(line.ends_with(",0,0,0,0"), "{line}");
+    }
     // The shipped teacher's evaluation loader reads a run checkpoint.
     let c =
         wary::eval::TeacherController::load(&dir.join("model_000003.safetensors"), &cfg.teacher);
