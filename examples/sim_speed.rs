@@ -177,6 +177,7 @@ fn main() -> anyhow::Result<()> {
         "prediction_distance": cfg.physics.prediction_distance, "resolution": cfg.terrain.resolution, "observe": !args.no_observe,
         "env_steps_per_wall_s": env_steps / wall, "env_steps_per_cpu_s": env_steps / cpu.max(1e-9),
         "terminations": dones, "non_finite_resets": task.stats().non_finite_resets,
+        "unhealthy_resets": task.stats().unhealthy_resets(),
         "joint_error_max_m": args.joint_error.then_some(err_max),
         "joint_error_mean_m": args.joint_error.then_some(err_sum / env_steps),
     });

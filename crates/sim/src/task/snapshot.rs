@@ -30,10 +30,17 @@ use crate::noise::NoiseField;
 
 /// The format tag every task snapshot starts with; bumped whenever the layout changes.
 ///
-/// - `wary-sim/task-snapshot-2`: the health check (config `health`, [`Contacts::penetration`](crate::world::Contacts::penetration),
-///   `DoneFlags::implausible`, the `implausible_*` counters of [`TaskStats`]).
-/// - `wary-sim/task-snapshot-1`: the first exact format; no longer read.
+/// - `wary-sim/task-snapshot-2`: the health check (config `health`,
+///   [`Contacts::penetration`](crate::world::Contacts::penetration), `DoneFlags::implausible`, the
+///   `implausible_*` counters of [`TaskStats`]).
+/// - [`SNAPSHOT_FORMAT_V1`]: still read.
 pub const SNAPSHOT_FORMAT: &str = "wary-sim/task-snapshot-2";
+
+/// The first exact format, written before the health check. [`LocomotionTask::restore`] still reads
+/// it: the restored task continues exactly as the old one would have, except that the health check
+/// (this task's `health` config) now runs; the new fields start empty (no penetration, no quarantine,
+/// zero quarantine counters).
+pub const SNAPSHOT_FORMAT_V1: &str = "wary-sim/task-snapshot-1";
 
 #[derive(Serialize, Deserialize)]
 struct Header {
@@ -58,6 +65,215 @@ struct Body {
     stats: TaskStats,
     deferred_reset: bool,
     envs: Vec<Env>,
+    noise: Vec<NoiseField>,
+    worlds: Vec<Vec<u8>>,
+}
+
+/// The layouts of [`SNAPSHOT_FORMAT_V1`]: the current ones without the health check's fields.
+mod v1 {
+    use glam::Vec3;
+    use rand_chacha::ChaCha8Rng;
+    use serde::{Deserialize, Serialize};
+
+    use crate::gait::{Ftg, GaitConfig};
+    use crate::noise::RegionNoiseConfig;
+    use crate::robot::{NUM_JOINTS, NUM_LEGS, RobotConfig};
+    use crate::task::reward::{RewardTerms, RewardWeights};
+    use crate::task::{
+        CommandConfig, CommandKind, HealthConfig, RandomizationConfig, TerminationConfig,
+    };
+    use crate::task::{
+        DoneFlags as NewDone, Env as NewEnv, TaskConfig as NewConfig, TaskStats as NewStats,
+    };
+    use crate::terrain::TerrainConfig;
+    use crate::world::{Contacts as NewContacts, PhysicsConfig, RobotState};
+
+    #[derive(Serialize, Deserialize)]
+    pub(super) struct TaskConfig {
+        num_envs: usize,
+        robots_per_world: usize,
+        robot: RobotConfig,
+        physics: PhysicsConfig,
+        gait: GaitConfig,
+        terrain: TerrainConfig,
+        curriculum: bool,
+        max_init_level: usize,
+        noise: RegionNoiseConfig,
+        commands: CommandConfig,
+        rewards: RewardWeights,
+        termination: TerminationConfig,
+        randomization: RandomizationConfig,
+    }
+
+    #[derive(Serialize, Deserialize)]
+    pub(super) struct Header {
+        pub(super) config: TaskConfig,
+        pub(super) seed: u64,
+        pub(super) terrain_hash: u64,
+        pub(super) num_envs: u64,
+        pub(super) per_world: u64,
+    }
+
+    #[derive(Serialize, Deserialize)]
+    pub(super) struct TaskStats {
+        steps: u64,
+        terminations: u64,
+        timeouts: u64,
+        non_finite_resets: u64,
+    }
+
+    #[derive(Serialize, Deserialize)]
+    struct Contacts {
+        foot: [bool; NUM_LEGS],
+        foot_force: [Vec3; NUM_LEGS],
+        foot_normal: [Vec3; NUM_LEGS],
+        thigh: [bool; NUM_LEGS],
+        shank: [bool; NUM_LEGS],
+        base: bool,
+    }
+
+    #[derive(Serialize, Deserialize)]
+    struct DoneFlags {
+        base_contact: bool,
+        tilt: bool,
+        fall: bool,
+        timeout: bool,
+        non_finite: bool,
+    }
+
+    #[derive(Serialize, Deserialize)]
+    pub(super) struct Env {
+        #[serde(with = "crate::snapshot::rng")]
+        rng: ChaCha8Rng,
+        ftg: Ftg,
+        state: RobotState,
+        contacts: Contacts,
+        command: [f32; 3],
+        kind: CommandKind,
+        goal_speed: f32,
+        time: f32,
+        next_resample: f32,
+        next_push: f32,
+        push_until: f32,
+        level: usize,
+        column: usize,
+        spawn: Vec3,
+        spawn_ground: f32,
+        friction: f32,
+        targets: [f32; NUM_JOINTS],
+        actions: [[f32; 16]; 2],
+        pos_err_hist: [[f32; NUM_JOINTS]; 2],
+        vel_hist: [[f32; NUM_JOINTS]; 2],
+        last_qd: [f32; NUM_JOINTS],
+        air_time: [f32; NUM_LEGS],
+        last_contact: [bool; NUM_LEGS],
+        done: DoneFlags,
+        reward: f32,
+        terms: RewardTerms,
+        torques: [f32; NUM_JOINTS],
+        external_force: Vec3,
+        external_torque: Vec3,
+        actions_in: [f32; 16],
+        pending_reset: bool,
+    }
+
+    /// Move the fields both layouts share, by name.
+    macro_rules! convert {
+        ($from:ident, $to:ident { $($extra:tt)* } [$($f:ident),*]) => {
+            $to { $($f: $from.$f,)* $($extra)* }
+        };
+    }
+
+    macro_rules! config_fields {
+        ($from:ident, $to:ident { $($extra:tt)* }) => {
+            convert!($from, $to { $($extra)* } [num_envs, robots_per_world, robot, physics, gait,
+                terrain, curriculum, max_init_level, noise, commands, rewards, termination,
+                randomization])
+        };
+    }
+
+    macro_rules! env_fields {
+        ($from:ident, $to:ident { $($extra:tt)* }) => {
+            convert!($from, $to { $($extra)* } [rng, ftg, state, command, kind, goal_speed, time,
+                next_resample, next_push, push_until, level, column, spawn, spawn_ground, friction,
+                targets, actions, pos_err_hist, vel_hist, last_qd, air_time, last_contact, reward,
+                terms, torques, external_force, external_torque, actions_in, pending_reset])
+        };
+    }
+
+    impl TaskConfig {
+        /// The current config, with the health check of `health`.
+        pub(super) fn upgrade(self, health: HealthConfig) -> crate::task::TaskConfig {
+            config_fields!(self, NewConfig { health })
+        }
+    }
+
+    impl TaskStats {
+        pub(super) fn upgrade(self) -> crate::task::TaskStats {
+            convert!(self, NewStats { ..Default::default() }
+                [steps, terminations, timeouts, non_finite_resets])
+        }
+    }
+
+    impl Env {
+        pub(super) fn upgrade(self) -> crate::task::Env {
+            let (contacts, done) = (self.contacts, self.done);
+            let c = convert!(contacts, NewContacts { penetration: 0.0 }
+                [foot, foot_force, foot_normal, thigh, shank, base]);
+            let d = convert!(done, NewDone { implausible: None }
+                [base_contact, tilt, fall, timeout, non_finite]);
+            env_fields!(
+                self,
+                NewEnv {
+                    contacts: c,
+                    done: d
+                }
+            )
+        }
+    }
+
+    #[cfg(test)]
+    impl TaskConfig {
+        /// The old config of `c` (its health config dropped).
+        pub(super) fn downgrade(c: crate::task::TaskConfig) -> Self {
+            config_fields!(c, TaskConfig {})
+        }
+    }
+
+    #[cfg(test)]
+    impl TaskStats {
+        pub(super) fn downgrade(s: crate::task::TaskStats) -> Self {
+            convert!(s, TaskStats {} [steps, terminations, timeouts, non_finite_resets])
+        }
+    }
+
+    #[cfg(test)]
+    impl Env {
+        /// The old layout of `e` (its health-check fields dropped).
+        pub(super) fn downgrade(e: &crate::task::Env) -> Self {
+            let bytes = postcard::to_stdvec(e).expect("serializes");
+            let e: crate::task::Env = postcard::from_bytes(&bytes).expect("decodes");
+            let (contacts, done) = (e.contacts, e.done);
+            let c = convert!(contacts, Contacts {}
+                [foot, foot_force, foot_normal, thigh, shank, base]);
+            let d = convert!(done, DoneFlags {}
+                [base_contact, tilt, fall, timeout, non_finite]);
+            env_fields!(
+                e,
+                Env {
+                    contacts: c,
+                    done: d
+                }
+            )
+        }
+    }
+}
+
+#[derive(Deserialize)]
+struct BodyV1 {
+    stats: v1::TaskStats,
+    deferred_reset: bool,
+    envs: Vec<v1::Env>,
     noise: Vec<NoiseField>,
     worlds: Vec<Vec<u8>>,
 }
@@ -139,14 +355,27 @@ impl LocomotionTask {
     pub fn restore(&mut self, bytes: &[u8]) -> Result<(), SimError> {
         let (format, rest) = postcard::take_from_bytes::<String>(bytes)
             .map_err(|e| bad("format", format!("does not decode: {e}")))?;
-        if format != SNAPSHOT_FORMAT {
+        let v1 = format == SNAPSHOT_FORMAT_V1;
+        if format != SNAPSHOT_FORMAT && !v1 {
             return Err(bad(
                 "format",
-                format!("is {format:?}, expected {SNAPSHOT_FORMAT:?}"),
+                format!("is {format:?}, expected {SNAPSHOT_FORMAT:?} (or {SNAPSHOT_FORMAT_V1:?})"),
             ));
         }
-        let (h, rest) = postcard::take_from_bytes::<Header>(rest)
-            .map_err(|e| bad("header", format!("does not decode: {e}")))?;
+        let header_error = |e: postcard::Error| bad("header", format!("does not decode: {e}"));
+        let (h, rest) = if v1 {
+            let (h, rest) = postcard::take_from_bytes::<v1::Header>(rest).map_err(header_error)?;
+            let h = Header {
+                config: h.config.upgrade(self.cfg.health),
+                seed: h.seed,
+                terrain_hash: h.terrain_hash,
+                num_envs: h.num_envs,
+                per_world: h.per_world,
+            };
+            (h, rest)
+        } else {
+            postcard::take_from_bytes::<Header>(rest).map_err(header_error)?
+        };
         if let Some(f) = config_difference(&h.config, &self.cfg) {
             return Err(bad(
                 format!("config.{f}"),
@@ -171,8 +400,19 @@ impl LocomotionTask {
         if h.terrain_hash != terrain_hash(self) {
             return Err(bad("terrain", "heights differ from this task's terrain"));
         }
-        let body: Body =
-            postcard::from_bytes(rest).map_err(|e| bad("body", format!("does not decode: {e}")))?;
+        let body_error = |e: postcard::Error| bad("body", format!("does not decode: {e}"));
+        let body: Body = if v1 {
+            let b: BodyV1 = postcard::from_bytes(rest).map_err(body_error)?;
+            Body {
+                stats: b.stats.upgrade(),
+                deferred_reset: b.deferred_reset,
+                envs: b.envs.into_iter().map(v1::Env::upgrade).collect(),
+                noise: b.noise,
+                worlds: b.worlds,
+            }
+        } else {
+            postcard::from_bytes(rest).map_err(body_error)?
+        };
         if body.envs.len() != self.num_envs
             || body.noise.len() != self.num_envs
             || body.worlds.len() != self.groups.len()
@@ -215,5 +455,120 @@ impl LocomotionTask {
         self.stats = body.stats;
         self.deferred_reset = body.deferred_reset;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::task::{Observations, StepOutputs};
+    use crate::terrain::TerrainConfig;
+
+    fn cfg() -> TaskConfig {
+        let mut c = TaskConfig {
+            num_envs: 3,
+            robots_per_world: 2,
+            terrain: TerrainConfig {
+                resolution: 0.1,
+                tile_size: 4.0,
+                levels: 2,
+                columns: 2,
+                border: 2.0,
+                ..TerrainConfig::default()
+            },
+            max_init_level: 1,
+            ..TaskConfig::default()
+        };
+        c.termination.episode_seconds = 0.5;
+        c.randomization.push_interval = 0.2;
+        c
+    }
+
+    /// `task`'s state in the old format, as the code before the health check wrote it.
+    fn snapshot_v1(task: &LocomotionTask) -> Vec<u8> {
+        #[derive(Serialize)]
+        struct BodyV1Ref<'a> {
+            stats: v1::TaskStats,
+            deferred_reset: bool,
+            envs: Vec<v1::Env>,
+            noise: &'a [NoiseField],
+            worlds: Vec<Vec<u8>>,
+        }
+        let header = v1::Header {
+            config: v1::TaskConfig::downgrade(task.cfg.clone()),
+            seed: task.seed,
+            terrain_hash: terrain_hash(task),
+            num_envs: task.num_envs as u64,
+            per_world: task.per_world as u64,
+        };
+        let body = BodyV1Ref {
+            stats: v1::TaskStats::downgrade(task.stats),
+            deferred_reset: task.deferred_reset,
+            envs: task.all_envs().map(v1::Env::downgrade).collect(),
+            noise: &task.noise,
+            worlds: task.groups.iter().map(|g| g.world.snapshot()).collect(),
+        };
+        let mut out = postcard::to_stdvec(SNAPSHOT_FORMAT_V1).unwrap();
+        out.extend(postcard::to_stdvec(&header).unwrap());
+        out.extend(postcard::to_stdvec(&body).unwrap());
+        out
+    }
+
+    fn step_bits(task: &mut LocomotionTask, k: usize) -> Vec<u32> {
+        let n = task.num_envs();
+        let actions: Vec<f32> = (0..n * task.action_dim())
+            .map(|i| ((i * 7 + k * 13) as f32 * 0.37).sin())
+            .collect();
+        let (mut r, mut te, mut tr) = (vec![0.0; n], vec![false; n], vec![false; n]);
+        task.step(
+            &actions,
+            StepOutputs {
+                reward: &mut r,
+                terminated: &mut te,
+                truncated: &mut tr,
+            },
+        );
+        let mut p = vec![0.0; n * super::super::obs::PROPRIO_DIM];
+        let mut h = vec![0.0; n * super::super::obs::HEIGHTS_DIM];
+        let mut hn = h.clone();
+        let mut hm = h.clone();
+        let mut s = vec![0.0; n * super::super::obs::PRIVILEGED_DIM];
+        task.observe(Observations {
+            proprio: &mut p,
+            heights_true: &mut h,
+            heights_noisy: &mut hn,
+            heights_missing: &mut hm,
+            privileged: &mut s,
+        });
+        p.iter()
+            .chain(&hn)
+            .chain(&s)
+            .chain(&r)
+            .map(|v| v.to_bits())
+            .chain(te.iter().chain(&tr).map(|&b| b as u32))
+            .collect()
+    }
+
+    /// A snapshot in the format before the health check restores and continues bit for bit.
+    #[test]
+    fn a_format_1_snapshot_still_restores_exactly() {
+        let mut a = LocomotionTask::new(cfg(), 2).unwrap();
+        for k in 0..30 {
+            step_bits(&mut a, k);
+        }
+        let old = snapshot_v1(&a);
+        let mut b = LocomotionTask::new(cfg(), 2).unwrap();
+        b.restore(&old).unwrap();
+        assert_eq!(a.stats(), b.stats());
+        for k in 30..60 {
+            assert!(step_bits(&mut a, k) == step_bits(&mut b, k), "step {k}");
+        }
+        assert!(a.snapshot() == b.snapshot());
+        // The old header is still checked.
+        let mut other = LocomotionTask::new(cfg(), 3).unwrap();
+        match other.restore(&old) {
+            Err(SimError::Snapshot { field, .. }) => assert_eq!(field, "seed"),
+            r => panic!("{r:?}"),
+        }
     }
 }
