@@ -143,8 +143,9 @@ impl Default for TerminationConfig {
 /// update, also with deferred resets) and counted in [`TaskStats`] by cause ([`Implausible`]), so that
 /// an exploding simulation never reaches the learner. `f32::INFINITY` disables a bound.
 ///
-/// The bounds sit far outside what healthy robots reach. Measured envelope (`health_envelope` in
-/// `tests/health.rs`, run with `--ignored`): 64 envs × 1500 policy steps (30 s) of uniform random
+/// The bounds sit far outside what healthy robots reach. Measured envelope (`cargo test -p wary-sim
+/// --test integration health_envelope -- --ignored --nocapture`, `crates/sim/tests/health.rs`):
+/// 64 envs × 1500 policy steps (30 s) of uniform random
 /// actions in [-1.5, 1.5] on the default terrain (levels 0–9, pushes on, seed 11), with the bounds
 /// off: joint error ≤ 20.6 mm, penetration ≤ 67 mm (99.9th percentile 33 mm), base speed ≤ 2.6 m/s,
 /// base angular speed ≤ 10.6 rad/s, base height above the terrain in [0.17, 1.29] m.

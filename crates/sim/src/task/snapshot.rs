@@ -14,7 +14,8 @@
 //!   contact manifolds with their warm-start impulses. The shared terrain heightfield is not stored:
 //!   it is rebuilt from the config and seed.
 //!
-//! Format (postcard, see `crate::snapshot`): the tag [`SNAPSHOT_FORMAT`], then a header (the whole
+//! Format (postcard, see `crate::snapshot`): the tag [`SNAPSHOT_FORMAT`] (snapshots of the previous
+//! [`SNAPSHOT_FORMAT_V1`] still restore), then a header (the whole
 //! [`TaskConfig`], the seed, a 64-bit FNV-1a hash of the terrain heights' bits, the env count and
 //! envs per world), then the body (stats, mode, envs, noise fields, and one byte string per world).
 //! [`LocomotionTask::restore`] checks the tag and the header before it changes anything and names
