@@ -364,16 +364,19 @@ fn gait_plot(path: &Path, r: &TrialRecord) -> anyhow::Result<()> {
         .margin(10)
         .x_label_area_size(35)
         .y_label_area_size(50)
-        .build_cartesian_2d(0.0..t1, 0.0..4.0)?;
+        .build_cartesian_2d(0.0..t1, -0.5..3.5)?;
     chart
         .configure_mesh()
         .x_desc("time (s)")
+        .y_desc("foot in contact")
         .y_labels(4)
-        .y_label_formatter(&|y| {
-            ["LF", "RF", "LH", "RH"]
-                .get(*y as usize)
-                .unwrap_or(&"")
-                .to_string()
+        .y_label_formatter(&|y: &f64| {
+            let k = y.round();
+            if (y - k).abs() < 1e-6 && (0.0..4.0).contains(&k) {
+                ["LF", "RF", "LH", "RH"][k as usize].to_string()
+            } else {
+                String::new()
+            }
         })
         .x_label_formatter(&tick)
         .draw()?;
@@ -385,7 +388,7 @@ fn gait_plot(path: &Path, r: &TrialRecord) -> anyhow::Result<()> {
             .map(|(k, _)| {
                 let t = k as f64 * DT as f64;
                 Rectangle::new(
-                    [(t, leg as f64 + 0.15), (t + DT as f64, leg as f64 + 0.85)],
+                    [(t, leg as f64 - 0.35), (t + DT as f64, leg as f64 + 0.35)],
                     PALETTE[leg].filled(),
                 )
             });
