@@ -10,7 +10,7 @@
 //!
 //! ```sh
 //! cargo bench --bench ensemble_inference -- --noplot
-//! /work/.venv-anchors/bin/python benches/anchors/student_infer.py --threads 1
+//! .venv-anchors/bin/python benches/anchors/student_infer.py --threads 1
 //! ```
 
 use std::hint::black_box;

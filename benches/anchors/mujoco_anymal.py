@@ -3,11 +3,11 @@
 
 Install (into the anchors venv):
 
-    /work/.venv-anchors/bin/pip install mujoco
+    .venv-anchors/bin/pip install mujoco
 
 Run (one thread, from the repository root):
 
-    OMP_NUM_THREADS=1 /work/.venv-anchors/bin/python benches/anchors/mujoco_anymal.py \
+    OMP_NUM_THREADS=1 .venv-anchors/bin/python benches/anchors/mujoco_anymal.py \
         --seed 0 --out runs/mujoco_anymal
 
 Model: built at run time from `assets/anymal_d/anymal_d.urdf` (the file wary-sim loads), converted

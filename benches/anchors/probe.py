@@ -4,7 +4,7 @@ This machine kind is shared; its single-core speed moves by ~2x with other tenan
 to a criterion bench and state the bench's figure together with the probe's (the issues' reference
 machine gives ~142 GFLOP/s here):
 
-    /work/.venv-anchors/bin/python benches/anchors/probe.py
+    .venv-anchors/bin/python benches/anchors/probe.py
 
 Needs numpy and torch (the anchors venv of the README).
 """

@@ -3,11 +3,11 @@
 
 Install (into the anchors venv, which already has PyTorch 2.15):
 
-    /work/.venv-anchors/bin/pip install stable-baselines3 gymnasium
+    .venv-anchors/bin/pip install stable-baselines3 gymnasium
 
 Run (one thread, from the repository root):
 
-    OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 /work/.venv-anchors/bin/python \
+    OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 .venv-anchors/bin/python \
         benches/anchors/sb3_pendulum.py --seed 0 --out runs/sb3_pendulum
 
 Hyper-parameters: rl-baselines3-zoo `hyperparams/ppo.yml`, entry `Pendulum-v1` (tuned): 4 envs,

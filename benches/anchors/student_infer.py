@@ -9,9 +9,9 @@ layer (masks [K, D, B, 256], values 0 or 1/(1-p)); belief b_m = head_m + gate_k 
 variance of the 208 heights (two-pass, log-variance clamped to [-10, 10]); action net
 (133+240+208)->256->160->128->16. The privileged decoder is not evaluated at inference (as in wary).
 
-Usage (the venv of /work/shared/anchors/nn/README.md; onnx + onnxruntime optional):
+Usage (the venv of benches/anchors/requirements.txt; onnx + onnxruntime optional):
 
-    /work/.venv-anchors/bin/python benches/anchors/student_infer.py --threads 1 [--ort]
+    .venv-anchors/bin/python benches/anchors/student_infer.py --threads 1 [--ort]
 
 Prints one JSON line per case: median wall and thread-CPU microseconds per control step.
 """

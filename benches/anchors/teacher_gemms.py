@@ -17,7 +17,7 @@ leaves out the time the shared VM's hypervisor holds the core (see benches/commo
 The ratio that matters is measured in one sitting: run this and the criterion groups back to back,
 repeating the pair, because this machine kind's speed drifts with other tenants' load:
 
-    /work/.venv-anchors/bin/python benches/anchors/teacher_gemms.py
+    .venv-anchors/bin/python benches/anchors/teacher_gemms.py
     cargo bench --bench nn -- --noplot 'teacher_'
     cargo bench --bench ppo -- --noplot
 
