@@ -5,11 +5,16 @@
 //! fixed number of policy steps and its record freezes at the first termination (the adapter resets
 //! the env afterwards, and what it does then is ignored).
 
+pub mod risk;
+
 use std::path::Path;
 
+use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use wary_nn::Tape;
-use wary_policy::Teacher;
+use wary_policy::inference::{InferenceMode, StepOutput, StudentInference, StudentState};
+use wary_policy::obs::{HEIGHTS_DIM, PROPRIO_DIM};
+use wary_policy::{Student, Teacher};
 use wary_rl::actor_critic::Policy;
 use wary_rl::env::{ACTOR, VecEnv};
 use wary_rl::normalizer::Normalizer;
@@ -81,6 +86,116 @@ impl Controller for TeacherController {
 
     fn name(&self) -> String {
         "teacher".into()
+    }
+}
+
+/// A distilled or fine-tuned student acting with its mean actions (the action net's output) on the
+/// env's `actor` group `[proprio | heights_noisy]` (the proprio normalised with the teacher's
+/// statistics by the env, see [`crate::stages::student::student_env`]), running the configured
+/// `M = K·D` passes ([`InferenceMode::configured`]) with dropout masks from its own seeded stream.
+pub struct StudentController {
+    /// The network.
+    pub student: Student,
+    state: StudentState,
+    inference: StudentInference,
+    mode: InferenceMode,
+    rng: ChaCha8Rng,
+    proprio: Vec<f32>,
+    heights: Vec<f32>,
+    name: String,
+}
+
+impl StudentController {
+    /// Load a student file (written by `distill_student` or `finetune_student`) for an env of
+    /// `num_envs` envs; `seed` seeds the dropout masks. Reads the file only.
+    ///
+    /// # Errors
+    /// If the file is missing or not a student checkpoint; the error names the file and the command
+    /// that produces one.
+    pub fn load(path: &Path, num_envs: usize, seed: u64) -> anyhow::Result<Self> {
+        let student = Student::load(path).map_err(|e| {
+            anyhow::anyhow!(
+                "cannot load the student from {}: {e} (produce one with `cargo run --release --example distill_student` or `cargo run --release --example finetune_student`)",
+                path.display()
+            )
+        })?;
+        Ok(Self::new(student, num_envs, seed, "student"))
+    }
+
+    /// A controller around `student` for `num_envs` envs, reported as `name`.
+    pub fn new(student: Student, num_envs: usize, seed: u64, name: &str) -> Self {
+        Self {
+            state: StudentState::new(&student, num_envs),
+            mode: InferenceMode::configured(&student),
+            student,
+            inference: StudentInference::new(),
+            rng: wary_rl::rng::stream(seed, 0x5eed_0e7a),
+            proprio: Vec::new(),
+            heights: Vec::new(),
+            name: name.into(),
+        }
+    }
+
+    /// Report as `name`.
+    pub fn with_name(mut self, name: &str) -> Self {
+        self.name = name.into();
+        self
+    }
+
+    /// The inference mode (`M = K·D` passes).
+    pub fn mode(&self) -> InferenceMode {
+        self.mode
+    }
+
+    /// The output of the last [`Controller::act`]: actions, mean belief, the height reconstruction
+    /// (`heights_mean`, m) and its per-point total variance (m²), `[N, ·]` each.
+    pub fn last(&self) -> &StepOutput {
+        self.inference.output()
+    }
+}
+
+impl Controller for StudentController {
+    fn act(&mut self, env: &TaskEnv, actions: &mut [f32]) {
+        let n = env.num_envs();
+        let d = env.spec().actor_dim();
+        assert_eq!(
+            d,
+            PROPRIO_DIM + HEIGHTS_DIM,
+            "StudentController: the env's actor group must be [proprio | heights_noisy] (ObsSpec::student)"
+        );
+        assert_eq!(
+            self.state.num_envs(),
+            n,
+            "StudentController: built for {} envs, the env has {n}",
+            self.state.num_envs()
+        );
+        let actor = env.observations().get(ACTOR);
+        self.proprio.clear();
+        self.heights.clear();
+        for row in actor.chunks_exact(d) {
+            self.proprio.extend_from_slice(&row[..PROPRIO_DIM]);
+            self.heights.extend_from_slice(&row[PROPRIO_DIM..]);
+        }
+        let out = self
+            .inference
+            .step(
+                &self.student,
+                &mut self.state,
+                &self.proprio,
+                &self.heights,
+                self.mode,
+                &mut self.rng,
+            )
+            .unwrap_or_else(|e| panic!("StudentController: {e}"));
+        actions.copy_from_slice(&out.actions);
+    }
+
+    fn reset(&mut self, mask: &[bool]) {
+        self.state.reset(mask);
+    }
+
+    fn name(&self) -> String {
+        self.name.clone()
     }
 }
 
