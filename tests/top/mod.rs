@@ -1,4 +1,5 @@
 mod env;
 mod env_state;
+mod risk_eval;
 mod student_stages;
 mod teacher_stage;
