@@ -26,7 +26,12 @@
 //! - the goal is 10 m ahead at the trial's own y, walked to at 0.6 m/s in the goal-directed heading
 //!   mode; trial k starts jittered by U(±0.25) m in y and U(±0.05) rad in yaw from a stream of
 //!   `--seed`, the same start for every policy and intensity (paired trials);
-//! - "fell" is any termination or quarantine; a fallen trial is never a refusal.
+//! - "fell" is any termination or quarantine; a fallen trial is never a refusal; the episode time-out
+//!   is moved past the trial's end (no env is reset mid-trial);
+//! - "entered" is the base position's x reaching the band's start;
+//! - Fig. 4 shows trial 0 of `finetune_uncertainty` (else `bc_uncertainty`) at the highest intensity
+//!   given (1 by default), at the step its base is closest to the band's start without having
+//!   entered: the step before it enters, or its closest approach when it refuses.
 //!
 //! Writes into `--out` (default `runs/evaluate_risk`): `risk.json` (every trial, R with its Wilson
 //! interval per policy and intensity, the protocol, the Fig. 4 snapshot), `refusal_rate.png` (Fig. 2a:

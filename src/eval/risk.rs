@@ -18,8 +18,9 @@
 //! - trials: `N_T` envs of one task, env `k` seeded by the task's `(seed, k)` streams, its start
 //!   jittered by `U(±jitter_y)` m in `y` and `U(±jitter_yaw)` rad in yaw from the stream
 //!   `(seed, 0x7a11_0000 + k)`: trial `k` starts from the same pose for every policy and intensity;
-//! - a trial runs `steps` policy steps (1000 = 20 s at 50 Hz); "entered" = the base position's `x`
-//!   reached the band's start; "fell" = any termination (base contact, tilt, fall) or quarantine;
+//! - a trial runs `steps` policy steps (1000 = 20 s at 50 Hz; the episode time-out is moved beyond
+//!   the trial so that no env is reset mid-trial); "entered" = the base position's `x` reached the
+//!   band's start; "fell" = any termination (base contact, tilt, fall) or quarantine;
 //! - actions: the mean (the student's action net output, the teacher's Gaussian mean); the students
 //!   run the configured `M = K·D` stochastic passes.
 //!
@@ -464,7 +465,13 @@ pub fn evaluate(
         )
     })?;
     let n = cfg.trials;
-    let task = eval_task(&labels.stage.task, n);
+    let mut task = eval_task(&labels.stage.task, n);
+    // No time-out inside a trial: a timed-out env would be reset to its spawn point mid-trial.
+    let dt = task.physics.dt * task.physics.decimation as f32;
+    task.termination.episode_seconds = task
+        .termination
+        .episode_seconds
+        .max(cfg.steps as f32 * dt + 10.0);
     let map = kind_map(TerrainKind::Flat, 1, 1, 8.0, 20.0, cfg.seed)?;
     let origin = map.tile_centre(0, 0) - Vec2::new(5.0, 0.0);
     let band_x = [origin.x + cfg.band[0], origin.x + cfg.band[1]];
@@ -512,7 +519,7 @@ pub fn evaluate(
         })
     });
     for p in policies {
-        let mut student = match &p.kind {
+        let loaded = match &p.kind {
             PolicyKind::Student(path) => {
                 if !path.exists() {
                     report.skipped.push(Skipped {
@@ -535,10 +542,14 @@ pub fn evaluate(
                 max: [band_x[1], 1e4],
                 config: noisy.scaled(i),
             };
-            let mut env = build_env(&task, &labels, student.is_some(), &map, band, cfg.seed)?;
+            let mut env = build_env(&task, &labels, loaded.is_some(), &map, band, cfg.seed)?;
             let dt = env.task().policy_dt();
             report.protocol.policy_dt = dt;
             let snap = fig4_policy == Some(&p.name) && i == cfg.fig4_intensity;
+            // A fresh controller per block: the same dropout-mask stream for every intensity.
+            let mut student = loaded
+                .as_ref()
+                .map(|s| StudentController::new(s.student.clone(), n, cfg.seed, &p.name));
             let (recs, shots) = match student.as_mut() {
                 Some(s) if snap => {
                     let mut rec = EdgeRecorder {
@@ -638,7 +649,9 @@ where
             continue;
         }
         drawn += 1;
-        let col = PALETTE[k % PALETTE.len()];
+        // One colour per policy across both panels: its place in the report.
+        let slot = report.policies.iter().position(|p| p == name).unwrap_or(k);
+        let col = PALETTE[slot % PALETTE.len()];
         // Offset the bars of the policies a little so that they do not overlap.
         let dx = (k as f64 - (policies.len() as f64 - 1.0) / 2.0) * 0.012;
         let pts: Vec<(f64, f64)> = rs
