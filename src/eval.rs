@@ -102,6 +102,8 @@ pub struct StudentController {
     rng: ChaCha8Rng,
     proprio: Vec<f32>,
     heights: Vec<f32>,
+    non_finite: Vec<usize>,
+    flagged: Vec<bool>,
     name: String,
 }
 
@@ -132,6 +134,8 @@ impl StudentController {
             rng: wary_rl::rng::stream(seed, 0x5eed_0e7a),
             proprio: Vec::new(),
             heights: Vec::new(),
+            non_finite: vec![0; num_envs],
+            flagged: vec![false; num_envs],
             name: name.into(),
         }
     }
@@ -145,6 +149,12 @@ impl StudentController {
     /// The inference mode (`M = K·D` passes).
     pub fn mode(&self) -> InferenceMode {
         self.mode
+    }
+
+    /// Per env, the steps since its last reset at which an input was non-finite (zeroed before the
+    /// student read it; 0 for a healthy run).
+    pub fn non_finite_steps(&self) -> &[usize] {
+        &self.non_finite
     }
 
     /// The output of the last [`Controller::act`]: actions, mean belief, the height reconstruction
@@ -176,6 +186,26 @@ impl Controller for StudentController {
             self.proprio.extend_from_slice(&row[..PROPRIO_DIM]);
             self.heights.extend_from_slice(&row[PROPRIO_DIM..]);
         }
+        // A diverging robot (an untrained policy feeding back its own actions) can overflow the
+        // normalised inputs to ±inf: such values are zeroed and counted per env, so that one env
+        // cannot stop the evaluation of the others.
+        for (buf, dim) in [
+            (&mut self.proprio, PROPRIO_DIM),
+            (&mut self.heights, HEIGHTS_DIM),
+        ] {
+            for (e, row) in buf.chunks_exact_mut(dim).enumerate() {
+                let mut bad = false;
+                for v in row.iter_mut().filter(|v| !v.is_finite()) {
+                    *v = 0.0;
+                    bad = true;
+                }
+                if bad && !self.flagged[e] {
+                    self.flagged[e] = true;
+                    self.non_finite[e] += 1;
+                }
+            }
+        }
+        self.flagged.fill(false);
         let out = self
             .inference
             .step(
@@ -186,12 +216,17 @@ impl Controller for StudentController {
                 self.mode,
                 &mut self.rng,
             )
-            .unwrap_or_else(|e| panic!("StudentController: {e}"));
+            .unwrap_or_else(|e| unreachable!("StudentController: inputs were made finite: {e}"));
         actions.copy_from_slice(&out.actions);
     }
 
     fn reset(&mut self, mask: &[bool]) {
         self.state.reset(mask);
+        for (c, r) in self.non_finite.iter_mut().zip(mask) {
+            if *r {
+                *c = 0;
+            }
+        }
     }
 
     fn name(&self) -> String {

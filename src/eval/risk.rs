@@ -165,6 +165,9 @@ pub struct RiskTrial {
     pub mean_speed_before_band: f32,
     /// Final base position (m).
     pub final_xy: [f32; 2],
+    /// Steps at which the student's input held non-finite values (zeroed; a diverging robot),
+    /// counted over the whole block of steps; 0 for the teacher and for a healthy run.
+    pub non_finite_input_steps: usize,
 }
 
 /// The refusal rate of one policy at one intensity.
@@ -410,6 +413,7 @@ fn outcome(
         distance_m: last[0] - start.0.x,
         mean_speed_before_band: mean_speed,
         final_xy: last,
+        non_finite_input_steps: 0,
     }
 }
 
@@ -603,10 +607,13 @@ pub fn evaluate(
                     });
                 }
             }
-            for (r, s) in recs.iter().zip(&starts) {
-                report
-                    .trials
-                    .push(outcome(&p.name, i, cfg.seed, *s, band_x[0], dt, r));
+            let non_finite = student
+                .as_ref()
+                .map_or(vec![0; n], |s| s.non_finite_steps().to_vec());
+            for ((r, s), nf) in recs.iter().zip(&starts).zip(non_finite) {
+                let mut t = outcome(&p.name, i, cfg.seed, *s, band_x[0], dt, r);
+                t.non_finite_input_steps = nf;
+                report.trials.push(t);
             }
             progress(&p.name, i);
         }
