@@ -314,6 +314,9 @@ pub struct TrialRecord {
     /// `implausible_penetration`, `implausible_base_speed`, `implausible_base_height` (the health
     /// check's quarantines; empty: it ran to the end).
     pub end_cause: String,
+    /// Step at which the task's episode time-out cut the trial (the record stops there: the adapter
+    /// then resets the env, and its new episode is not part of the trial).
+    pub timed_out_at: Option<usize>,
 }
 
 impl TrialRecord {
@@ -384,7 +387,7 @@ pub fn run_trials(
             }
             let task = env.task();
             let flags = task.done_flags(i);
-            let (term, _trunc) = ended[i];
+            let (term, trunc) = ended[i];
             if term || flags.unhealthy() {
                 use wary_sim::task::Implausible;
                 r.ended_at = Some(step);
@@ -404,6 +407,13 @@ pub fn run_trials(
                     }
                 }
                 .into();
+                continue;
+            }
+            if r.timed_out_at.is_some() {
+                continue;
+            }
+            if trunc {
+                r.timed_out_at = Some(step);
                 continue;
             }
             let s = task.state(i);

@@ -1,3 +1,4 @@
+mod checkpoints;
 mod env;
 mod env_state;
 mod risk_eval;
