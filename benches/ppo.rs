@@ -6,8 +6,8 @@
 //! Teacher-ref: per-foot extero encoder 52→80→60 shared over the 4 feet (240 out), privileged encoder
 //! 50→64→32 (both with linear outputs, as the anchor), and on their features concatenated with the
 //! proprioception, the actor trunk (133+240+32)→256→160→128→16 and the critic trunk →256→160→128→1
-//! (ELU on hidden layers), learned log-std. The encoders run once per update and feed both trunks
-//! ([`Policy::evaluate`] is overridden; the actor and critic observation groups are the same).
+//! (ELU on hidden layers), learned log-std: `wary_policy::Teacher` with `share_encoders = true`, so the
+//! encoders run once per update and feed both trunks (the actor and critic groups are the same).
 //! Loss: clipped surrogate + unclipped MSE value loss (coefficient 1) − entropy bonus (our
 //! coefficient 0.01; the anchor's is 0.005), global-norm clip 1.0, Adam.
 //!
@@ -21,122 +21,13 @@ use criterion::measurement::Measurement;
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use wary_nn::{Activation, Graph, Init, Mlp, ParamId, ParamStore, Tensor, Var};
-use wary_rl::actor_critic::{ActorOut, CriticOut, Memory, Policy};
+use wary_nn::Tensor;
+use wary_policy::obs::{ACTION_DIM as ACT, TEACHER_OBS_DIM as OBS};
+use wary_policy::{Teacher, TeacherConfig};
 use wary_rl::ppo::{Minibatch, Ppo, PpoConfig, Schedule};
 
 mod common;
 use common::ThreadCpu;
-
-const PROPRIO: usize = 133;
-const HEIGHTS: usize = 208;
-const PRIV: usize = 50;
-const OBS: usize = PROPRIO + HEIGHTS + PRIV;
-const ACT: usize = 16;
-
-struct Teacher {
-    store: ParamStore,
-    extero: Mlp,
-    privileged: Mlp,
-    actor: Mlp,
-    critic: Mlp,
-    log_std: ParamId,
-}
-
-impl Teacher {
-    fn new(rng: &mut ChaCha8Rng) -> Self {
-        let mut store = ParamStore::new();
-        let (e, i) = (Activation::Elu, Init::TorchDefault);
-        let x = PROPRIO + 240 + 32;
-        let extero = Mlp::new(&mut store, "extero", &[52, 80, 60], e, i, i, rng);
-        let privileged = Mlp::new(&mut store, "priv", &[PRIV, 64, 32], e, i, i, rng);
-        let actor = Mlp::new(&mut store, "actor", &[x, 256, 160, 128, ACT], e, i, i, rng);
-        let critic = Mlp::new(&mut store, "critic", &[x, 256, 160, 128, 1], e, i, i, rng);
-        let log_std = store.add("log_std", Tensor::zeros([1, ACT]));
-        Self {
-            store,
-            extero,
-            privileged,
-            actor,
-            critic,
-            log_std,
-        }
-    }
-
-    /// `obs: [B, 391]` → the trunks' input `[B, 133 + 240 + 32]`.
-    fn features(&self, g: &mut Graph, obs: Var) -> Var {
-        let b = g.shape(obs).rows();
-        let p = g.slice(obs, 0, PROPRIO);
-        let h = g.slice(obs, PROPRIO, HEIGHTS);
-        let h = g.reshape(h, [4 * b, 52]);
-        let e = self.extero.forward(g, h);
-        let e = g.reshape(e, [b, 240]);
-        let s = g.slice(obs, PROPRIO + HEIGHTS, PRIV);
-        let s = self.privileged.forward(g, s);
-        g.concat(&[p, e, s])
-    }
-
-    fn actor_out(&self, g: &mut Graph, x: Var) -> ActorOut {
-        let mean = self.actor.forward(g, x);
-        let ls = g.param(self.log_std);
-        let log_std = g.clamp(ls, -5.0, 2.0);
-        ActorOut {
-            mean,
-            log_std,
-            hidden: None,
-        }
-    }
-}
-
-impl Policy for Teacher {
-    fn params(&self) -> &ParamStore {
-        &self.store
-    }
-    fn params_mut(&mut self) -> &mut ParamStore {
-        &mut self.store
-    }
-    fn actor_dim(&self) -> usize {
-        OBS
-    }
-    fn critic_dim(&self) -> usize {
-        OBS
-    }
-    fn action_dim(&self) -> usize {
-        ACT
-    }
-    fn actor(&self, g: &mut Graph, obs: Var, _: Option<Memory<'_>>) -> ActorOut {
-        let x = self.features(g, obs);
-        self.actor_out(g, x)
-    }
-    fn critic(&self, g: &mut Graph, obs: Var, _: Option<Memory<'_>>) -> CriticOut {
-        let x = self.features(g, obs);
-        CriticOut {
-            value: self.critic.forward(g, x),
-            hidden: None,
-        }
-    }
-    /// The encoders once, on the actor observation: assumes the critic observation is the same
-    /// (a teacher whose actor sees the privileged state), so `critic_obs` is not read.
-    fn evaluate(
-        &self,
-        g: &mut Graph,
-        actor_obs: Var,
-        _critic_obs: Var,
-        _: Option<Memory<'_>>,
-        _: Option<Memory<'_>>,
-    ) -> (ActorOut, CriticOut) {
-        let x = self.features(g, actor_obs);
-        let a = self.actor_out(g, x);
-        let value = self.critic.forward(g, x);
-        (
-            a,
-            CriticOut {
-                value,
-                hidden: None,
-            },
-        )
-    }
-}
 
 fn batch(n: usize, rng: &mut ChaCha8Rng) -> Minibatch {
     let r = |len: usize, rng: &mut ChaCha8Rng| Tensor::randn([len], rng).into_vec();
@@ -157,7 +48,12 @@ fn batch(n: usize, rng: &mut ChaCha8Rng) -> Minibatch {
 
 fn bench<M: Measurement>(c: &mut Criterion<M>, name: &str) {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let mut teacher = Teacher::new(&mut rng);
+    // The anchor's design: one pair of encoders feeding both trunks.
+    let cfg = TeacherConfig {
+        share_encoders: true,
+        ..TeacherConfig::default()
+    };
+    let mut teacher = Teacher::new(&cfg, &mut rng).expect("valid config");
     let mut group = c.benchmark_group(name);
     group.sample_size(20);
     common::flat(&mut group);

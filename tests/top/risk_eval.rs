@@ -4,39 +4,14 @@
 use wary::eval::risk::{PolicyKind, PolicySpec, RiskConfig, evaluate, plot_fig4, plot_refusal};
 use wary::eval::{StudentController, wilson};
 use wary::stages::student::STUDENT_FILE;
-use wary::stages::teacher::{TeacherStage, train};
-use wary_policy::{Student, StudentConfig};
-
-fn tiny_student(variance_input: bool) -> StudentConfig {
-    StudentConfig {
-        extero_hidden: vec![8],
-        extero_out: 6,
-        members: 2,
-        dropout_passes: 2,
-        gru_hidden: 8,
-        belief_hidden: 8,
-        decoder_hidden: 8,
-        action_hidden: vec![8],
-        variance_input,
-        ..StudentConfig::default()
-    }
-}
+use wary::stages::teacher::train;
+use wary_policy::Student;
 
 #[test]
 fn risk_evaluation_on_tiny_policies() {
     let root = std::env::temp_dir().join(format!("wary-risk-{}", std::process::id()));
     std::fs::remove_dir_all(&root).ok();
-    let mut t = TeacherStage {
-        iterations: 1,
-        task: super::env::tiny_task(),
-        ..TeacherStage::default()
-    };
-    t.runner.num_steps_per_env = 2;
-    t.runner.empirical_normalization = true;
-    t.ppo.num_mini_batches = 1;
-    t.ppo.num_learning_epochs = 1;
-    t.teacher.actor_hidden = vec![8];
-    t.teacher.critic_hidden = vec![8];
+    let t = super::fixtures::tiny_teacher_stage(2);
     let tdir = root.join("teacher");
     train(&t, &tdir, false).unwrap();
 
@@ -45,7 +20,7 @@ fn risk_evaluation_on_tiny_policies() {
     let base = root.join("base").join(STUDENT_FILE);
     for (path, v) in [(&unc, true), (&base, false)] {
         std::fs::create_dir_all(path.parent().unwrap()).unwrap();
-        Student::new(&tiny_student(v), &mut rng)
+        Student::new(&super::fixtures::tiny_student(v), &mut rng)
             .unwrap()
             .save(path)
             .unwrap();

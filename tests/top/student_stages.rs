@@ -3,39 +3,15 @@
 
 use wary::stages::finetune::{FinetuneStage, finetune};
 use wary::stages::student::{DistillStage, STUDENT_FILE, Variant, distill};
-use wary::stages::teacher::{TeacherStage, train};
-use wary_policy::{Student, StudentConfig};
-
-fn tiny_student() -> StudentConfig {
-    StudentConfig {
-        extero_hidden: vec![8],
-        extero_out: 6,
-        members: 2,
-        dropout_passes: 2,
-        gru_hidden: 8,
-        belief_hidden: 8,
-        decoder_hidden: 8,
-        action_hidden: vec![8],
-        ..StudentConfig::default()
-    }
-}
+use wary::stages::teacher::train;
+use wary_policy::Student;
 
 #[test]
 fn distil_and_finetune_tiny_students() {
     let root = std::env::temp_dir().join(format!("wary-students-{}", std::process::id()));
     std::fs::remove_dir_all(&root).ok();
     // A teacher to learn from (untrained: the test checks the plumbing, not the gait).
-    let mut t = TeacherStage {
-        iterations: 1,
-        task: super::env::tiny_task(),
-        ..TeacherStage::default()
-    };
-    t.runner.num_steps_per_env = 4;
-    t.runner.empirical_normalization = true;
-    t.ppo.num_mini_batches = 1;
-    t.ppo.num_learning_epochs = 1;
-    t.teacher.actor_hidden = vec![8];
-    t.teacher.critic_hidden = vec![8];
+    let t = super::fixtures::tiny_teacher_stage(4);
     let tdir = root.join("teacher");
     train(&t, &tdir, false).unwrap();
 
@@ -46,7 +22,7 @@ fn distil_and_finetune_tiny_students() {
         beta_iterations: 2,
         save_interval: 1,
         task: super::env::tiny_task(),
-        student: tiny_student(),
+        student: super::fixtures::tiny_student(true),
         ..DistillStage::default()
     };
     d.task.termination.episode_seconds = 0.1;
