@@ -345,30 +345,9 @@ impl GruCell {
     }
 
     fn step(&self, g: &mut Graph, x: Var, h: Var, [wi, wh, bi, bh]: [Var; 4]) -> Var {
-        let hs = self.hidden;
         let gi = g.linear(x, wi, Some(bi));
         let gh = g.linear(h, wh, Some(bh));
-        let (ir, iz, inn) = (
-            g.slice(gi, 0, hs),
-            g.slice(gi, hs, hs),
-            g.slice(gi, 2 * hs, hs),
-        );
-        let (hr, hz, hn) = (
-            g.slice(gh, 0, hs),
-            g.slice(gh, hs, hs),
-            g.slice(gh, 2 * hs, hs),
-        );
-        let r = g.add(ir, hr);
-        let r = g.sigmoid(r);
-        let z = g.add(iz, hz);
-        let z = g.sigmoid(z);
-        let rn = g.mul(r, hn);
-        let n = g.add(inn, rn);
-        let n = g.tanh(n);
-        // h' = n + z ⊙ (h - n)
-        let d = g.sub(h, n);
-        let zd = g.mul(z, d);
-        g.add(n, zd)
+        gru_gates(g, gi, gh, h, self.hidden)
     }
 
     /// Run a sequence with per-step episode resets (truncated BPTT over one window).
@@ -635,4 +614,32 @@ impl EnsembleMlp {
     pub fn forward(&self, g: &mut Graph, x: Var) -> Var {
         self.forward_with(g, x, |_, _, h| h)
     }
+}
+
+/// The GRU gates of one step (PyTorch's `nn.GRUCell` order r, z, n) on the input and hidden
+/// projections `gi = W_ih x + b_ih`, `gh = W_hh h + b_hh` (both `[B, 3H]`): `h' = n + z ⊙ (h − n)`
+/// with `r = σ(gi_r + gh_r)`, `z = σ(gi_z + gh_z)`, `n = tanh(gi_n + r ⊙ gh_n)`. [`GruCell`] and
+/// ensembles that compute the projections their own way (stacked member weights) share it.
+pub fn gru_gates(g: &mut Graph, gi: Var, gh: Var, h: Var, hidden: usize) -> Var {
+    let hs = hidden;
+    let (ir, iz, inn) = (
+        g.slice(gi, 0, hs),
+        g.slice(gi, hs, hs),
+        g.slice(gi, 2 * hs, hs),
+    );
+    let (hr, hz, hn) = (
+        g.slice(gh, 0, hs),
+        g.slice(gh, hs, hs),
+        g.slice(gh, 2 * hs, hs),
+    );
+    let r = g.add(ir, hr);
+    let r = g.sigmoid(r);
+    let z = g.add(iz, hz);
+    let z = g.sigmoid(z);
+    let rn = g.mul(r, hn);
+    let n = g.add(inn, rn);
+    let n = g.tanh(n);
+    let d = g.sub(h, n);
+    let zd = g.mul(z, d);
+    g.add(n, zd)
 }

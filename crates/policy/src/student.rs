@@ -396,30 +396,9 @@ impl Student {
     /// If the shapes do not fit.
     #[track_caller]
     pub fn gru_step(&self, g: &mut Graph, x: Var, h: Var) -> Var {
-        let hs = self.cfg.gru_hidden;
         let gi = self.gru_ih.forward(g, x);
         let gh = self.gru_hh.forward(g, h);
-        let (ir, iz, inn) = (
-            g.slice(gi, 0, hs),
-            g.slice(gi, hs, hs),
-            g.slice(gi, 2 * hs, hs),
-        );
-        let (hr, hz, hn) = (
-            g.slice(gh, 0, hs),
-            g.slice(gh, hs, hs),
-            g.slice(gh, 2 * hs, hs),
-        );
-        let r = g.add(ir, hr);
-        let r = g.sigmoid(r);
-        let z = g.add(iz, hz);
-        let z = g.sigmoid(z);
-        let rn = g.mul(r, hn);
-        let n = g.add(inn, rn);
-        let n = g.tanh(n);
-        // h' = n + z ⊙ (h − n)
-        let d = g.sub(h, n);
-        let zd = g.mul(z, d);
-        g.add(n, zd)
+        wary_nn::layers::gru_gates(g, gi, gh, h, self.cfg.gru_hidden)
     }
 
     /// A two-layer head with dropout after its hidden activation, its first layer computed once per

@@ -570,17 +570,16 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
         }
         #[cfg(feature = "progress")]
         bar.finish();
-        if self.log.is_some() {
-            if !self.iteration.is_multiple_of(self.cfg.save_interval) {
-                self.save_to_run_dir()?;
-            }
-            #[cfg(feature = "plot")]
-            if let Some(l) = &self.log
-                && let Err(e) =
-                    crate::plot::learning_curve(&l.dir().join("learning_curve.png"), &self.history)
-            {
-                eprintln!("wary-rl: learning curve not drawn: {e}");
-            }
+        // save_to_run_dir is a no-op without a run directory.
+        if !self.iteration.is_multiple_of(self.cfg.save_interval) {
+            self.save_to_run_dir()?;
+        }
+        #[cfg(feature = "plot")]
+        if let Some(l) = &self.log
+            && let Err(e) =
+                crate::plot::learning_curve(&l.dir().join("learning_curve.png"), &self.history)
+        {
+            eprintln!("wary-rl: learning curve not drawn: {e}");
         }
         Ok(())
     }
