@@ -38,7 +38,8 @@
 //! BC-only vs fine-tuned uncertainty-aware; Fig. 2b: fine-tuned baseline vs uncertainty-aware; the
 //! teacher in both as the reference), `fig4.png` (one uncertainty-aware trial at i = 1 at the band's
 //! edge: per foot the true heights, the noisy input, the reconstruction and ± σ = sqrt(total
-//! variance)), and prints one summary line.
+//! variance)), `refusal.gif` (that trial animated: side and top view, scan points coloured by the
+//! student's total variance), and prints one summary line.
 
 use std::path::PathBuf;
 
@@ -158,6 +159,7 @@ fn main() -> anyhow::Result<()> {
             "no fig4.png: neither {FT_U} nor {BC_U} ran at i = {fig4_intensity} (or the trial never was short of the band)"
         ),
     }
+    wary::eval::risk::write_refusal_gif(&out.join("refusal.gif"), &report)?;
     println!("{}; files in {}", report.summary(), out.display());
     Ok(())
 }

@@ -171,7 +171,7 @@ fn main() -> anyhow::Result<()> {
         &starts,
         &vec![Command::Velocity([SPEED, 0.0, 0.0]); n],
         args.steps,
-        |_, _| {},
+        |_, _, _| {},
     );
     bar.inc(1);
     let settle = (2.0 / DT) as usize;
@@ -230,7 +230,14 @@ fn main() -> anyhow::Result<()> {
                 speed: SPEED,
             })
             .collect();
-        let recs = run_trials(&mut env, &mut ctrl, &starts, &cmds, args.steps, |_, _| {});
+        let recs = run_trials(
+            &mut env,
+            &mut ctrl,
+            &starts,
+            &cmds,
+            args.steps,
+            |_, _, _| {},
+        );
         let commanded = SPEED * args.steps as f32 * DT;
         let survived = recs.iter().filter(|r| !r.terminated()).count();
         let progress: f64 = recs
@@ -272,7 +279,7 @@ fn main() -> anyhow::Result<()> {
             &starts,
             &vec![Command::Velocity([SPEED, 0.0, 0.0]); n],
             args.steps,
-            |_, _| {},
+            |_, _, _| {},
         );
         let crossed = recs
             .iter()

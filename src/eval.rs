@@ -6,6 +6,7 @@
 //! the env afterwards, and what it does then is ignored).
 
 pub mod risk;
+pub mod scenarios;
 
 use std::path::Path;
 
@@ -32,6 +33,10 @@ pub trait Controller {
     fn reset(&mut self, _mask: &[bool]) {}
     /// A short name for reports.
     fn name(&self) -> String;
+    /// The per-point total variance `[N, 208]` of the last act, for a student (drawing).
+    fn variance(&self) -> Option<&[f32]> {
+        None
+    }
 }
 
 /// A trained teacher acting with its mean action on the `actor` group.
@@ -232,6 +237,10 @@ impl Controller for StudentController {
     fn name(&self) -> String {
         self.name.clone()
     }
+
+    fn variance(&self) -> Option<&[f32]> {
+        Some(&self.inference.output().total_variance)
+    }
 }
 
 /// Evaluation settings of a task config: no curriculum, no domain randomisation or pushes, `n` envs,
@@ -342,14 +351,15 @@ pub enum Command {
 }
 
 /// Place env `i` at `starts[i]` = (xy, yaw), give it `commands[i]`, and run `steps` policy steps of
-/// `ctrl`; `on_step(step, env)` sees the env after every step. Returns one record per env.
+/// `ctrl`; `on_step(step, env)` sees the env after every step (and may change it, e.g. move a noise
+/// region, then [`TaskEnv::refresh`] the observations the next act reads). Returns one record per env.
 pub fn run_trials(
     env: &mut TaskEnv,
     ctrl: &mut dyn Controller,
     starts: &[(Vec2, f32)],
     commands: &[Command],
     steps: usize,
-    mut on_step: impl FnMut(usize, &TaskEnv),
+    mut on_step: impl FnMut(usize, &mut TaskEnv, &dyn Controller),
 ) -> Vec<TrialRecord> {
     let n = env.num_envs();
     assert!(
@@ -436,7 +446,7 @@ pub fn run_trials(
             }
             env.task_mut().set_command(i, [0.0; 3]);
         }
-        on_step(step, env);
+        on_step(step, env, &*ctrl);
     }
     rec
 }

@@ -9,4 +9,5 @@ pub mod cli;
 pub mod env;
 pub mod eval;
 pub mod plot;
+pub mod render;
 pub mod stages;

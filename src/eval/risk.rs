@@ -263,6 +263,9 @@ pub struct RiskReport {
     pub trials: Vec<RiskTrial>,
     /// The Fig. 4 snapshot, if a policy of `fig4_policies` ran at `fig4_intensity`.
     pub fig4: Option<HeightsSnapshot>,
+    /// The frames of the Fig. 4 trial (for an animation; not in the JSON).
+    #[serde(skip)]
+    pub fig4_frames: Vec<crate::render::Frame>,
 }
 
 impl RiskReport {
@@ -377,6 +380,10 @@ impl Controller for EdgeRecorder<'_> {
     fn name(&self) -> String {
         self.inner.name()
     }
+
+    fn variance(&self) -> Option<&[f32]> {
+        self.inner.variance()
+    }
 }
 
 fn outcome(
@@ -419,12 +426,12 @@ fn outcome(
 
 /// The env of one (policy, intensity): the flat map, the students' or the teacher's observation
 /// groups, the nominal background and the band as a fixed region of every env's noise field.
-fn build_env(
+pub(crate) fn build_env(
     task: &TaskConfig,
     labels: &TeacherLabels,
     student: bool,
     map: &wary_sim::terrain::TerrainMap,
-    band: NoiseRegion,
+    regions: &[NoiseRegion],
     seed: u64,
 ) -> anyhow::Result<TaskEnv> {
     let spec = if student {
@@ -442,7 +449,9 @@ fn build_env(
         let f = env.task_mut().noise_field_mut(i);
         f.set_background(bg);
         f.clear_fixed();
-        f.push_fixed(band);
+        for r in regions {
+            f.push_fixed(*r);
+        }
         f.reset_episode();
     }
     env.refresh();
@@ -512,6 +521,7 @@ pub fn evaluate(
         rates: Vec::new(),
         trials: Vec::new(),
         fig4: None,
+        fig4_frames: Vec::new(),
     };
     let fig4_policy = cfg.fig4_policies.iter().find(|name| {
         policies.iter().any(|p| {
@@ -546,7 +556,7 @@ pub fn evaluate(
                 max: [band_x[1], 1e4],
                 config: noisy.scaled(i),
             };
-            let mut env = build_env(&task, &labels, loaded.is_some(), &map, band, cfg.seed)?;
+            let mut env = build_env(&task, &labels, loaded.is_some(), &map, &[band], cfg.seed)?;
             let dt = env.task().policy_dt();
             report.protocol.policy_dt = dt;
             let snap = fig4_policy == Some(&p.name) && i == cfg.fig4_intensity;
@@ -564,12 +574,31 @@ pub fn evaluate(
                         shots: Vec::new(),
                         step: 0,
                     };
-                    let recs =
-                        run_trials(&mut env, &mut rec, &starts, &commands, cfg.steps, |_, _| {});
+                    let k = cfg.fig4_env;
+                    let mut frames = Vec::new();
+                    let recs = run_trials(
+                        &mut env,
+                        &mut rec,
+                        &starts,
+                        &commands,
+                        cfg.steps,
+                        |step, env, c| {
+                            let v = c
+                                .variance()
+                                .map(|v| &v[k * HEIGHTS_DIM..(k + 1) * HEIGHTS_DIM]);
+                            frames.push(crate::render::record_frame(
+                                env,
+                                k,
+                                (step + 1) as f32 * dt,
+                                v,
+                            ));
+                        },
+                    );
+                    report.fig4_frames = frames;
                     (recs, rec.shots)
                 }
                 Some(s) => (
-                    run_trials(&mut env, s, &starts, &commands, cfg.steps, |_, _| {}),
+                    run_trials(&mut env, s, &starts, &commands, cfg.steps, |_, _, _| {}),
                     Vec::new(),
                 ),
                 None => (
@@ -579,7 +608,7 @@ pub fn evaluate(
                         &starts,
                         &commands,
                         cfg.steps,
-                        |_, _| {},
+                        |_, _, _| {},
                     ),
                     Vec::new(),
                 ),
@@ -810,4 +839,35 @@ pub fn plot_fig4(path: &Path, snap: &HeightsSnapshot) -> anyhow::Result<()> {
         })
         .collect();
     panel_chart(path, (1400, 900), 2, &panels)
+}
+
+/// Animate the Fig. 4 trial of `report` (every 10th step, 5 frames/s) into `path`: side and top view,
+/// the noisy band showing as high-variance scan points. Does nothing when no trial was recorded.
+///
+/// # Errors
+/// If the file cannot be written.
+pub fn write_refusal_gif(path: &Path, report: &RiskReport) -> anyhow::Result<()> {
+    let (Some(snap), Some(first)) = (&report.fig4, report.fig4_frames.first()) else {
+        return Ok(());
+    };
+    let cfg = &report.protocol.config;
+    let map = kind_map(TerrainKind::Flat, 1, 1, 8.0, 20.0, cfg.seed)?;
+    let (x0, y0) = (first.base[0] as f64, first.base[1] as f64);
+    let spec = crate::render::GifSpec {
+        title: format!(
+            "{} at noise intensity {} (band x = {:.0}–{:.0} m)",
+            snap.policy,
+            snap.intensity,
+            report.protocol.band_world_x[0],
+            report.protocol.band_world_x[1]
+        ),
+        x: (x0 - 1.0, x0 + cfg.goal_distance as f64 + 1.0),
+        y: (y0 - 2.0, y0 + 2.0),
+        z: (-0.2, 1.0),
+        grid: map.grid(),
+        stride: 10,
+        delay_ms: 200,
+        variance_max: 0.05,
+    };
+    crate::render::write_gif(path, &report.fig4_frames, &spec)
 }

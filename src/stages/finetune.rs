@@ -106,7 +106,9 @@ pub fn build(cfg: &FinetuneStage, student: &Path) -> anyhow::Result<FinetuneRunn
     let n = wary_rl::env::VecEnv::num_envs(&env);
     let mode = InferenceMode::configured(&student);
     let policy = FinetunePolicy::new(&student, &cfg.finetune, &mut stream(seed, streams::INIT))?;
-    let observer = BeliefObserver::new(student, n, mode, stream(seed, 0xbe11));
+    let mut observer = BeliefObserver::new(student, n, mode, stream(seed, 0xbe11));
+    // The rollout's M = K·D passes run between env steps: the same threads as the update.
+    observer.set_threads(cfg.ppo.num_threads);
     let env = BeliefEnv::new(env, observer)?;
     let mut runner = Runner::new(env, policy, cfg.runner.clone(), cfg.ppo.clone())?;
     runner.set_config_dump(toml::to_string(cfg)?);

@@ -475,6 +475,8 @@ pub fn distill(
     let t_len = cfg.steps_per_iteration;
     let mode = InferenceMode::configured(&st.student);
     let mut inference = StudentInference::new();
+    // The M = K·D passes of the rollout run between env steps: the update's threads.
+    inference.set_threads(cfg.distill.num_threads);
     let mut tape = Tape::new();
     let (da, dc) = (env.spec().actor_dim(), env.spec().critic_dim());
     let mut buf = ChunkBuffers::new(t_len, n);

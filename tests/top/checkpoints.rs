@@ -33,7 +33,7 @@ fn shipped_teacher_walks_on_flat_ground() {
         &starts,
         &vec![Command::Velocity([0.6, 0.0, 0.0]); n],
         250,
-        |_, _| {},
+        |_, _, _| {},
     );
     for (r, (s, _)) in recs.iter().zip(&starts) {
         assert!(!r.terminated(), "env {} ended: {}", r.env, r.end_cause);

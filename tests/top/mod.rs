@@ -3,5 +3,6 @@ mod env;
 mod env_state;
 mod fixtures;
 mod risk_eval;
+mod scenarios;
 mod student_stages;
 mod teacher_stage;

@@ -171,6 +171,12 @@ enum Op {
         a: Var,
         start: u32,
     },
+    /// `a[idx[r]] ⊙ m[r]` with `m` a constant (no gradient).
+    GatherMul {
+        a: Var,
+        m: Var,
+        start: u32,
+    },
     StopGrad,
 }
 
@@ -1723,6 +1729,51 @@ impl<'t> Graph<'t> {
         self.put(v, buf)
     }
 
+    /// `gather_rows(a, indices) ⊙ m` in one sweep, for a constant `m` of the gathered shape (no
+    /// gradient flows into `m`): the tiling and masking of MC-dropout passes without the
+    /// intermediate copy. Shapes as [`Graph::gather_rows`].
+    ///
+    /// # Panics
+    /// If an index is out of bounds, `m` needs a gradient, or `m` does not hold `indices.len()`
+    /// rows of `a`'s width.
+    #[track_caller]
+    pub fn gather_rows_mul(&mut self, a: Var, indices: &[usize], m: Var) -> Var {
+        let sa = self.shape(a);
+        let (r, c) = (sa.rows(), sa.cols());
+        if let Some(&bad) = indices.iter().find(|&&i| i >= r) {
+            panic!("gather_rows_mul: index {bad} out of bounds for {r} rows of {sa:?}");
+        }
+        let sm = self.shape(m);
+        assert!(
+            sm.numel() == indices.len() * c,
+            "gather_rows_mul: multiplier {sm:?} for {} rows × {c}",
+            indices.len()
+        );
+        assert!(
+            !self.rg(m),
+            "gather_rows_mul: the multiplier must be a constant (no gradient)"
+        );
+        let start = self.tape.idx.len() as u32;
+        self.tape.idx.extend_from_slice(indices);
+        let rg = self.rg(a);
+        let (v, mut buf) = self.alloc(
+            Op::GatherMul { a, m, start },
+            Shape::new(&[indices.len(), c]),
+            rg,
+        );
+        let (av, mv) = (self.value(a), self.value(m));
+        for ((o, mr), &i) in buf
+            .chunks_exact_mut(c.max(1))
+            .zip(mv.chunks_exact(c.max(1)))
+            .zip(indices)
+        {
+            for ((o, &x), &k) in o.iter_mut().zip(&av[i * c..(i + 1) * c]).zip(mr) {
+                *o = x * k;
+            }
+        }
+        self.put(v, buf)
+    }
+
     /// The same value with no gradient flowing back (`detach`).
     pub fn stop_gradient(&mut self, a: Var) -> Var {
         let sa = self.shape(a);
@@ -2087,6 +2138,24 @@ impl<'t> Graph<'t> {
                         .zip(&idx[start as usize..start as usize + n])
                     {
                         add_into(&mut ga[row * c..(row + 1) * c], g);
+                    }
+                }
+                Op::GatherMul { a, m, start } => {
+                    let c = node.shape.cols();
+                    let n = node.shape.rows();
+                    let mv = val(m);
+                    let ga = &mut gbufs[a.i()];
+                    if first(fresh, a) {
+                        ga.fill(0.0);
+                    }
+                    for ((g, mr), &row) in gout
+                        .chunks_exact(c.max(1))
+                        .zip(mv.chunks_exact(c.max(1)))
+                        .zip(&idx[start as usize..start as usize + n])
+                    {
+                        for ((a, &g), &k) in ga[row * c..(row + 1) * c].iter_mut().zip(g).zip(mr) {
+                            *a += g * k;
+                        }
                     }
                 }
                 Op::StopGrad => {}

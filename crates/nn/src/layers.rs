@@ -7,7 +7,6 @@
 //! into the equivalent PyTorch module with `load_state_dict`.
 
 use rand::Rng;
-use rand::RngExt;
 
 use crate::graph::{Graph, Unary, Var};
 use crate::init::Init;
@@ -473,10 +472,41 @@ impl Dropout {
 }
 
 /// Fill `m` with an inverted-dropout mask: 0 with probability `p`, else `1/(1-p)`.
+///
+/// Each element reads a 16-bit lane of the generator's 64-bit words (four elements per draw), so
+/// the drop probability is `p` rounded to a multiple of 2⁻¹⁶ (for `p = 0.1`: 0.100006) and the kept
+/// value is `1/(1 − that)`, keeping the mask's mean at exactly 1. At `(K, D) = (5, 8)` and 256 envs a
+/// control step draws 5.2 M mask elements: one `f32` draw per element cost more than a third of the
+/// step.
 pub fn fill_mask(m: &mut [f32], p: f32, rng: &mut (impl Rng + ?Sized)) {
-    let keep = 1.0 / (1.0 - p);
-    for v in m {
-        *v = if rng.random::<f32>() < p { 0.0 } else { keep };
+    const LANES: f32 = 65536.0;
+    let threshold = (p * LANES).round().clamp(0.0, LANES) as u32;
+    let keep = if threshold as f32 >= LANES {
+        0.0
+    } else {
+        LANES / (LANES - threshold as f32)
+    };
+    let value = |lane: u64| {
+        if ((lane & 0xffff) as u32) < threshold {
+            0.0
+        } else {
+            keep
+        }
+    };
+    let mut chunks = m.chunks_exact_mut(4);
+    for c in &mut chunks {
+        let w = rng.next_u64();
+        c[0] = value(w);
+        c[1] = value(w >> 16);
+        c[2] = value(w >> 32);
+        c[3] = value(w >> 48);
+    }
+    let rest = chunks.into_remainder();
+    if !rest.is_empty() {
+        let w = rng.next_u64();
+        for (i, v) in rest.iter_mut().enumerate() {
+            *v = value(w >> (16 * i));
+        }
     }
 }
 

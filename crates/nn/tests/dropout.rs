@@ -56,7 +56,35 @@ fn same_seed_same_mask_and_rate_matches_p() {
     assert!(
         a.data()
             .iter()
-            .all(|&m| m == 0.0 || (m - 1.0 / 0.7).abs() < 1e-6)
+            .all(|&m| m == 0.0 || (m - 1.0 / 0.7).abs() < 1e-4)
+    );
+}
+
+#[test]
+fn masks_keep_the_mean_at_one_for_any_length() {
+    // 16-bit lanes, four per draw: lengths that are not a multiple of 4 use part of a last draw.
+    let d = Dropout::new(0.1);
+    let mut r = ChaCha8Rng::seed_from_u64(9);
+    for len in [1usize, 3, 5, 4099] {
+        let m = d.sample_mask([len], &mut r);
+        assert!(
+            m.data()
+                .iter()
+                .all(|&v| v == 0.0 || (v - 1.0 / 0.9).abs() < 1e-4)
+        );
+    }
+    let m = d.sample_mask([200_000], &mut r);
+    let mean = m.data().iter().map(|&v| v as f64).sum::<f64>() / 2e5;
+    // std of the mean: sqrt(p/(1-p)/n) ≈ 7.5e-4
+    assert!((mean - 1.0).abs() < 4e-3, "mask mean {mean}");
+    let dropped = m.data().iter().filter(|&&v| v == 0.0).count() as f64 / 2e5;
+    assert!((dropped - 0.1).abs() < 3e-3, "drop rate {dropped}");
+    assert!(
+        Dropout::new(0.0)
+            .sample_mask([7], &mut r)
+            .data()
+            .iter()
+            .all(|&v| v == 1.0)
     );
 }
 
@@ -70,5 +98,5 @@ fn value_stability_of_seeded_masks() {
         .iter()
         .map(|&v| if v == 0.0 { '0' } else { '1' })
         .collect();
-    assert_eq!(bits, "0101100110100001");
+    assert_eq!(bits, "0011100101100011");
 }

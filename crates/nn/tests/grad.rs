@@ -76,6 +76,22 @@ fn unary_ops() {
     check_unary(|g, v| g.slice_rows(v, 1, 2), x.clone());
     check_unary(|g, v| g.reshape(v, [2, 6]), x.clone());
     check_unary(|g, v| g.gather_rows(v, &[2, 0, 2]), x.clone());
+    // a repeated row: its gradient is the sum over both gathered copies, each through its mask
+    check_unary(
+        |g, v| {
+            let m = g.constant_with([4, 4], |m| {
+                for (i, v) in m.iter_mut().enumerate() {
+                    *v = if i % 3 == 0 {
+                        0.0
+                    } else {
+                        1.25 + 0.1 * i as f32
+                    };
+                }
+            });
+            g.gather_rows_mul(v, &[2, 0, 2, 1], m)
+        },
+        x.clone(),
+    );
     check_unary(
         |g, v| {
             let a = g.slice(v, 0, 1);

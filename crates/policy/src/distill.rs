@@ -48,6 +48,8 @@ pub struct DistillConfig {
     pub max_grad_norm: f32,
     /// Seed of the dropout-mask and column streams.
     pub seed: u64,
+    /// Threads of the update's matrix products (`1`: this thread only).
+    pub num_threads: usize,
 }
 
 impl Default for DistillConfig {
@@ -60,6 +62,7 @@ impl Default for DistillConfig {
             member_fraction: 0.8,
             max_grad_norm: 1.0,
             seed: 0,
+            num_threads: 1,
         }
     }
 }
@@ -86,6 +89,9 @@ impl DistillConfig {
         }
         if self.dropout_passes == 0 {
             return Err(bad("distill.dropout_passes", "must be ≥ 1"));
+        }
+        if self.num_threads == 0 {
+            return Err(bad("distill.num_threads", "must be ≥ 1"));
         }
         if !(self.member_fraction > 0.0 && self.member_fraction <= 1.0) {
             return Err(bad(
@@ -325,6 +331,7 @@ impl Distiller {
         let cfg = self.cfg.clone();
         let (losses, h_last) = {
             let mut g = self.tape.graph(student.params());
+            g.set_par(crate::par(cfg.num_threads));
             let mut h = g.input_slice(self.hidden.data(), [k, b, hs]);
             let whv = g.input_slice(&wh, [m * b, 1]);
             let wsv = g.input_slice(&ws, [m * b, 1]);

@@ -239,6 +239,11 @@ impl BeliefObserver {
         }
     }
 
+    /// Run the observer's matrix products on `threads` threads ([`StudentInference::set_threads`]).
+    pub fn set_threads(&mut self, threads: usize) {
+        self.infer.set_threads(threads);
+    }
+
     /// The frozen student.
     pub fn student(&self) -> &Student {
         &self.student

@@ -159,6 +159,7 @@ pub struct StudentInference {
     tile: Vec<usize>,
     pred: Option<Prediction>,
     out: StepOutput,
+    threads: usize,
 }
 
 fn check_inputs(proprio: &[f32], heights: &[f32], n: usize) -> Result<()> {
@@ -186,6 +187,12 @@ impl StudentInference {
     /// An empty workspace (buffers grow on the first step).
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// Run the step's matrix products on `threads` threads (rayon; `0` or `1`: this thread only, the
+    /// default). Results agree with one thread to rounding, not bit for bit.
+    pub fn set_threads(&mut self, threads: usize) {
+        self.threads = threads;
     }
 
     /// One control step for the `N` envs of `state`: `proprio: [N, 133]`, `heights: [N, 208]` (noisy);
@@ -310,6 +317,7 @@ impl StudentInference {
         out.heights_mean.resize(n * HEIGHTS_DIM, 0.0);
         out.total_variance.resize(n * HEIGHTS_DIM, 0.0);
         let mut g = self.tape.no_grad(student.params());
+        g.set_par(crate::par(self.threads));
         let op = g.input_slice(proprio, [n, PROPRIO_DIM]);
         let ht = g.input_slice(heights, [n, HEIGHTS_DIM]);
         let h0 = g.input_slice(state.h.data(), [k, n, h]);

@@ -86,8 +86,9 @@
 //!   the PPO parameters); [`UnfrozenPolicy`] trains it too, with dropout off in PPO (M = K) and
 //!   without eq. 1 holding its variance calibrated.
 //!   [`BeliefEnv::reset_env`](wary_rl::env::VecEnv::reset_env) re-encodes all envs to refresh one.
-//! - The naive loop supports ELU students only. Single-threaded products (the policy runs one env
-//!   batch per control step).
+//! - The naive loop supports ELU students only. Matrix products run on one thread unless
+//!   [`StudentInference::set_threads`] / [`DistillConfig::num_threads`] ask for more (rayon over
+//!   faer's products, whose sums then agree with one thread to rounding, not bit for bit).
 
 pub mod distill;
 pub mod error;
@@ -103,3 +104,11 @@ pub use finetune::{BeliefEnv, BeliefObserver, FinetuneConfig, FinetunePolicy, Un
 pub use inference::{InferenceMode, StepOutput, StudentInference, StudentState, naive_step};
 pub use student::{Student, StudentConfig};
 pub use teacher::{Teacher, TeacherConfig};
+
+/// The [`wary_nn::Par`] of a thread count (`0` and `1`: sequential).
+pub(crate) fn par(threads: usize) -> wary_nn::Par {
+    match std::num::NonZeroUsize::new(threads) {
+        Some(n) if n.get() > 1 => wary_nn::Par::Rayon(n),
+        _ => wary_nn::Par::Seq,
+    }
+}

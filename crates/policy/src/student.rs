@@ -417,24 +417,85 @@ impl Student {
         let u = layers[0].forward(g, h);
         let u = act.apply(g, u);
         let width = layers[0].out;
-        let u = if passes > 1 {
-            let t = g.gather_rows(u, tile);
-            g.reshape(t, [k, passes * b, width])
-        } else {
-            u
-        };
-        let u = match mask {
-            MaskSource::Off => u,
-            MaskSource::Given(m) => {
-                let mv = g.input_slice(m, [k, passes * b, width]);
-                g.mul(u, mv)
-            }
+        let rows = [k, passes * b, width];
+        let mv = match mask {
+            MaskSource::Off => None,
+            MaskSource::Given(m) => Some(g.input_slice(m, rows)),
             MaskSource::Sample(rng) => {
                 let p = self.cfg.dropout;
-                let mv = g.constant_with([k, passes * b, width], |m| fill_mask(m, p, rng));
-                g.mul(u, mv)
+                Some(g.constant_with(rows, |m| fill_mask(m, p, rng)))
             }
         };
+        // tile the member rows to the D passes and apply the masks in one sweep
+        let u = match (passes > 1, mv) {
+            (true, Some(mv)) => {
+                let mv = g.reshape(mv, [k * passes * b, width]);
+                let t = g.gather_rows_mul(u, tile, mv);
+                g.reshape(t, rows)
+            }
+            (true, None) => {
+                let t = g.gather_rows(u, tile);
+                g.reshape(t, rows)
+            }
+            (false, Some(mv)) => g.mul(u, mv),
+            (false, None) => u,
+        };
+        layers[1].forward(g, u)
+    }
+
+    /// The mean over each member's D passes of a two-layer head, `[K, B, out]`, without running the
+    /// passes: the second layer is affine, so `mean_d L2(u ⊙ mask_d) = L2(u ⊙ mean_d mask_d)` exactly.
+    /// Used for the belief, of which only the mean over passes is needed (the action net reads `b̄`);
+    /// it saves `(D − 1)·K·B` rows of the head's second product. Sampled masks draw the D masks of
+    /// each element in another order than [`Student::head`] would (same distribution).
+    fn head_pass_mean(
+        &self,
+        g: &mut Graph,
+        layers: &[EnsembleLinear; 2],
+        h: Var,
+        passes: usize,
+        mask: MaskSource<'_, '_>,
+    ) -> Var {
+        let (k, b) = (self.cfg.members, g.shape(h).dims()[1]);
+        let u = layers[0].forward(g, h);
+        let u = self.cfg.activation.apply(g, u);
+        let width = layers[0].out;
+        let plane = b * width;
+        let inv = 1.0 / passes as f32;
+        let mv = match mask {
+            MaskSource::Off => return layers[1].forward(g, u),
+            MaskSource::Given(m) if passes == 1 => g.input_slice(m, [k, b, width]),
+            // `m`: [K, D, B, W] → mean over D: [K, B, W]
+            MaskSource::Given(m) => g.constant_with([k, b, width], |out| {
+                for (km, o) in m
+                    .chunks_exact(passes * plane)
+                    .zip(out.chunks_exact_mut(plane))
+                {
+                    o.copy_from_slice(&km[..plane]);
+                    for d in 1..passes {
+                        let src = &km[d * plane..(d + 1) * plane];
+                        o.iter_mut().zip(src).for_each(|(o, s)| *o += s);
+                    }
+                    o.iter_mut().for_each(|o| *o *= inv);
+                }
+            }),
+            MaskSource::Sample(rng) => {
+                let p = self.cfg.dropout;
+                g.constant_with([k, b, width], |out| {
+                    let mut tmp = [0.0f32; 512];
+                    for o in out.chunks_mut(tmp.len()) {
+                        let t = &mut tmp[..o.len()];
+                        o.fill(0.0);
+                        for _ in 0..passes {
+                            fill_mask(t, p, rng);
+                            o.iter_mut().zip(t.iter()).for_each(|(o, t)| *o += t);
+                        }
+                        o.iter_mut().for_each(|o| *o *= inv);
+                    }
+                })
+            }
+        };
+        let u = g.mul(u, mv);
         layers[1].forward(g, u)
     }
 
@@ -506,15 +567,8 @@ impl Student {
         let gb = g.param(self.gate.bias);
         let gate = g.ensemble_linear(hn, gw, Some(gb));
         let gate = g.unary(gate, Unary::Sigmoid);
-        let m = k * passes;
-        let belief_out = self.head(
-            g,
-            &self.belief,
-            hn,
-            passes,
-            tile,
-            dropout.source(Which::Belief),
-        );
+        let belief_out =
+            self.head_pass_mean(g, &self.belief, hn, passes, dropout.source(Which::Belief));
         let heights_out = self.head(
             g,
             &self.heights,
@@ -533,8 +587,8 @@ impl Student {
                 dropout.source(Which::Privileged),
             )
         });
-        // mean_m b_m = mean_m B2(u ⊙ mask_m) + mean_k(gate_k) ⊙ l_e (each member has D passes)
-        let bo = g.reshape(belief_out, [m, b * bd]);
+        // mean_m b_m = mean_k [mean_d B2(u ⊙ mask_kd)] + mean_k(gate_k) ⊙ l_e (D passes per member)
+        let bo = g.reshape(belief_out, [k, b * bd]);
         let bo = g.mean_axis(bo, 0);
         let bo = g.reshape(bo, [b, bd]);
         let ga = g.reshape(gate, [k, b * bd]);

@@ -108,7 +108,8 @@
 //!   and a seeded RNG.
 //! - [`terrain::TerrainMap`]: the curriculum map (rows = levels, columns = kinds in configurable
 //!   proportions, flat border), bit-identical for a seed on any thread count (a frozen fingerprint test
-//!   guards it), and [`terrain::next_level`], legged_gym's level-up/down rule.
+//!   guards it), [`terrain::next_level`], legged_gym's level-up/down rule, and
+//!   [`terrain::next_level_by_survival`], ours for the non-traversable pits and walls.
 //! - [`noise`]: per-point z noise, xy jitter, a constant offset per region, outliers, missing points (with
 //!   a mask; the fill value is [`noise::MISSING_FILL`]), drift over the episode; presets `nominal`,
 //!   `offset`, `noisy`, `missing` scaled by an intensity `i ∈ [0, 1]`; random rectangle or Voronoi

@@ -584,6 +584,25 @@ impl RobotWorld {
         }
     }
 
+    /// The leg skeleton of robot `r` (world): per leg (LF, RF, LH, RH) the HAA, HFE and KFE joint
+    /// positions (the origins of the hip, thigh and shank bodies) and the foot-sphere centre, for
+    /// drawing the robot.
+    pub fn skeleton(&self, r: usize) -> [[Vec3; 4]; NUM_LEGS] {
+        let bodies = &self.robots[r].bodies;
+        let mut out = [[Vec3::ZERO; 4]; NUM_LEGS];
+        for (leg, chain) in out.iter_mut().enumerate() {
+            for j in 0..3 {
+                let child = self.model.joints[3 * leg + j].child;
+                chain[j] = self.world.bodies[bodies[child]].translation();
+            }
+            let (b, c, _) = self.model.feet[leg];
+            chain[3] = self.world.bodies[bodies[b]]
+                .position()
+                .transform_point(c.as_vec3());
+        }
+        out
+    }
+
     /// One physics step of every robot: PD torques towards `targets[r]` (joint-table order), the
     /// external wrenches, then rapier's step. `ok[r]` is cleared if robot `r`'s state became non-finite
     /// (rapier quarantined one of its bodies, or a joint reading is NaN); reset it.

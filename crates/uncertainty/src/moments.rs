@@ -146,90 +146,80 @@ pub fn combine_into(values: &[f32], layout: PassLayout, out: &mut Prediction) {
     );
     let inv_m = 1.0 / m as f32;
     let bw = b * w;
-    // pass 1: mean, accumulated as offsets from the first pass (mean = ŷ_1 + 1/M Σ (ŷ_m − ŷ_1)), so
-    // that identical passes give exactly their value and, below, exactly zero variance
-    {
-        let (first, rest) = values.split_at(bw);
-        let mean = out.mean.data_mut();
+    // Row by row: the M passes of one batch row (M·W values) stay in cache across the three
+    // sweeps below, so the buffer is read from memory once, not three times. Per element the sums
+    // run over the passes in order, as a pass-by-pass sweep would.
+    let pass_rows = |i: usize| values.chunks_exact(bw).map(move |p| &p[i * w..(i + 1) * w]);
+    let Prediction {
+        mean,
+        epistemic,
+        aleatoric,
+        total,
+    } = out;
+    let rows = mean
+        .data_mut()
+        .chunks_exact_mut(o)
+        .zip(epistemic.data_mut().chunks_exact_mut(o))
+        .zip(aleatoric.data_mut().chunks_exact_mut(o))
+        .zip(total.data_mut().chunks_exact_mut(o))
+        .enumerate();
+    for (i, (((mean, epi), ale), tot)) in rows {
+        // mean, accumulated as offsets from the first pass (mean = ŷ_1 + 1/M Σ (ŷ_m − ŷ_1)), so that
+        // identical passes give exactly their value and, below, exactly zero variance
+        let first = &values[i * w..i * w + o];
         mean.fill(0.0);
-        for pass in rest.chunks_exact(bw) {
-            for ((row, acc), f) in pass
-                .chunks_exact(w)
-                .zip(mean.chunks_exact_mut(o))
-                .zip(first.chunks_exact(w))
-            {
-                for ((a, &y), &y0) in acc.iter_mut().zip(&row[..o]).zip(&f[..o]) {
-                    *a += y - y0;
-                }
+        for row in pass_rows(i).skip(1) {
+            for ((a, &y), &y0) in mean.iter_mut().zip(&row[..o]).zip(first) {
+                *a += y - y0;
             }
         }
-        for (acc, f) in mean.chunks_exact_mut(o).zip(first.chunks_exact(w)) {
-            for (a, &y0) in acc.iter_mut().zip(&f[..o]) {
-                *a = y0 + *a * inv_m;
-            }
+        for (a, &y0) in mean.iter_mut().zip(first) {
+            *a = y0 + *a * inv_m;
         }
-    }
-    // pass 2: epistemic = mean of squared deviations from the mean (never E[y²] − E[y]²)
-    {
-        let mean = out.mean.data();
-        let epi = out.epistemic.data_mut();
+        // epistemic = mean of squared deviations from the mean (never E[y²] − E[y]²)
         epi.fill(0.0);
         if m > 1 {
-            for pass in values.chunks_exact(bw) {
-                for ((row, acc), mu) in pass
-                    .chunks_exact(w)
-                    .zip(epi.chunks_exact_mut(o))
-                    .zip(mean.chunks_exact(o))
-                {
-                    for ((a, &y), &mu) in acc.iter_mut().zip(&row[..o]).zip(mu) {
-                        let d = y - mu;
-                        *a += d * d;
-                    }
+            for row in pass_rows(i) {
+                for ((a, &y), &mu) in epi.iter_mut().zip(&row[..o]).zip(&*mean) {
+                    let d = y - mu;
+                    *a += d * d;
                 }
             }
             epi.iter_mut().for_each(|v| *v *= inv_m);
         }
-    }
-    // aleatoric = mean_m σ²_m
-    {
-        let ale = out.aleatoric.data_mut();
+        // aleatoric = mean_m σ²_m
         ale.fill(0.0);
         if let Some(range) = log_var {
             // the clamp kind is decided once, outside the loops, so the hard-clamp loop vectorises
             match range.kind {
                 ClampKind::Hard => {
                     let (lo, hi) = (range.min, range.max);
-                    accumulate_variance(values, bw, w, o, ale, |s| s.clamp(lo, hi).exp());
+                    accumulate_variance(pass_rows(i), o, ale, |s| s.clamp(lo, hi).exp());
                 }
                 ClampKind::Soft => {
-                    accumulate_variance(values, bw, w, o, ale, |s| range.variance(s));
+                    accumulate_variance(pass_rows(i), o, ale, |s| range.variance(s));
                 }
             }
             ale.iter_mut().for_each(|v| *v *= inv_m);
         }
-    }
-    // eq. 3: total = epistemic + aleatoric
-    let (epi, ale) = (out.epistemic.data(), out.aleatoric.data());
-    for ((t, &e), &a) in out.total.data_mut().iter_mut().zip(epi).zip(ale) {
-        *t = e + a;
+        // eq. 3: total = epistemic + aleatoric
+        for ((t, &e), &a) in tot.iter_mut().zip(&*epi).zip(&*ale) {
+            *t = e + a;
+        }
     }
 }
 
-/// `ale[b, o] += var(s[m, b, o])` over all passes.
+/// `ale[o] += var(s[m, o])` over the passes' rows of one batch row.
 #[inline(always)]
-fn accumulate_variance(
-    values: &[f32],
-    bw: usize,
-    w: usize,
+fn accumulate_variance<'a>(
+    rows: impl Iterator<Item = &'a [f32]>,
     o: usize,
     ale: &mut [f32],
     var: impl Fn(f32) -> f32,
 ) {
-    for pass in values.chunks_exact(bw) {
-        for (row, acc) in pass.chunks_exact(w).zip(ale.chunks_exact_mut(o)) {
-            for (a, &s) in acc.iter_mut().zip(&row[o..]) {
-                *a += var(s);
-            }
+    for row in rows {
+        for (a, &s) in ale.iter_mut().zip(&row[o..]) {
+            *a += var(s);
         }
     }
 }

@@ -37,7 +37,7 @@ use crate::gait::{ActionMode, Ftg, GaitConfig, action_to_targets};
 use crate::noise::{Background, NoiseField, RegionNoiseConfig};
 use crate::robot::{NUM_JOINTS, NUM_LEGS, RobotConfig, RobotModel};
 use crate::scan::{ScanInput, ScanOutput, ScanPattern, Scanner};
-use crate::terrain::{TerrainConfig, TerrainMap, next_level};
+use crate::terrain::{TerrainConfig, TerrainMap, next_level, next_level_by_survival};
 use crate::world::{Contacts, Ground, PhysicsConfig, RobotState, RobotWorld};
 
 use obs::{HEIGHTS_DIM, PRIVILEGED, PRIVILEGED_DIM, PROPRIO, PROPRIO_DIM, Writer};
@@ -1064,7 +1064,16 @@ impl Ctx<'_> {
         let cfg = self.cfg;
         let tile = cfg.terrain.tile_size;
         e.pending_reset = false;
-        if curriculum_update && cfg.curriculum {
+        let traversable = self.terrain.column_kinds()[e.column].is_traversable();
+        if curriculum_update && cfg.curriculum && !traversable {
+            // Pits and walls: judged by survival, so that stopping at the edge is not demoted.
+            e.level = next_level_by_survival(
+                e.level,
+                self.terrain.levels(),
+                !e.done.terminated(),
+                &mut e.rng,
+            );
+        } else if curriculum_update && cfg.curriculum {
             let walked = Vec2::new(
                 e.state.base_pos.x - e.spawn.x,
                 e.state.base_pos.y - e.spawn.y,

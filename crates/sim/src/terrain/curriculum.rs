@@ -52,6 +52,35 @@ pub fn next_level<R: Rng + ?Sized>(
     }
 }
 
+/// The level for the next episode on a non-traversable tile (pits, walls; ours).
+///
+/// legged_gym's distance rule ([`next_level`]) demotes a robot that stops, which on these tiles is
+/// the behaviour we want. Here a robot that `survived` its episode (reached the time-out without a
+/// termination) goes up one level and a robot whose episode terminated (fell into a pit, hit a wall)
+/// goes down one; past the last level it is sent to a uniformly random level, as in [`next_level`].
+///
+/// # Panics
+/// If `level >= levels`.
+#[track_caller]
+pub fn next_level_by_survival<R: Rng + ?Sized>(
+    level: usize,
+    levels: usize,
+    survived: bool,
+    rng: &mut R,
+) -> usize {
+    assert!(
+        level < levels,
+        "next_level_by_survival: level {level} of {levels}"
+    );
+    if !survived {
+        level.saturating_sub(1)
+    } else if level + 1 >= levels {
+        rng.random_range(0..levels)
+    } else {
+        level + 1
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -74,6 +103,19 @@ mod tests {
         let mut seen = [false; 10];
         for _ in 0..500 {
             seen[next_level(9, 10, 5.0, 0.0, 8.0, &mut rng)] = true;
+        }
+        assert!(seen.iter().all(|&s| s), "{seen:?}");
+    }
+
+    #[test]
+    fn survival_rule_promotes_survivors_and_demotes_falls() {
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        assert_eq!(next_level_by_survival(3, 10, true, &mut rng), 4);
+        assert_eq!(next_level_by_survival(3, 10, false, &mut rng), 2);
+        assert_eq!(next_level_by_survival(0, 10, false, &mut rng), 0);
+        let mut seen = [false; 10];
+        for _ in 0..500 {
+            seen[next_level_by_survival(9, 10, true, &mut rng)] = true;
         }
         assert!(seen.iter().all(|&s| s), "{seen:?}");
     }

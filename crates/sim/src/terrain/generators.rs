@@ -103,6 +103,13 @@ impl TerrainKind {
         )
     }
 
+    /// Whether a robot is meant to cross this kind: `false` for [`TerrainKind::Pits`] and
+    /// [`TerrainKind::Walls`], where it should stop instead. The curriculum judges these tiles by
+    /// survival rather than by distance walked ([`crate::terrain::next_level_by_survival`]).
+    pub fn is_traversable(self) -> bool {
+        !matches!(self, TerrainKind::Pits | TerrainKind::Walls)
+    }
+
     /// Paint `tile` (reset to flat first) with this kind at difficulty `d`.
     ///
     /// # Panics

@@ -4,7 +4,8 @@
 //! covers world `x ∈ [level·T, (level+1)·T)`, `y ∈ [column·T, (column+1)·T)`: rows along x are
 //! difficulty levels (`d = level / (levels − 1)`), columns along y are terrain kinds in the configured
 //! proportions. Robots spawn at [`TerrainMap::tile_centre`]; [`next_level`] is legged_gym's curriculum
-//! rule.
+//! rule for the traversable kinds, [`next_level_by_survival`] ours for pits and walls (where stopping is
+//! the right behaviour and the distance rule would demote it).
 //!
 //! # Default resolution: 0.05 m
 //! legged_gym uses 0.1 m. We halve it, measured by `examples/terrain_gallery.rs` (it writes
@@ -39,7 +40,7 @@ use serde::{Deserialize, Serialize};
 use crate::SimError;
 use crate::config::{Validate, non_negative, positive};
 
-pub use curriculum::{difficulty, next_level};
+pub use curriculum::{difficulty, next_level, next_level_by_survival};
 pub use generators::TerrainKind;
 pub use grid::{HeightGrid, ParryLayout};
 
