@@ -477,7 +477,7 @@ pub fn evaluate(
             cfg.camera_steps,
             |step, env, c| {
                 // the next act (after step + 1 steps) still sees the cover while step + 1 < covered
-                if step + 1 <= covered_steps {
+                if step < covered_steps {
                     for i in 0..env.task().num_envs() {
                         let x = env.task().state(i).base_pos.x;
                         let f = env.task_mut().noise_field_mut(i);

@@ -531,6 +531,8 @@ pub fn distill(
                 exec[i * ACTION_DIM..(i + 1) * ACTION_DIM]
                     .copy_from_slice(&src[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
             }
+            buf.variance[t * n * HEIGHTS_DIM..(t + 1) * n * HEIGHTS_DIM]
+                .copy_from_slice(&out.total_variance);
             for (k, (m, v)) in out.heights_mean.iter().zip(&out.total_variance).enumerate() {
                 let y = truth[k];
                 se += ((m - y) as f64).powi(2);
@@ -555,6 +557,7 @@ pub fn distill(
             privileged: &buf.privileged,
             teacher_actions: &buf.teacher,
             resets: &buf.resets,
+            variance: Some(&buf.variance),
         };
         let l: DistillLosses = st.distiller.step(&mut st.student, &batch)?;
         let tu = tu0.elapsed().as_secs_f64();
@@ -621,6 +624,8 @@ struct ChunkBuffers {
     privileged: Vec<f32>,
     teacher: Vec<f32>,
     resets: Vec<f32>,
+    /// The rollout's per-point total variance (the action net's input in the update).
+    variance: Vec<f32>,
 }
 
 impl ChunkBuffers {
@@ -633,6 +638,7 @@ impl ChunkBuffers {
             privileged: vec![0.0; r * PRIVILEGED_DIM],
             teacher: vec![0.0; r * ACTION_DIM],
             resets: vec![0.0; r],
+            variance: vec![0.0; r * HEIGHTS_DIM],
         }
     }
 }

@@ -9,11 +9,13 @@
 //!   + λ_s · NLL_eq.1(ŝ_m, s'_m; s)                                privileged reconstruction
 //! ```
 //!
-//! - The action net reads the mean belief and the per-point total variance of the `M = K·D_train`
-//!   passes computed in the same graph. Gradients flow from the action loss into the belief encoder
-//!   through the mean belief; the variance input is **detached** (computed by
-//!   `wary_uncertainty::combine_into` on the values), so the variance is shaped by eq. 1 alone and the
-//!   action loss cannot shrink or inflate it to its own ends.
+//! - The action net reads the mean belief (recomputed in the graph) and the per-point total variance
+//!   the rollout computed with the configured `M = K·D` passes ([`DistillBatch::variance`]; the same
+//!   weights, since the rollout ran just before the update), so it learns on the variance scale it
+//!   acts with. Gradients flow from the action loss into the belief encoder through the mean belief;
+//!   the variance input is **detached**, so the variance is shaped by eq. 1 alone and the action loss
+//!   cannot shrink or inflate it to its own ends. Without a rollout variance the update computes it
+//!   from its own `K·D_train` passes (`wary_uncertainty::combine_into` on the values).
 //! - Dropout: one mask per sample, member and pass, sampled from the distiller's seeded stream;
 //!   `D_train = dropout_passes` (default 1: one mask per sample and member).
 //! - Each member has its own initialisation (the [`Student`] draws them independently) and its own data:
@@ -122,6 +124,11 @@ pub struct DistillBatch<'a> {
     pub teacher_actions: &'a [f32],
     /// `[T·B]`: 1 where an episode starts at that step (the GRU states are zeroed before it).
     pub resets: &'a [f32],
+    /// The per-point total variance `[T·B, 208]` the rollout computed with the configured `M = K·D`
+    /// passes, fed to the action net as its (detached) variance input. `None`: computed from the
+    /// update's own `K·D_train` passes, whose epistemic part is noisier and smaller in expectation
+    /// (the population variance of fewer passes), i.e. another scale than the policy sees in use.
+    pub variance: Option<&'a [f32]>,
 }
 
 impl DistillBatch<'_> {
@@ -134,6 +141,11 @@ impl DistillBatch<'_> {
             ("privileged", self.privileged, PRIVILEGED_DIM),
             ("teacher_actions", self.teacher_actions, ACTION_DIM),
             ("resets", self.resets, 1),
+            (
+                "variance",
+                self.variance.unwrap_or(self.heights),
+                HEIGHTS_DIM,
+            ),
         ] {
             if data.len() != r * dim {
                 return Err(bad(
@@ -363,7 +375,12 @@ impl Distiller {
                     true,
                 );
                 h = bv.hidden;
-                let var = student.variance_input(&mut g, &bv, &mut self.pred);
+                let var = match batch.variance {
+                    Some(v) if student.config().variance_input => {
+                        Some(g.input_slice(sl(v, HEIGHTS_DIM), [b, HEIGHTS_DIM]))
+                    }
+                    _ => student.variance_input(&mut g, &bv, &mut self.pred),
+                };
                 let a = student.act(&mut g, op, bv.belief_mean, var);
                 let at = g.input_slice(sl(batch.teacher_actions, ACTION_DIM), [b, ACTION_DIM]);
                 act_terms.push(wary_nn::mse(&mut g, a, at));

@@ -14,8 +14,8 @@
 //!     h'_k = GRU_k(x, h_k)                        [K,B,256]         │
 //!     gate_k = σ(W_k h'_k)                        [K,B,240]         │
 //!     u_k = elu(B1_k h'_k), t_k = elu(H1_k h'_k)  [K,B,256]  (once per member)
-//!     D dropout masks per member ⊙ u_k, ⊙ t_k     [K,D·B,256]
-//!     b_m = B2_k(u_k ⊙ mask_m) + gate_k ⊙ l_e    [K,D·B,240] ◄──────┘
+//!     D dropout masks per member ⊙ t_k            [K,D·B,256]  (tile and mask in one sweep)
+//!     b̄_k = B2_k(u_k ⊙ mean_d mask_kd) + gate_k ⊙ l_e  [K,B,240] ◄──┘  (= mean_d b_kd, exact)
 //!     (ĥ_m, s_m) = H2_k(t_k ⊙ mask'_m)            [K,D·B,208+208]  eq. 2
 //!     (ŝ_m, s'_m) = P2_k(elu(P1_k h'_k) ⊙ mask'') [K,D·B,50+50]    (training only)
 //!   moments over M = K·D passes (wary-uncertainty, eq. 3):
@@ -26,7 +26,11 @@
 //!
 //! Pass `m = k·D + d` (member-major); dropout masks are laid out `[K, D, B, width]` (the layout of the
 //! PyTorch anchor's `make_masks`). The GRU and the first layer of each head run once per member: dropout
-//! comes after the first layer's activation, so this is exact.
+//! comes after the first layer's activation, so this is exact. Only the mean of the belief over the
+//! passes is used (the action net reads `b̄`), and the belief head's second layer is affine, so
+//! `mean_d B2(u ⊙ mask_d) = B2(u ⊙ mean_d mask_d)`: the belief runs one row per member and env instead
+//! of `D` (at `(K, D) = (5, 8)` and 256 envs this removes 1.2 of the step's 5.3 GFLOP). The height
+//! decoder needs every pass (eq. 3 is not linear in the passes).
 //!
 //! Parameter names (PyTorch `state_dict` style; stacked ensemble tensors carry the member first, so
 //! `belief.gru.weight_ih[k]` is member `k`'s `nn.GRUCell.weight_ih`):

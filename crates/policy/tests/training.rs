@@ -160,6 +160,7 @@ fn distillation_learns_the_teacher_and_the_variance_follows_the_noise() {
             privileged: &s,
             teacher_actions: &a,
             resets: &resets,
+            variance: None,
         };
         last = dist.step(&mut student, &batch).unwrap();
         first.get_or_insert(last);
