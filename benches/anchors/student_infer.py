@@ -1,6 +1,7 @@
 """PyTorch / ONNX Runtime peer of `benches/ensemble_inference.rs`: one control step of the
 wary student (crates/policy/src/student.rs) for (K, D) in {(1,1), (5,1), (5,8)} x batch {1, 256},
-one thread, with pre-made dropout masks, batched and as a naive loop of M = K*D forwards.
+one thread, with pre-made dropout masks, batched, batched with wary's mean-mask belief (exact: the
+belief head's second layer is affine) and as a naive loop of M = K*D forwards.
 
 The network is wary's student with its default sizes: per-foot extero encoder 52->80->60 (shared over
 4 feet, linear output), K members each with a GRU cell (373 -> 256), gate sigmoid(W h) (256 -> 240),
@@ -100,6 +101,21 @@ class Student(nn.Module):
         dec = self.hd[1](t.reshape(k, d * b, MLP)).reshape(k * d, b, 2 * N_H)
         return self.act(op, bmean, dec[..., :N_H], dec[..., N_H:]), hn
 
+    def batched_mean_belief(self, op, hts, h, mb, mh):
+        """As `batched`, with wary's exact shortcut for the belief: its second layer is affine, so
+        the mean over a member's D passes is one pass with the mean of its D masks."""
+        k, d, b = self.k, self.d, op.shape[0]
+        le, x = self.features(op, hts)
+        gi = torch.einsum("bi,koi->kbo", x, self.w_ih) + self.b_ih.unsqueeze(1)
+        gh = torch.baddbmm(self.b_hh.unsqueeze(1), h, self.w_hh.transpose(1, 2))
+        hn = self.gru(gi, gh, h)
+        gate = torch.sigmoid(self.gate(hn))
+        u = F.elu(self.bh[0](hn)) * mb.mean(1)  # [K, B, MLP]
+        bmean = self.bh[1](u).mean(0) + gate.mean(0) * le
+        t = F.elu(self.hd[0](hn)).unsqueeze(1) * mh
+        dec = self.hd[1](t.reshape(k, d * b, MLP)).reshape(k * d, b, 2 * N_H)
+        return self.act(op, bmean, dec[..., :N_H], dec[..., N_H:]), hn
+
     def naive(self, op, hts, h, mb, mh):
         """The loop: each member's GRU once, then D full head/decoder forwards per member."""
         le, x = self.features(op, hts)
@@ -157,9 +173,15 @@ def main():
             with torch.no_grad():
                 a1, _ = model.batched(op, hts, h, mb, mh)
                 a2, _ = model.naive(op, hts, h, mb, mh)
+                a3, _ = model.batched_mean_belief(op, hts, h, mb, mh)
                 assert torch.allclose(a1, a2, atol=1e-4), (a1 - a2).abs().max()
+                assert torch.allclose(a1, a3, atol=1e-4), (a1 - a3).abs().max()
                 row = {"k": k, "d": d, "batch": b, "threads": args.threads}
-                for name, f in [("torch_batched", model.batched), ("torch_naive", model.naive)]:
+                for name, f in [
+                    ("torch_batched", model.batched),
+                    ("torch_mean_belief", model.batched_mean_belief),
+                    ("torch_naive", model.naive),
+                ]:
                     wall, cpu = timeit(lambda: f(op, hts, h, mb, mh), args.min_time)
                     row[f"{name}_us"], row[f"cpu_{name}_us"] = round(wall, 1), round(cpu, 1)
             if args.ort:
@@ -172,25 +194,28 @@ def ort_time(model, inputs, args):
     import numpy as np
     import onnxruntime as ort
 
-    class Batched(nn.Module):
-        def __init__(self, m):
+    class Graph(nn.Module):
+        def __init__(self, m, method):
             super().__init__()
-            self.m = m
+            self.m, self.method = m, method
 
         def forward(self, op, hts, h, mb, mh):
-            return self.m.batched(op, hts, h, mb, mh)
+            return getattr(self.m, self.method)(op, hts, h, mb, mh)
 
-    buf = io.BytesIO()
     names = ["op", "hts", "h", "mb", "mh"]
-    torch.onnx.export(Batched(model), inputs, buf, input_names=names, output_names=["a", "hn"],
-                      dynamo=False)
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = args.threads
-    so.inter_op_num_threads = 1
-    sess = ort.InferenceSession(buf.getvalue(), so, providers=["CPUExecutionProvider"])
     feed = {n: t.numpy().astype(np.float32) for n, t in zip(names, inputs)}
-    wall, cpu = timeit(lambda: sess.run(None, feed), args.min_time)
-    return {"ort_batched_us": round(wall, 1), "cpu_ort_batched_us": round(cpu, 1)}
+    out = {}
+    for key, method in [("ort_batched", "batched"), ("ort_mean_belief", "batched_mean_belief")]:
+        buf = io.BytesIO()
+        torch.onnx.export(Graph(model, method), inputs, buf, input_names=names, output_names=["a", "hn"],
+                          dynamo=False)
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = args.threads
+        so.inter_op_num_threads = 1
+        sess = ort.InferenceSession(buf.getvalue(), so, providers=["CPUExecutionProvider"])
+        wall, cpu = timeit(lambda: sess.run(None, feed), args.min_time)
+        out[f"{key}_us"], out[f"cpu_{key}_us"] = round(wall, 1), round(cpu, 1)
+    return out
 
 
 if __name__ == "__main__":
