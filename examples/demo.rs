@@ -17,10 +17,10 @@
 //! `demo.json` (the summary), then one line with R per intensity for both students and the scenario
 //! success rates.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use clap::Parser;
-use wary::cli::{RunArgs, write_json};
+use wary::cli::{RunArgs, require_file as require, write_json};
 use wary::eval::risk::{
     PolicyKind, PolicySpec, RiskConfig, evaluate as evaluate_risk, plot_fig4, plot_refusal,
     write_refusal_gif,
@@ -51,16 +51,6 @@ struct Args {
 
 const FT_U: &str = "finetune_uncertainty";
 const FT_B: &str = "finetune_baseline";
-
-/// `path` if it is a file, else an error naming it and the command that produces it.
-fn require(path: &Path, command: &str) -> anyhow::Result<PathBuf> {
-    anyhow::ensure!(
-        path.is_file(),
-        "{} not found: produce it with `{command}` (or pass another directory)",
-        path.display()
-    );
-    Ok(path.to_path_buf())
-}
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();

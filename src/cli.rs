@@ -31,6 +31,16 @@ impl RunArgs {
     }
 }
 
+/// `path` if it is a file, else an error naming it and the `command` that produces it.
+pub fn require_file(path: &Path, command: &str) -> anyhow::Result<PathBuf> {
+    anyhow::ensure!(
+        path.is_file(),
+        "{} not found: produce it with `{command}` (or pass another directory)",
+        path.display()
+    );
+    Ok(path.to_path_buf())
+}
+
 /// Write `value` as pretty JSON to `path`, atomically (temp file, then rename).
 pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
     let text = serde_json::to_string_pretty(value)?;

@@ -59,3 +59,20 @@ fn a_missing_checkpoint_names_the_file_and_the_command() {
         "{err}"
     );
 }
+
+#[test]
+fn the_demo_names_a_missing_checkpoint_and_its_command() {
+    let err = wary::cli::require_file(
+        Path::new("no/such/finetune_uncertainty/student.safetensors"),
+        "cargo run --release --example finetune_student -- --variant uncertainty",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("no/such/finetune_uncertainty/student.safetensors")
+            && err.contains("--example finetune_student -- --variant uncertainty"),
+        "{err}"
+    );
+    let here = shipped("checkpoints/teacher/teacher.toml");
+    assert_eq!(wary::cli::require_file(&here, "x").unwrap(), here);
+}
