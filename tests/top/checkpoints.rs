@@ -76,3 +76,58 @@ fn the_demo_names_a_missing_checkpoint_and_its_command() {
     let here = shipped("checkpoints/teacher/teacher.toml");
     assert_eq!(wary::cli::require_file(&here, "x").unwrap(), here);
 }
+
+#[test]
+fn every_shipped_student_loads_and_runs_a_short_episode() {
+    // Whatever `checkpoints/students/*/student.safetensors` holds (nothing before stage 2 ships).
+    let dir = shipped("checkpoints/students");
+    let Ok(entries) = std::fs::read_dir(&dir) else {
+        return;
+    };
+    let teacher = shipped("checkpoints/teacher");
+    let labels = wary::stages::student::TeacherLabels::load(&teacher).unwrap();
+    for e in entries.flatten() {
+        let file = e.path().join("student.safetensors");
+        if !file.is_file() {
+            continue;
+        }
+        let n = 2;
+        let mut ctrl = wary::eval::StudentController::load(&file, n, 0).unwrap();
+        let map = kind_map(TerrainKind::Flat, 1, 1, 8.0, 10.0, 0).unwrap();
+        let c = map.tile_centre(0, 0) - Vec2::new(3.0, 0.0);
+        let mut env = TaskEnv::with_terrain(
+            eval_task(&labels.stage.task, n),
+            Some(map),
+            ObsSpec::student(),
+            0,
+        )
+        .unwrap();
+        env.set_group_norm(false, labels.actor_norm());
+        env.set_group_norm(true, labels.critic_norm());
+        env.refresh();
+        let starts = vec![(c, 0.0), (c + Vec2::new(0.0, 1.0), 0.0)];
+        let recs = run_trials(
+            &mut env,
+            &mut ctrl,
+            &starts,
+            &vec![Command::Velocity([0.5, 0.0, 0.0]); n],
+            100,
+            |_, _, _| {},
+        );
+        for r in &recs {
+            assert_eq!(
+                r.path.len(),
+                100,
+                "{}: env {} ended: {}",
+                file.display(),
+                r.env,
+                r.end_cause
+            );
+        }
+        assert!(
+            ctrl.non_finite_steps().iter().all(|&k| k == 0),
+            "{}",
+            file.display()
+        );
+    }
+}
