@@ -7,13 +7,17 @@
 //!
 //! Writes `distill_metrics.csv`, `distill_curves.png`, checkpoints (`distill_*.safetensors`,
 //! exact resume), `student.safetensors` + `student_norm.json` and `summary.json` into `--out`
-//! (default `runs/distill_<variant>`).
+//! (default `runs/distill_<variant>`), then measures the calibration of the height reconstruction
+//! on held-out episodes per noise preset (`wary::eval::calibration`; `calibration.json`,
+//! `reliability.png`; `--no-calibration` skips it).
 
 use std::path::PathBuf;
 
 use clap::Parser;
 use wary::cli::{RunArgs, write_json};
+use wary::eval::calibration::{self, CalibrationConfig};
 use wary::stages::student::{DistillStage, Variant, distill};
+use wary_sim::noise::NoisePreset;
 
 #[derive(Parser)]
 #[command(about = "Distil the teacher into a student (stage 2)")]
@@ -35,6 +39,9 @@ struct Args {
     /// Threads (default: every core).
     #[arg(long)]
     threads: Option<usize>,
+    /// Skip the held-out calibration of the height reconstruction after training.
+    #[arg(long)]
+    no_calibration: bool,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -56,8 +63,28 @@ fn main() -> anyhow::Result<()> {
     let out = args.run.out_dir(&name)?;
     let s = distill(&cfg, args.variant, &out, args.resume)?;
     write_json(&out.join("summary.json"), &s)?;
+    let cal = if args.no_calibration {
+        String::new()
+    } else {
+        // Held-out episodes per noise preset (wary::eval::calibration): calibration.json, reliability.png.
+        let c = CalibrationConfig::default();
+        let bar = indicatif::ProgressBar::new(c.rows.len() as u64);
+        let report = calibration::evaluate(&c, &cfg.teacher, &s.student, &mut |p, i| {
+            bar.inc(1);
+            bar.set_message(format!("calibration: {} i = {i}", p.name()));
+        })?;
+        bar.finish_and_clear();
+        write_json(&out.join("calibration.json"), &report)?;
+        calibration::plot_reliability(&out.join("reliability.png"), &report)?;
+        let nominal = report.row(NoisePreset::Nominal, 1.0);
+        format!(
+            "; held out: nominal 90 % coverage {}, noisy variance rising with intensity: {}",
+            nominal.map_or("-".into(), |r| format!("{:.3}", r.calibration.coverage_90)),
+            report.noisy_variance_monotone
+        )
+    };
     println!(
-        "{} student: {} iterations, {:.2e} samples in {:.0} s (env {:.0} s, inference {:.0} s, update {:.0} s); action MSE {:.4}, height RMSE {:.3} m, NLL {:.3}; {}",
+        "{} student: {} iterations, {:.2e} samples in {:.0} s (env {:.0} s, inference {:.0} s, update {:.0} s); action MSE {:.4}, height RMSE {:.3} m, NLL {:.3}; {}{}",
         args.variant.name(),
         s.iterations,
         s.samples as f64,
@@ -68,7 +95,9 @@ fn main() -> anyhow::Result<()> {
         s.action_mse,
         s.heights_rmse,
         s.heights_nll,
-        s.student.display()
+        s.student.display(),
+        cal
     );
+
     Ok(())
 }

@@ -5,6 +5,7 @@
 //! fixed number of policy steps and its record freezes at the first termination (the adapter resets
 //! the env afterwards, and what it does then is ignored).
 
+pub mod calibration;
 pub mod risk;
 pub mod scenarios;
 
@@ -35,6 +36,11 @@ pub trait Controller {
     fn name(&self) -> String;
     /// The per-point total variance `[N, 208]` of the last act, for a student (drawing).
     fn variance(&self) -> Option<&[f32]> {
+        self.output().map(|o| o.total_variance.as_slice())
+    }
+    /// The whole output of the last act (actions, mean belief, height reconstruction and its total
+    /// variance), for a student.
+    fn output(&self) -> Option<&StepOutput> {
         None
     }
 }
@@ -238,8 +244,8 @@ impl Controller for StudentController {
         self.name.clone()
     }
 
-    fn variance(&self) -> Option<&[f32]> {
-        Some(&self.inference.output().total_variance)
+    fn output(&self) -> Option<&StepOutput> {
+        Some(self.inference.output())
     }
 }
 

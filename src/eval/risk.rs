@@ -381,8 +381,8 @@ impl Controller for EdgeRecorder<'_> {
         self.inner.name()
     }
 
-    fn variance(&self) -> Option<&[f32]> {
-        self.inner.variance()
+    fn output(&self) -> Option<&wary_policy::StepOutput> {
+        self.inner.output()
     }
 }
 

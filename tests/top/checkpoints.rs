@@ -131,3 +131,62 @@ fn every_shipped_student_loads_and_runs_a_short_episode() {
         );
     }
 }
+
+#[test]
+fn calibration_rows_count_every_point_of_the_counted_steps() {
+    use wary::eval::calibration::{CalibrationConfig, evaluate, plot_reliability};
+    use wary_sim::noise::NoisePreset;
+    let teacher = shipped("checkpoints/teacher");
+    let dir = std::env::temp_dir().join(format!("wary-calibration-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("student.safetensors");
+    let cfg = wary_policy::StudentConfig {
+        members: 2,
+        dropout_passes: 2,
+        ..wary_policy::StudentConfig::default()
+    };
+    wary_policy::Student::new(&cfg, &mut wary_rl::rng::stream(0, 3))
+        .unwrap()
+        .save(&file)
+        .unwrap();
+    let c = CalibrationConfig {
+        envs: 3,
+        warmup: 4,
+        steps: 10,
+        rows: vec![
+            (NoisePreset::Nominal, 1.0),
+            (NoisePreset::Noisy, 0.0),
+            (NoisePreset::Noisy, 1.0),
+            (NoisePreset::Missing, 1.0),
+        ],
+        ..CalibrationConfig::default()
+    };
+    let mut seen = 0;
+    let r = evaluate(&c, &teacher, &file, &mut |_, _| seen += 1).unwrap();
+    assert_eq!(seen, 4);
+    for row in &r.rows {
+        // at most 3 envs × 10 counted steps × 208 points, fewer only if an env ended
+        assert!(
+            row.samples <= 3 * 10 * 208 && row.samples % 208 == 0,
+            "{row:?}"
+        );
+        assert!(row.samples >= 208, "{row:?}");
+        assert!(row.calibration.coverage_90 >= 0.0 && row.calibration.coverage_90 <= 1.0);
+    }
+    let missing = r.row(NoisePreset::Missing, 1.0).unwrap();
+    let clean = r.row(NoisePreset::Noisy, 0.0).unwrap();
+    assert!(
+        missing.missing_fraction > 0.8,
+        "{}",
+        missing.missing_fraction
+    );
+    assert_eq!(clean.missing_fraction, 0.0);
+    plot_reliability(&dir.join("reliability.png"), &r).unwrap();
+    assert!(
+        std::fs::metadata(dir.join("reliability.png"))
+            .unwrap()
+            .len()
+            > 1000
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -1,0 +1,358 @@
+//! Calibration of a student's height reconstruction on held-out episodes (issue 15): per noise preset
+//! and intensity, the reconstruction `N(mean, total variance)` of eq. 3 against the true heights.
+//!
+//! Protocol (ours):
+//! - the task of the teacher stage with [`eval_task`] (no curriculum: every env spawns on a uniformly
+//!   random tile of the trained terrain mix, pits and walls included; no randomisation or pushes), a
+//!   seed the training never used (`seed`), `envs` envs;
+//! - the whole map carries one noise configuration, `preset.scaled(i)` (a uniform background, no
+//!   region partition), so each row measures one (preset, intensity);
+//! - the student drives (mean actions) with forward command 0.5 m/s for `warmup + steps` policy
+//!   steps; the first `warmup` steps are not counted (its GRU state settles); an env stops counting
+//!   at its first episode end (the adapter's reset would start a new episode behind the GRU state);
+//! - every one of the 208 points of every counted step is a sample, missing points included (the
+//!   decoder reconstructs the true height everywhere; there the variance should be large).
+
+use std::path::Path;
+
+use plotters::prelude::*;
+use serde::Serialize;
+use wary_policy::obs::HEIGHTS_DIM;
+use wary_rl::env::VecEnv;
+use wary_sim::glam::Vec2;
+use wary_sim::noise::{Background, NoiseConfig, NoisePreset};
+use wary_uncertainty::calibration::{Calibration, calibration_of};
+
+use super::{Command, StudentController, eval_task, run_trials};
+use crate::env::{HEIGHTS_MISSING, HEIGHTS_TRUE, ObsSpec, TaskEnv};
+use crate::plot::{PALETTE, init_fonts, tick};
+use crate::stages::student::TeacherLabels;
+
+/// The protocol's parameters.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CalibrationConfig {
+    /// Envs per (preset, intensity).
+    pub envs: usize,
+    /// Uncounted policy steps at the start.
+    pub warmup: usize,
+    /// Counted policy steps.
+    pub steps: usize,
+    /// Seed of the envs and the masks (held out: not a training seed).
+    pub seed: u64,
+    /// (preset, intensity) rows.
+    pub rows: Vec<(NoisePreset, f32)>,
+}
+
+impl Default for CalibrationConfig {
+    fn default() -> Self {
+        let mut rows = vec![
+            (NoisePreset::Nominal, 1.0),
+            (NoisePreset::Offset, 1.0),
+            (NoisePreset::Missing, 1.0),
+        ];
+        rows.extend([0.0, 0.2, 0.4, 0.6, 0.8, 1.0].map(|i| (NoisePreset::Noisy, i)));
+        Self {
+            envs: 32,
+            warmup: 50,
+            steps: 200,
+            seed: 1_000_003,
+            rows,
+        }
+    }
+}
+
+/// One (preset, intensity) of the report.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CalibrationRow {
+    /// The noise preset.
+    pub preset: NoisePreset,
+    /// Its intensity.
+    pub intensity: f32,
+    /// Samples (points × counted steps × envs).
+    pub samples: usize,
+    /// Of which missing in the student's input.
+    pub missing_fraction: f64,
+    /// Mean per-point total variance (m²).
+    pub mean_total_variance: f64,
+    /// NLL, RMSE, coverage, calibration curve, ECE, sharpness.
+    pub calibration: Calibration,
+}
+
+/// Everything [`evaluate`] measured.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CalibrationReport {
+    /// The student file.
+    pub student: String,
+    /// The parameters.
+    pub config: CalibrationConfig,
+    /// One row per (preset, intensity).
+    pub rows: Vec<CalibrationRow>,
+    /// Whether the mean total variance of the `noisy` rows rises with intensity at every step.
+    pub noisy_variance_monotone: bool,
+}
+
+impl CalibrationReport {
+    /// The row of `(preset, intensity)`.
+    pub fn row(&self, preset: NoisePreset, intensity: f32) -> Option<&CalibrationRow> {
+        self.rows
+            .iter()
+            .find(|r| r.preset == preset && r.intensity == intensity)
+    }
+}
+
+/// Measure the calibration of the student at `student` (the teacher directory gives the task and the
+/// input statistics).
+///
+/// # Errors
+/// If a file does not load or the config is empty.
+pub fn evaluate(
+    cfg: &CalibrationConfig,
+    teacher_dir: &Path,
+    student: &Path,
+    progress: &mut dyn FnMut(NoisePreset, f32),
+) -> anyhow::Result<CalibrationReport> {
+    anyhow::ensure!(
+        cfg.envs > 0 && cfg.steps > 0 && !cfg.rows.is_empty(),
+        "calibration config: envs, steps and rows must be non-empty"
+    );
+    let labels = TeacherLabels::load(teacher_dir)?;
+    let loaded = StudentController::load(student, cfg.envs, cfg.seed)?;
+    let n = cfg.envs;
+    let mut task = eval_task(&labels.stage.task, n);
+    let dt = task.physics.dt * task.physics.decimation as f32;
+    let total = cfg.warmup + cfg.steps;
+    task.termination.episode_seconds = task
+        .termination
+        .episode_seconds
+        .max(total as f32 * dt + 10.0);
+    let mut rows = Vec::new();
+    for &(preset, intensity) in &cfg.rows {
+        anyhow::ensure!(
+            (0.0..=1.0).contains(&intensity),
+            "calibration config: intensity {intensity} of {} not in [0, 1]",
+            preset.name()
+        );
+        let noise: NoiseConfig = task.noise.presets.get(preset).scaled(intensity);
+        let mut env = TaskEnv::new(task.clone(), ObsSpec::student(), cfg.seed)?;
+        env.set_group_norm(false, labels.actor_norm());
+        env.set_group_norm(true, labels.critic_norm());
+        for i in 0..n {
+            let f = env.task_mut().noise_field_mut(i);
+            f.set_background(Background::Uniform(noise));
+            f.clear_fixed();
+            f.reset_episode();
+        }
+        let starts: Vec<(Vec2, f32)> = (0..n)
+            .map(|i| {
+                let p = env.task().state(i).base_pos;
+                (Vec2::new(p.x, p.y), 0.0)
+            })
+            .collect();
+        let mut ctrl = StudentController::new(loaded.student.clone(), n, cfg.seed, "student");
+        let (mut mean, mut var, mut truth) = (Vec::new(), Vec::new(), Vec::new());
+        let mut missing = 0usize;
+        let mut alive = vec![true; n];
+        // The act at step s + 1 reads the observation after step s: collect the output of that act
+        // against the observation it saw, i.e. before stepping. `run_trials` calls back after each
+        // step, so keep the previous observation's truth and pair it with the next act's output.
+        let mut prev_truth: Vec<f32> = Vec::new();
+        let mut prev_missing: Vec<f32> = Vec::new();
+        let commands = vec![Command::Velocity([0.5, 0.0, 0.0]); n];
+        run_trials(
+            &mut env,
+            &mut ctrl,
+            &starts,
+            &commands,
+            total,
+            |step, env, c| {
+                // `c.output()` is the act of this step, on the observation after step − 1 (kept below).
+                if step >= cfg.warmup && !prev_truth.is_empty() {
+                    if let Some(out) = c.output() {
+                        for i in (0..n).filter(|&i| alive[i]) {
+                            let r = i * HEIGHTS_DIM..(i + 1) * HEIGHTS_DIM;
+                            mean.extend_from_slice(&out.heights_mean[r.clone()]);
+                            var.extend_from_slice(&out.total_variance[r.clone()]);
+                            truth.extend_from_slice(&prev_truth[r.clone()]);
+                            missing += prev_missing[r].iter().filter(|&&m| m > 0.5).count();
+                        }
+                    }
+                }
+                for (i, a) in alive.iter_mut().enumerate() {
+                    let f = env.task().done_flags(i);
+                    if f.terminated() || f.truncated() {
+                        *a = false;
+                    }
+                }
+                let obs = env.observations();
+                prev_truth.clear();
+                prev_truth.extend_from_slice(obs.get(HEIGHTS_TRUE));
+                prev_missing.clear();
+                prev_missing.extend_from_slice(obs.get(HEIGHTS_MISSING));
+            },
+        );
+        anyhow::ensure!(
+            !truth.is_empty(),
+            "calibration {} at {intensity}: every env ended before the warm-up was over",
+            preset.name()
+        );
+        let cal = calibration_of(&mean, &var, &truth);
+        rows.push(CalibrationRow {
+            preset,
+            intensity,
+            samples: truth.len(),
+            missing_fraction: missing as f64 / truth.len() as f64,
+            mean_total_variance: var.iter().map(|&v| v as f64).sum::<f64>() / var.len() as f64,
+            calibration: cal,
+        });
+        progress(preset, intensity);
+    }
+    let mut noisy: Vec<&CalibrationRow> = rows
+        .iter()
+        .filter(|r| r.preset == NoisePreset::Noisy)
+        .collect();
+    noisy.sort_by(|a, b| a.intensity.total_cmp(&b.intensity));
+    let noisy_variance_monotone = noisy
+        .windows(2)
+        .all(|w| w[1].mean_total_variance > w[0].mean_total_variance);
+    Ok(CalibrationReport {
+        student: student.display().to_string(),
+        config: cfg.clone(),
+        rows,
+        noisy_variance_monotone,
+    })
+}
+
+/// The reliability diagram (observed against expected quantile level per row, with the diagonal) and,
+/// beside it, the mean total variance and the RMSE² of the `noisy` rows against intensity.
+///
+/// # Errors
+/// If the file cannot be drawn.
+pub fn plot_reliability(path: &Path, report: &CalibrationReport) -> anyhow::Result<()> {
+    init_fonts()?;
+    let e = |x: &dyn std::fmt::Display| anyhow::anyhow!("{}: {x}", path.display());
+    let root = BitMapBackend::new(path, (1200, 520)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(&x))?;
+    let (left, right) = root.split_horizontally(600);
+    let mut chart = ChartBuilder::on(&left)
+        .caption(
+            "reliability of the height reconstruction",
+            ("sans-serif", 18),
+        )
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(55)
+        .build_cartesian_2d(0.0..1.0, 0.0..1.0)
+        .map_err(|x| e(&x))?;
+    chart
+        .configure_mesh()
+        .x_desc("expected quantile level p")
+        .y_desc("observed frequency of y ≤ μ + σ Φ⁻¹(p)")
+        .x_label_formatter(&tick)
+        .y_label_formatter(&tick)
+        .draw()
+        .map_err(|x| e(&x))?;
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            vec![(0.0, 0.0), (1.0, 1.0)],
+            BLACK.stroke_width(1),
+        )))
+        .map_err(|x| e(&x))?
+        .label("perfectly calibrated")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK));
+    let shown: Vec<&CalibrationRow> = report
+        .rows
+        .iter()
+        .filter(|r| r.preset != NoisePreset::Noisy || r.intensity == 1.0 || r.intensity == 0.0)
+        .collect();
+    for (k, r) in shown.iter().enumerate() {
+        let col = PALETTE[k % PALETTE.len()];
+        let pts: Vec<(f64, f64)> = r
+            .calibration
+            .curve
+            .iter()
+            .map(|c| (c.expected, c.observed))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(pts.clone(), col.stroke_width(2)))
+            .map_err(|x| e(&x))?
+            .label(format!(
+                "{} i = {}: 90 % coverage {:.2}, ECE {:.3}",
+                r.preset.name(),
+                r.intensity,
+                r.calibration.coverage_90,
+                r.calibration.ece
+            ))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], col.stroke_width(2)));
+        chart
+            .draw_series(pts.iter().map(|&p| Circle::new(p, 3, col.filled())))
+            .map_err(|x| e(&x))?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|x| e(&x))?;
+    let noisy: Vec<&CalibrationRow> = report
+        .rows
+        .iter()
+        .filter(|r| r.preset == NoisePreset::Noisy)
+        .collect();
+    let ymax = noisy
+        .iter()
+        .map(|r| r.mean_total_variance.max(r.calibration.rmse.powi(2)))
+        .fold(1e-6, f64::max)
+        * 1.15;
+    let mut chart = ChartBuilder::on(&right)
+        .caption(
+            "noisy preset: predicted vs actual error",
+            ("sans-serif", 18),
+        )
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(65)
+        .build_cartesian_2d(-0.05..1.05, 0.0..ymax)
+        .map_err(|x| e(&x))?;
+    chart
+        .configure_mesh()
+        .x_desc("noise intensity i")
+        .y_desc("m²")
+        .x_label_formatter(&tick)
+        .y_label_formatter(&tick)
+        .draw()
+        .map_err(|x| e(&x))?;
+    for (k, (label, f)) in [
+        (
+            "mean total variance (eq. 3)",
+            (&|r: &CalibrationRow| r.mean_total_variance) as &dyn Fn(&CalibrationRow) -> f64,
+        ),
+        (
+            "mean squared error of the mean (RMSE²)",
+            &|r: &CalibrationRow| r.calibration.rmse.powi(2),
+        ),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let col = PALETTE[k % PALETTE.len()];
+        let pts: Vec<(f64, f64)> = noisy.iter().map(|r| (r.intensity as f64, f(r))).collect();
+        chart
+            .draw_series(LineSeries::new(pts.clone(), col.stroke_width(2)))
+            .map_err(|x| e(&x))?
+            .label(label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], col.stroke_width(2)));
+        chart
+            .draw_series(pts.iter().map(|&p| Circle::new(p, 3, col.filled())))
+            .map_err(|x| e(&x))?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|x| e(&x))?;
+    root.present().map_err(|x| e(&x))?;
+    Ok(())
+}
