@@ -166,15 +166,16 @@ pub fn evaluate(
             total,
             |step, env, c| {
                 // `c.output()` is the act of this step, on the observation after step − 1 (kept below).
-                if step >= cfg.warmup && !prev_truth.is_empty() {
-                    if let Some(out) = c.output() {
-                        for i in (0..n).filter(|&i| alive[i]) {
-                            let r = i * HEIGHTS_DIM..(i + 1) * HEIGHTS_DIM;
-                            mean.extend_from_slice(&out.heights_mean[r.clone()]);
-                            var.extend_from_slice(&out.total_variance[r.clone()]);
-                            truth.extend_from_slice(&prev_truth[r.clone()]);
-                            missing += prev_missing[r].iter().filter(|&&m| m > 0.5).count();
-                        }
+                if let Some(out) = c
+                    .output()
+                    .filter(|_| step >= cfg.warmup && !prev_truth.is_empty())
+                {
+                    for i in (0..n).filter(|&i| alive[i]) {
+                        let r = i * HEIGHTS_DIM..(i + 1) * HEIGHTS_DIM;
+                        mean.extend_from_slice(&out.heights_mean[r.clone()]);
+                        var.extend_from_slice(&out.total_variance[r.clone()]);
+                        truth.extend_from_slice(&prev_truth[r.clone()]);
+                        missing += prev_missing[r].iter().filter(|&&m| m > 0.5).count();
                     }
                 }
                 for (i, a) in alive.iter_mut().enumerate() {
