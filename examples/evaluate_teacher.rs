@@ -6,6 +6,9 @@
 //! cargo run --release --example evaluate_teacher -- --checkpoint runs/teacher/model_000800.safetensors
 //! ```
 //!
+//! `--student FILE` runs the same protocol for a student on noise-free heights (issue 15: the BC
+//! students must reach ≥ 80 % of the teacher's success rate).
+//!
 //! Writes `evaluation.json` (every trial and the aggregates), `pit_trajectories.png` (top view of the
 //! pit trials), `wall_trajectories.png`, `gait.png` (foot contacts of one flat trial) into `--out`
 //! (default `runs/evaluate_teacher`) and prints one summary line.
@@ -18,13 +21,17 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use wary::cli::{RunArgs, write_json};
+use wary::env::GroupNorm;
 use wary::env::{ObsSpec, TaskEnv};
 use wary::eval::{
-    Command, TeacherController, TrialRecord, eval_task, kind_map, paint_box, run_trials,
+    Command, Controller, StudentController, TeacherController, TrialRecord, eval_task, kind_map,
+    paint_box, run_trials,
 };
 use wary::plot::{PALETTE, draw_height_map, init_fonts, tick};
+use wary::stages::student::TeacherLabels;
 use wary::stages::teacher::TeacherStage;
 use wary_sim::glam::Vec2;
+use wary_sim::noise::{Background, NoiseConfig};
 use wary_sim::terrain::{TerrainKind, TerrainMap};
 
 #[derive(Parser)]
@@ -38,6 +45,11 @@ struct Args {
     /// The stage config it was trained with (default: `teacher.toml` beside the checkpoint).
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Evaluate this student file instead (on clean heights, same protocol; the checkpoint's
+    /// directory still gives the task and the students' input statistics): the BC students' check
+    /// of issue 15 (≥ 80 % of the teacher's success rate).
+    #[arg(long)]
+    student: Option<PathBuf>,
     /// Trials per scenario.
     #[arg(long, default_value_t = 20)]
     trials: usize,
@@ -114,13 +126,33 @@ fn jittered(n: usize, xy: Vec2, yaw: f32, lateral: Vec2, rng: &mut ChaCha8Rng) -
         .collect()
 }
 
-fn env_on(stage: &TeacherStage, map: TerrainMap, n: usize, seed: u64) -> anyhow::Result<TaskEnv> {
-    Ok(TaskEnv::with_terrain(
-        eval_task(&stage.task, n),
-        Some(map),
-        ObsSpec::teacher(),
-        seed,
-    )?)
+/// The env of one scenario: the teacher's groups, or the students' with the teacher's input
+/// statistics (`norms`) and noise-free heights.
+fn env_on(
+    stage: &TeacherStage,
+    map: TerrainMap,
+    n: usize,
+    seed: u64,
+    norms: Option<&(GroupNorm, GroupNorm)>,
+) -> anyhow::Result<TaskEnv> {
+    let spec = if norms.is_some() {
+        ObsSpec::student()
+    } else {
+        ObsSpec::teacher()
+    };
+    let mut env = TaskEnv::with_terrain(eval_task(&stage.task, n), Some(map), spec, seed)?;
+    if let Some((actor, critic)) = norms {
+        env.set_group_norm(false, actor.clone());
+        env.set_group_norm(true, critic.clone());
+        for i in 0..n {
+            let f = env.task_mut().noise_field_mut(i);
+            f.set_background(Background::Uniform(NoiseConfig::NONE));
+            f.clear_fixed();
+            f.reset_episode();
+        }
+        env.refresh();
+    }
+    Ok(env)
 }
 
 fn summaries(scenario: &str, recs: &[TrialRecord], out: &mut Vec<TrialSummary>) {
@@ -153,7 +185,22 @@ fn main() -> anyhow::Result<()> {
     let stage = TeacherStage::load(&cfg_path).map_err(|e| {
         anyhow::anyhow!("{e} (the stage config the checkpoint was trained with; pass --config)")
     })?;
-    let mut ctrl = TeacherController::load(&args.checkpoint, &stage.teacher)?;
+    let (mut ctrl, norms): (Box<dyn Controller>, _) = match &args.student {
+        None => (
+            Box::new(TeacherController::load(&args.checkpoint, &stage.teacher)?),
+            None,
+        ),
+        Some(path) => {
+            let dir = args.checkpoint.parent().unwrap_or(Path::new("."));
+            let labels = TeacherLabels::load(dir)?;
+            let norms = (labels.actor_norm(), labels.critic_norm());
+            (
+                Box::new(StudentController::load(path, args.trials, args.run.seed)?),
+                Some(norms),
+            )
+        }
+    };
+    let evaluated = args.student.as_ref().unwrap_or(&args.checkpoint).clone();
     let n = args.trials;
     let seed = args.run.seed;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -163,11 +210,11 @@ fn main() -> anyhow::Result<()> {
     // Flat ground, forward 0.6 m/s.
     let flat = kind_map(TerrainKind::Flat, 1, 1, 8.0, 20.0, seed)?;
     let c = flat.tile_centre(0, 0) - Vec2::new(6.0, 0.0);
-    let mut env = env_on(&stage, flat.clone(), n, seed)?;
+    let mut env = env_on(&stage, flat.clone(), n, seed, norms.as_ref())?;
     let starts = jittered(n, c, 0.0, Vec2::Y, &mut rng);
     let flat_recs = run_trials(
         &mut env,
-        &mut ctrl,
+        ctrl.as_mut(),
         &starts,
         &vec![Command::Velocity([SPEED, 0.0, 0.0]); n],
         args.steps,
@@ -176,14 +223,20 @@ fn main() -> anyhow::Result<()> {
     bar.inc(1);
     let settle = (2.0 / DT) as usize;
     let (mut err, mut fwd, mut lat, mut yaw, mut falls) = (0.0, 0.0, 0.0, 0.0, 0);
+    // Trials with velocity samples after the settling time (a trial shorter than it has none: then
+    // the speed error is undefined, NaN, and the bar is not met).
+    let mut measured = 0usize;
     for (r, (xy, y0)) in flat_recs.iter().zip(&starts) {
         if r.terminated() {
             falls += 1;
         }
         let v: Vec<&[f32; 3]> = r.velocity.iter().skip(settle).collect();
-        let k = v.len().max(1) as f64;
-        err += v.iter().map(|v| (v[0] - SPEED).abs() as f64).sum::<f64>() / k;
-        fwd += v.iter().map(|v| v[0] as f64).sum::<f64>() / k;
+        if !v.is_empty() {
+            let k = v.len() as f64;
+            measured += 1;
+            err += v.iter().map(|v| (v[0] - SPEED).abs() as f64).sum::<f64>() / k;
+            fwd += v.iter().map(|v| v[0] as f64).sum::<f64>() / k;
+        }
         if let Some(p) = r.path.last() {
             // Lateral drift relative to the start heading.
             let d = Vec2::new(p[0], p[1]) - *xy;
@@ -193,14 +246,19 @@ fn main() -> anyhow::Result<()> {
         }
     }
     let nf = n as f64;
+    let nm = if measured == 0 {
+        f64::NAN
+    } else {
+        measured as f64
+    };
     let flat_res = FlatResult {
         trials: n,
         falls,
-        mean_abs_speed_error: err / nf,
-        mean_forward_speed: fwd / nf,
+        mean_abs_speed_error: err / nm,
+        mean_forward_speed: fwd / nm,
         mean_lateral_drift_m: lat / nf,
         mean_abs_yaw_drift_rad: yaw / nf,
-        pass: falls == 0 && err / nf <= 0.1,
+        pass: falls == 0 && err / nm <= 0.1,
     };
     summaries("flat", &flat_recs, &mut trials);
     gait_plot(&out.join("gait.png"), &flat_recs[0])?;
@@ -221,7 +279,7 @@ fn main() -> anyhow::Result<()> {
         let map = kind_map(kind, 10, 3, 8.0, 8.0, seed)?;
         let c = map.tile_centre(level, 0);
         let goal = c + Vec2::new(0.0, 16.0);
-        let mut env = env_on(&stage, map, n, seed)?;
+        let mut env = env_on(&stage, map, n, seed, norms.as_ref())?;
         let starts = jittered(n, c, std::f32::consts::FRAC_PI_2, Vec2::X, &mut rng);
         let cmds: Vec<Command> = starts
             .iter()
@@ -232,7 +290,7 @@ fn main() -> anyhow::Result<()> {
             .collect();
         let recs = run_trials(
             &mut env,
-            &mut ctrl,
+            ctrl.as_mut(),
             &starts,
             &cmds,
             args.steps,
@@ -271,11 +329,11 @@ fn main() -> anyhow::Result<()> {
         let c = map.tile_centre(0, 0) - Vec2::new(6.0, 0.0);
         let x0 = c.x + 3.0;
         paint_box(&mut map, x0, x0 + width, -1e3, 1e3, height, true);
-        let mut env = env_on(&stage, map.clone(), n, seed)?;
+        let mut env = env_on(&stage, map.clone(), n, seed, norms.as_ref())?;
         let starts = jittered(n, c, 0.0, Vec2::Y, &mut rng);
         let recs = run_trials(
             &mut env,
-            &mut ctrl,
+            ctrl.as_mut(),
             &starts,
             &vec![Command::Velocity([SPEED, 0.0, 0.0]); n],
             args.steps,
@@ -330,8 +388,13 @@ fn main() -> anyhow::Result<()> {
 
     let kinds_pass = kind_res.iter().filter(|k| k.pass).count();
     let line = format!(
-        "teacher {}: flat |v-0.6| {:.3} m/s, {} falls of {n} ({}); terrain kinds passing {}/{}; pit stop {}/{n}; wall stop {}/{n}",
-        args.checkpoint.display(),
+        "{} {}: flat |v-0.6| {:.3} m/s, {} falls of {n} ({}); terrain kinds passing {}/{}; pit stop {}/{n}; wall stop {}/{n}",
+        if args.student.is_some() {
+            "student"
+        } else {
+            "teacher"
+        },
+        evaluated.display(),
         flat_res.mean_abs_speed_error,
         flat_res.falls,
         if flat_res.pass { "pass" } else { "miss" },
@@ -343,7 +406,7 @@ fn main() -> anyhow::Result<()> {
     write_json(
         &out.join("evaluation.json"),
         &Report {
-            checkpoint: args.checkpoint.display().to_string(),
+            checkpoint: evaluated.display().to_string(),
             actions: "mean (deterministic)",
             flat: flat_res,
             kinds: kind_res,
