@@ -2,6 +2,14 @@
 //!
 //! Files are plain safetensors, so `safetensors.torch.load_file(path)` returns the same names and
 //! values in Python (parameter names follow PyTorch's `state_dict` keys; see [`crate::layers`]).
+//!
+//! # Storage
+//! Tensors are f32 in memory; [`Checkpoint::set_storage`] chooses how they are written
+//! ([`Storage`]): f32 (exact, the default), f16 or bf16 (half the size; PyTorch loads them as such),
+//! or per-row int8 for tensors of rank ≥ 2 (a quarter of the size: `name` holds `I8` values and
+//! `name.qscale` the f32 scale of each row of the last dimension, `w ≈ q · scale`; lower-rank tensors
+//! stay f32). Reading accepts all of them and returns f32 (`.qscale` entries are folded back into
+//! their tensor). In PyTorch: `w = sd[n].float() * sd[n + ".qscale"].unsqueeze(-1)`.
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
@@ -12,18 +20,42 @@ use safetensors::{Dtype, SafeTensors};
 use crate::params::ParamStore;
 use crate::{Error, Result, Tensor};
 
+/// How [`Checkpoint::save`] writes the tensors (see the [module docs](self)).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Storage {
+    /// f32: exact.
+    #[default]
+    F32,
+    /// IEEE half precision (round to nearest even): relative error ≤ 2⁻¹¹, range ±65504.
+    F16,
+    /// bfloat16: relative error ≤ 2⁻⁸, the f32 range.
+    BF16,
+    /// Symmetric int8 per row of the last dimension for rank ≥ 2 (error ≤ row max / 254), f32 for
+    /// the rest.
+    I8Rows,
+}
+
+/// Suffix of the per-row scales of an [`Storage::I8Rows`] tensor.
+pub const QSCALE_SUFFIX: &str = ".qscale";
+
 /// A set of named tensors and metadata, as stored in one safetensors file.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Checkpoint {
     tensors: BTreeMap<String, Tensor>,
     meta: BTreeMap<String, String>,
     path: PathBuf,
+    storage: Storage,
 }
 
 impl Checkpoint {
     /// An empty checkpoint.
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// Write the tensors as `storage` from now on (reading always yields f32).
+    pub fn set_storage(&mut self, storage: Storage) {
+        self.storage = storage;
     }
 
     /// The file this checkpoint was read from or last written to (empty if neither).
@@ -134,23 +166,60 @@ impl Checkpoint {
         Ok(())
     }
 
-    /// Serialize to safetensors bytes.
+    /// Serialize to safetensors bytes, the tensors stored as [`Checkpoint::set_storage`] chose.
     pub fn to_bytes(&self) -> Result<Vec<u8>> {
-        let bytes: Vec<(String, Vec<u8>, Vec<usize>)> = self
-            .tensors
-            .iter()
-            .map(|(n, t)| {
-                (
+        let le32 = |v: &[f32]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
+        let mut bytes: Vec<(String, Dtype, Vec<u8>, Vec<usize>)> = Vec::new();
+        for (n, t) in &self.tensors {
+            let dims = t.dims().to_vec();
+            let d = t.data();
+            match self.storage {
+                Storage::F32 => bytes.push((n.clone(), Dtype::F32, le32(d), dims)),
+                Storage::F16 => bytes.push((
                     n.clone(),
-                    t.data().iter().flat_map(|x| x.to_le_bytes()).collect(),
-                    t.dims().to_vec(),
-                )
-            })
-            .collect();
+                    Dtype::F16,
+                    d.iter()
+                        .flat_map(|&x| half::f16::from_f32(x).to_le_bytes())
+                        .collect(),
+                    dims,
+                )),
+                Storage::BF16 => bytes.push((
+                    n.clone(),
+                    Dtype::BF16,
+                    d.iter()
+                        .flat_map(|&x| half::bf16::from_f32(x).to_le_bytes())
+                        .collect(),
+                    dims,
+                )),
+                Storage::I8Rows if dims.len() >= 2 && !d.is_empty() => {
+                    let cols = dims[dims.len() - 1].max(1);
+                    let mut q = Vec::with_capacity(d.len());
+                    let mut scales = Vec::with_capacity(d.len() / cols);
+                    for row in d.chunks_exact(cols) {
+                        let max = row.iter().fold(0.0f32, |m, &x| m.max(x.abs()));
+                        let scale = if max > 0.0 { max / 127.0 } else { 1.0 };
+                        scales.push(scale);
+                        q.extend(
+                            row.iter()
+                                .map(|&x| (x / scale).round().clamp(-127.0, 127.0) as i8 as u8),
+                        );
+                    }
+                    let srows = vec![scales.len()];
+                    bytes.push((
+                        format!("{n}{QSCALE_SUFFIX}"),
+                        Dtype::F32,
+                        le32(&scales),
+                        srows,
+                    ));
+                    bytes.push((n.clone(), Dtype::I8, q, dims));
+                }
+                Storage::I8Rows => bytes.push((n.clone(), Dtype::F32, le32(d), dims)),
+            }
+        }
         let views = bytes
             .iter()
-            .map(|(n, b, d)| {
-                TensorView::new(Dtype::F32, d.clone(), b)
+            .map(|(n, dt, b, d)| {
+                TensorView::new(*dt, d.clone(), b)
                     .map(|v| (n.clone(), v))
                     .map_err(|e| Error::Format {
                         path: self.path.clone(),
@@ -165,7 +234,8 @@ impl Checkpoint {
         })
     }
 
-    /// Parse safetensors bytes (every tensor must be F32); `path` only names the source in errors.
+    /// Parse safetensors bytes (tensors F32, F16, BF16, or I8 with their `.qscale`, all read as f32);
+    /// `path` only names the source in errors.
     pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Self> {
         let fmt = |reason: String| Error::Format {
             path: path.into(),
@@ -173,27 +243,75 @@ impl Checkpoint {
         };
         let st = SafeTensors::deserialize(bytes).map_err(|e| fmt(e.to_string()))?;
         let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| fmt(e.to_string()))?;
+        let f32s = |b: &[u8]| -> Vec<f32> {
+            b.chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect()
+        };
         let mut tensors = BTreeMap::new();
+        let mut storage = Storage::F32;
         for (name, view) in st.iter() {
-            if view.dtype() != Dtype::F32 {
-                return Err(Error::DtypeMismatch {
-                    path: path.into(),
-                    name: name.into(),
-                    found: format!("{:?}", view.dtype()),
-                });
-            }
             if view.shape().len() > 4 {
                 return Err(fmt(format!(
                     "tensor `{name}` has rank {} > 4",
                     view.shape().len()
                 )));
             }
-            let data: Vec<f32> = view
-                .data()
-                .chunks_exact(4)
-                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                .collect();
+            let b = view.data();
+            let data: Vec<f32> = match view.dtype() {
+                Dtype::F32 => f32s(b),
+                Dtype::F16 => {
+                    storage = Storage::F16;
+                    b.chunks_exact(2)
+                        .map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32())
+                        .collect()
+                }
+                Dtype::BF16 => {
+                    storage = Storage::BF16;
+                    b.chunks_exact(2)
+                        .map(|c| half::bf16::from_le_bytes([c[0], c[1]]).to_f32())
+                        .collect()
+                }
+                Dtype::I8 => {
+                    storage = Storage::I8Rows;
+                    let key = format!("{name}{QSCALE_SUFFIX}");
+                    let sv = st
+                        .tensor(&key)
+                        .map_err(|_| fmt(format!("int8 tensor `{name}` has no `{key}`")))?;
+                    let cols = view.shape().last().copied().unwrap_or(1).max(1);
+                    let scales = f32s(sv.data());
+                    if sv.dtype() != Dtype::F32 || scales.len() * cols != b.len() {
+                        return Err(fmt(format!(
+                            "`{key}`: {:?} [{}] is not one f32 scale per row of `{name}` {:?}",
+                            sv.dtype(),
+                            scales.len(),
+                            view.shape()
+                        )));
+                    }
+                    b.chunks_exact(cols)
+                        .zip(&scales)
+                        .flat_map(|(row, &s)| row.iter().map(move |&q| q as i8 as f32 * s))
+                        .collect()
+                }
+                other => {
+                    return Err(Error::DtypeMismatch {
+                        path: path.into(),
+                        name: name.into(),
+                        found: format!("{other:?}"),
+                    });
+                }
+            };
             tensors.insert(name.to_string(), Tensor::from_vec(data, view.shape()));
+        }
+        // The scales were folded into their int8 tensors.
+        let folded: Vec<String> = tensors
+            .keys()
+            .filter_map(|k| k.strip_suffix(QSCALE_SUFFIX))
+            .filter(|base| matches!(st.tensor(base).map(|v| v.dtype()), Ok(Dtype::I8)))
+            .map(|base| format!("{base}{QSCALE_SUFFIX}"))
+            .collect();
+        for k in folded {
+            tensors.remove(&k);
         }
         let meta = header
             .metadata()
@@ -205,6 +323,7 @@ impl Checkpoint {
             tensors,
             meta,
             path: path.into(),
+            storage,
         })
     }
 

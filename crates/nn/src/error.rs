@@ -43,8 +43,10 @@ pub enum Error {
         /// Shape found in the file.
         found: Vec<usize>,
     },
-    /// A tensor has a dtype other than f32.
-    #[error("{path}: tensor `{name}` has dtype {found}, expected F32")]
+    /// A tensor has a dtype the reader does not know.
+    #[error(
+        "{path}: tensor `{name}` has dtype {found}, expected F32, F16, BF16 or I8 (with `.qscale`)"
+    )]
     DtypeMismatch {
         /// The file.
         path: PathBuf,

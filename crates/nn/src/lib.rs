@@ -75,7 +75,7 @@ pub mod params;
 pub mod simd;
 mod tensor;
 
-pub use checkpoint::{Checkpoint, load_params, save_params};
+pub use checkpoint::{Checkpoint, Storage, load_params, save_params};
 pub use dist::{gaussian_entropy, gaussian_log_prob, mse};
 pub use error::{Error, Result};
 pub use faer::Par;

@@ -163,3 +163,82 @@ fn wrong_dtype_is_an_error() {
         "{err}"
     );
 }
+
+#[test]
+fn reduced_storage_round_trips_within_its_precision() {
+    use wary_nn::Storage;
+    let mut r = ChaCha8Rng::seed_from_u64(11);
+    let w = Tensor::uniform([6, 5], -3.0, 3.0, &mut r);
+    let b = Tensor::uniform([5], -0.5, 0.5, &mut r);
+    let zero_row = Tensor::zeros([2, 3]);
+    let dir = std::env::temp_dir().join(format!("wary-storage-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut sizes = Vec::new();
+    for (storage, rel) in [
+        (Storage::F32, 0.0f32),
+        (Storage::F16, 1.0 / 2048.0),
+        (Storage::BF16, 1.0 / 256.0),
+    ] {
+        let mut c = Checkpoint::new();
+        c.insert("w", w.clone());
+        c.insert("b", b.clone());
+        c.set_storage(storage);
+        let path = dir.join(format!("{storage:?}.safetensors"));
+        c.save(&path).unwrap();
+        sizes.push(std::fs::metadata(&path).unwrap().len());
+        let back = Checkpoint::load(&path).unwrap();
+        for (name, t) in [("w", &w), ("b", &b)] {
+            let got = back.get(name).unwrap();
+            assert_eq!(got.dims(), t.dims());
+            for (g, x) in got.data().iter().zip(t.data()) {
+                assert!(
+                    (g - x).abs() <= rel * x.abs(),
+                    "{storage:?} {name}: {g} vs {x}"
+                );
+            }
+        }
+        assert_eq!(back.names().count(), 2);
+    }
+    // int8 rows: error ≤ row max / 254; vectors stay f32; an all-zero row survives exactly
+    let mut c = Checkpoint::new();
+    c.insert("w", w.clone());
+    c.insert("b", b.clone());
+    c.insert("z", zero_row.clone());
+    c.set_storage(Storage::I8Rows);
+    let path = dir.join("i8.safetensors");
+    c.save(&path).unwrap();
+    let back = Checkpoint::load(&path).unwrap();
+    assert_eq!(back.names().collect::<Vec<_>>(), ["b", "w", "z"]);
+    assert_eq!(back.get("b").unwrap(), &b);
+    assert_eq!(back.get("z").unwrap(), &zero_row);
+    for (rg, rx) in back
+        .get("w")
+        .unwrap()
+        .data()
+        .chunks_exact(5)
+        .zip(w.data().chunks_exact(5))
+    {
+        let max = rx.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+        for (g, x) in rg.iter().zip(rx) {
+            assert!(
+                (g - x).abs() <= max / 254.0 * 1.0001,
+                "{g} vs {x} (row max {max})"
+            );
+        }
+    }
+    // f16 halves the payload of f32
+    assert!(sizes[1] < sizes[0] && sizes[2] == sizes[1], "{sizes:?}");
+    // an int8 tensor without its scales is an error naming both
+    let mut bad = std::fs::read(&path).unwrap();
+    let text = String::from_utf8_lossy(&bad).to_string();
+    let at = text.find("w.qscale").unwrap();
+    bad[at] = b'x';
+    let err = Checkpoint::from_bytes(&bad, std::path::Path::new("bad.safetensors"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("bad.safetensors") && err.contains("w.qscale"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
