@@ -656,7 +656,17 @@ impl Student {
     /// # Errors
     /// If the file cannot be written.
     pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
+        self.save_as(path, wary_nn::Storage::F32)
+    }
+
+    /// As [`Student::save`], the tensors stored as `storage` (f16, bf16 or per-row int8 for
+    /// shipping; [`Student::load`] reads every storage back as f32).
+    ///
+    /// # Errors
+    /// If the file cannot be written.
+    pub fn save_as(&self, path: impl AsRef<Path>, storage: wary_nn::Storage) -> Result<()> {
         let mut ckpt = Checkpoint::new();
+        ckpt.set_storage(storage);
         ckpt.insert_params("", &self.store);
         ckpt.set_meta("format", STUDENT_FORMAT);
         let cfg = serde_json::to_string(&self.cfg).map_err(|e| Error::File {

@@ -256,6 +256,36 @@ fn checkpoints_round_trip_and_reject_other_shapes() {
     );
     let after: Vec<Tensor> = other.params().iter().map(|(_, _, t)| t.clone()).collect();
     assert_eq!(before, after, "a failed load changed the network");
+    // reduced storage for shipping: smaller files that load back close to the f32 weights
+    let f32_len = std::fs::metadata(&path).unwrap().len();
+    for (storage, rel, max_len) in [
+        (wary_nn::Storage::F16, 1e-3f32, f32_len * 6 / 10),
+        (wary_nn::Storage::I8Rows, 1e-2, f32_len * 4 / 10),
+    ] {
+        let p = dir.join(format!("{storage:?}.safetensors"));
+        s.save_as(&p, storage).unwrap();
+        assert!(
+            std::fs::metadata(&p).unwrap().len() < max_len,
+            "{storage:?}"
+        );
+        let l = Student::load(&p).unwrap();
+        for ((_, n, a), (_, _, b)) in s.params().iter().zip(l.params().iter()) {
+            let scale = a
+                .data()
+                .iter()
+                .fold(0.0f32, |m, x| m.max(x.abs()))
+                .max(1e-6);
+            let err = a
+                .data()
+                .iter()
+                .zip(b.data())
+                .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+            assert!(
+                err <= rel * scale,
+                "{storage:?} {n}: max error {err} of scale {scale}"
+            );
+        }
+    }
     std::fs::remove_dir_all(&dir).ok();
 }
 
