@@ -3,7 +3,10 @@
 //! computation of all M = K·D passes (`StudentInference::step_with_masks`: stacked member weights,
 //! one product per layer, GRU once per member, masks as multiplies, no allocation when warm) and,
 //! beside it, the naive loop of M forwards (`naive_step`, the design of the anchor's `NaiveStudent`).
-//! Both get pre-made dropout masks, as the PyTorch / ONNX Runtime peer `benches/anchors/student_infer.py`.
+//! Both get pre-made dropout masks, as the PyTorch / ONNX Runtime peer `benches/anchors/student_infer.py`;
+//! `batched_with_masks` is the batched step sampling its own masks every step
+//! (`StudentInference::step` in the configured mode: what a deployed policy runs, the issue's
+//! "masks included" figure).
 //!
 //! Wall time (`ensemble_inference`) and CPU time of the benchmarking thread
 //! (`ensemble_inference_cpu`, see `benches/common`). Run back to back with the peer:
@@ -22,7 +25,9 @@ use rand_chacha::ChaCha8Rng;
 use wary_nn::Tensor;
 use wary_policy::inference::MaskBuffers;
 use wary_policy::obs::{HEIGHTS_DIM, PROPRIO_DIM};
-use wary_policy::{Student, StudentConfig, StudentInference, StudentState, naive_step};
+use wary_policy::{
+    InferenceMode, Student, StudentConfig, StudentInference, StudentState, naive_step,
+};
 
 mod common;
 use common::ThreadCpu;
@@ -59,6 +64,23 @@ fn bench<M: Measurement>(c: &mut Criterion<M>, name: &str) {
                     black_box(o.actions[0])
                 })
             });
+            // the same step sampling its own masks (the configured mode, as a deployed policy runs)
+            let mut state = StudentState::new(&student, n);
+            let mut inf = StudentInference::new();
+            let mode = InferenceMode::configured(&student);
+            let mut mask_rng = ChaCha8Rng::seed_from_u64(1);
+            group.bench_with_input(
+                BenchmarkId::new(format!("batched_with_masks/{id}"), n),
+                &n,
+                |b, _| {
+                    b.iter(|| {
+                        let o = inf
+                            .step(&student, &mut state, &p, &h, mode, &mut mask_rng)
+                            .expect("finite");
+                        black_box(o.actions[0])
+                    })
+                },
+            );
             let mut state = StudentState::new(&student, n);
             group.bench_with_input(BenchmarkId::new(format!("naive/{id}"), n), &n, |b, _| {
                 b.iter(|| {
