@@ -316,25 +316,17 @@ fn draw_frame(
         if f.variance.is_some() {
             let hi = variance_colour(Some(spec.variance_max), spec.variance_max);
             let lo = variance_colour(Some(0.0), spec.variance_max);
-            top.draw_series(std::iter::once(Circle::new(
-                (f64::NAN, f64::NAN),
-                3,
-                lo.filled(),
-            )))
-            .map_err(|x| e(&x))?
-            .label("scan point, total variance ≈ 0")
-            .legend(move |(x, y)| Circle::new((x + 8, y), 3, lo.filled()));
-            top.draw_series(std::iter::once(Circle::new(
-                (f64::NAN, f64::NAN),
-                3,
-                hi.filled(),
-            )))
-            .map_err(|x| e(&x))?
-            .label(format!(
-                "scan point, total variance ≥ {:.3} m²",
-                spec.variance_max
-            ))
-            .legend(move |(x, y)| Circle::new((x + 8, y), 3, hi.filled()));
+            top.draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
+                .map_err(|x| e(&x))?
+                .label("scan point, total variance ≈ 0")
+                .legend(move |(x, y)| Circle::new((x + 8, y), 3, lo.filled()));
+            top.draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
+                .map_err(|x| e(&x))?
+                .label(format!(
+                    "scan point, total variance ≥ {:.3} m²",
+                    spec.variance_max
+                ))
+                .legend(move |(x, y)| Circle::new((x + 8, y), 3, hi.filled()));
         }
         top.configure_series_labels()
             .position(SeriesLabelPosition::UpperLeft)
