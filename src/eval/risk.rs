@@ -841,7 +841,7 @@ pub fn plot_fig4(path: &Path, snap: &HeightsSnapshot) -> anyhow::Result<()> {
     panel_chart(path, (1400, 900), 2, &panels)
 }
 
-/// Animate the Fig. 4 trial of `report` (every 10th step, 5 frames/s) into `path`: side and top view,
+/// Animate the Fig. 4 trial of `report` (at most 100 frames, 5 frames/s) into `path`: side and top view,
 /// the noisy band showing as high-variance scan points. Does nothing when no trial was recorded.
 ///
 /// # Errors
@@ -865,7 +865,7 @@ pub fn write_refusal_gif(path: &Path, report: &RiskReport) -> anyhow::Result<()>
         y: (y0 - 2.0, y0 + 2.0),
         z: (-0.2, 1.0),
         grid: map.grid(),
-        stride: 10,
+        stride: report.fig4_frames.len().div_ceil(100).max(1),
         delay_ms: 200,
         variance_max: 0.05,
     };

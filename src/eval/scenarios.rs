@@ -702,7 +702,7 @@ pub struct ScenarioPaths {
     pub paths: Vec<(&'static str, String, Vec<[f32; 3]>)>,
 }
 
-/// Write `{scenario}.gif` (every 10th step, 5 frames/s: twice real time) and a still
+/// Write `{scenario}.gif` (at most 100 frames, 5 frames/s) and a still
 /// `{scenario}.png` for every recording of `report` into `out`: the box edge at the closest approach
 /// to the edge while on the box, the covered camera half-way through the cover. Returns the files.
 ///
@@ -739,7 +739,7 @@ pub fn write_animations(
             y: (y0 - 2.0, y0 + 2.0),
             z,
             grid: map.grid(),
-            stride: 10,
+            stride: rec.frames.len().div_ceil(100).max(1),
             delay_ms: 200,
             variance_max: 0.05,
         };
