@@ -159,15 +159,32 @@ impl TeacherLabels {
         Ok(Self { ctrl, stage })
     }
 
-    /// Actor normalisation of the students: the teacher's statistics on the proprio columns, the
-    /// noisy heights raw.
+    /// Actor normalisation of the students `[proprio | noisy heights]`: the teacher's statistics of
+    /// its proprio columns, and of its **true**-height columns for the noisy heights (so a clean
+    /// scan reaches the student on the scale the teacher learned perception on; a missing point,
+    /// filled with 0 m, becomes `(0 − mean) / std`).
+    ///
+    /// Until 2026-12-18 the noisy heights went in raw (metres); a student distilled that way
+    /// reconstructed the heights equally well with 90 % of the points missing as with a clean scan
+    /// (it had learned to ignore them), and such students do not act correctly with this
+    /// normalisation.
     pub fn actor_norm(&self) -> GroupNorm {
-        GroupNorm::from_normalizer(
+        let dim = PROPRIO_DIM + HEIGHTS_DIM;
+        let mut g = GroupNorm::from_normalizer(
             &self.ctrl.norm,
             toff::PROPRIO[0]..toff::PROPRIO[0] + PROPRIO_DIM,
-            PROPRIO_DIM + HEIGHTS_DIM,
+            dim,
             0,
-        )
+        );
+        let h = GroupNorm::from_normalizer(
+            &self.ctrl.norm,
+            toff::HEIGHTS[0]..toff::HEIGHTS[0] + HEIGHTS_DIM,
+            dim,
+            PROPRIO_DIM,
+        );
+        g.mean[PROPRIO_DIM..].copy_from_slice(&h.mean[PROPRIO_DIM..]);
+        g.scale[PROPRIO_DIM..].copy_from_slice(&h.scale[PROPRIO_DIM..]);
+        g
     }
 
     /// Critic normalisation: the teacher's whole normaliser (its observation layout).

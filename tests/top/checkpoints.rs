@@ -190,3 +190,24 @@ fn calibration_rows_count_every_point_of_the_counted_steps() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn the_students_heights_carry_the_teachers_true_height_statistics() {
+    use wary_policy::obs::{HEIGHTS_DIM, PROPRIO_DIM, teacher as toff};
+    let labels =
+        wary::stages::student::TeacherLabels::load(&shipped("checkpoints/teacher")).unwrap();
+    let g = labels.actor_norm();
+    let t = &labels.ctrl.norm;
+    assert_eq!(g.mean.len(), PROPRIO_DIM + HEIGHTS_DIM);
+    for k in 0..HEIGHTS_DIM {
+        let j = toff::HEIGHTS[0] + k;
+        assert_eq!(g.mean[PROPRIO_DIM + k], t.mean()[j]);
+        assert!(
+            g.scale[PROPRIO_DIM + k] != 1.0,
+            "height column {k} left raw"
+        );
+    }
+    for k in 0..PROPRIO_DIM {
+        assert_eq!(g.mean[k], t.mean()[toff::PROPRIO[0] + k]);
+    }
+}
