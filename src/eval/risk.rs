@@ -424,6 +424,51 @@ fn outcome(
     }
 }
 
+/// Trial `k`'s start: `origin` moved by `U(±jitter_y)` m in y, yaw `U(±jitter_yaw)` rad, drawn from
+/// the stream `(seed, stream + k)`, so that trial `k` starts alike for every policy and block.
+pub(crate) fn jittered_starts(
+    n: usize,
+    seed: u64,
+    stream: u64,
+    origin: Vec2,
+    jitter_y: f32,
+    jitter_yaw: f32,
+) -> Vec<(Vec2, f32)> {
+    (0..n)
+        .map(|k| {
+            let mut rng = wary_rl::rng::stream(seed, stream + k as u64);
+            let dy = rng.random_range(-1.0..=1.0f32) * jitter_y;
+            let dyaw = rng.random_range(-1.0..=1.0f32) * jitter_yaw;
+            (origin + Vec2::new(0.0, dy), dyaw)
+        })
+        .collect()
+}
+
+/// Load `p` for `n` envs: `Ok(Some(student))`, `Ok(None)` for the teacher, or the reason it is
+/// skipped when its file does not exist.
+///
+/// # Errors
+/// If the file exists but does not load.
+pub(crate) fn load_policy(
+    p: &PolicySpec,
+    n: usize,
+    seed: u64,
+) -> anyhow::Result<Result<Option<StudentController>, Skipped>> {
+    match &p.kind {
+        PolicyKind::Teacher => Ok(Ok(None)),
+        PolicyKind::Student(path) if !path.exists() => Ok(Err(Skipped {
+            policy: p.name.clone(),
+            reason: format!(
+                "{} not found (produce it with `cargo run --release --example distill_student` or `finetune_student`)",
+                path.display()
+            ),
+        })),
+        PolicyKind::Student(path) => Ok(Ok(Some(
+            StudentController::load(path, n, seed)?.with_name(&p.name),
+        ))),
+    }
+}
+
 /// The env of one (policy, intensity): the flat map, the students' or the teacher's observation
 /// groups, the nominal background and the band as a fixed region of every env's noise field.
 pub(crate) fn build_env(
@@ -488,14 +533,14 @@ pub fn evaluate(
     let map = kind_map(TerrainKind::Flat, 1, 1, 8.0, 20.0, cfg.seed)?;
     let origin = map.tile_centre(0, 0) - Vec2::new(5.0, 0.0);
     let band_x = [origin.x + cfg.band[0], origin.x + cfg.band[1]];
-    let starts: Vec<(Vec2, f32)> = (0..n)
-        .map(|k| {
-            let mut rng = wary_rl::rng::stream(cfg.seed, 0x7a11_0000 + k as u64);
-            let dy = rng.random_range(-1.0..=1.0f32) * cfg.jitter_y;
-            let dyaw = rng.random_range(-1.0..=1.0f32) * cfg.jitter_yaw;
-            (origin + Vec2::new(0.0, dy), dyaw)
-        })
-        .collect();
+    let starts = jittered_starts(
+        n,
+        cfg.seed,
+        0x7a11_0000,
+        origin,
+        cfg.jitter_y,
+        cfg.jitter_yaw,
+    );
     let commands: Vec<Command> = starts
         .iter()
         .map(|(xy, _)| Command::Goal {
@@ -533,21 +578,12 @@ pub fn evaluate(
         })
     });
     for p in policies {
-        let loaded = match &p.kind {
-            PolicyKind::Student(path) => {
-                if !path.exists() {
-                    report.skipped.push(Skipped {
-                        policy: p.name.clone(),
-                        reason: format!(
-                            "{} not found (produce it with `cargo run --release --example distill_student` or `finetune_student`)",
-                            path.display()
-                        ),
-                    });
-                    continue;
-                }
-                Some(StudentController::load(path, n, cfg.seed)?.with_name(&p.name))
+        let loaded = match load_policy(p, n, cfg.seed)? {
+            Ok(loaded) => loaded,
+            Err(skipped) => {
+                report.skipped.push(skipped);
+                continue;
             }
-            PolicyKind::Teacher => None,
         };
         report.policies.push(p.name.clone());
         for &i in &cfg.intensities {

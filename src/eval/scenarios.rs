@@ -18,13 +18,12 @@
 use std::path::Path;
 
 use plotters::prelude::*;
-use rand::RngExt;
 use serde::Serialize;
 use wary_sim::glam::Vec2;
 use wary_sim::noise::{NoiseConfig, NoiseRegion};
 use wary_sim::terrain::{TerrainKind, TerrainMap};
 
-use super::risk::{PolicyKind, PolicySpec, Skipped, build_env};
+use super::risk::{PolicySpec, Skipped, build_env, jittered_starts, load_policy};
 use super::{
     Command, Controller, StudentController, eval_task, kind_map, paint_box, run_trials, wilson,
 };
@@ -256,14 +255,14 @@ pub const BOX_EDGE: &str = "box_edge";
 pub const COVERED_CAMERA: &str = "covered_camera";
 
 fn starts(cfg: &ScenarioConfig, origin: Vec2) -> Vec<(Vec2, f32)> {
-    (0..cfg.trials)
-        .map(|k| {
-            let mut rng = wary_rl::rng::stream(cfg.seed, 0x5ce0_0000 + k as u64);
-            let dy = rng.random_range(-1.0..=1.0f32) * cfg.jitter_y;
-            let dyaw = rng.random_range(-1.0..=1.0f32) * cfg.jitter_yaw;
-            (origin + Vec2::new(0.0, dy), dyaw)
-        })
-        .collect()
+    jittered_starts(
+        cfg.trials,
+        cfg.seed,
+        0x5ce0_0000,
+        origin,
+        cfg.jitter_y,
+        cfg.jitter_yaw,
+    )
 }
 
 /// Run both scenarios for `policies` with the teacher directory `teacher_dir` (task and the students'
@@ -353,21 +352,12 @@ pub fn evaluate(
         maps: vec![(BOX_EDGE, box_map.clone()), (COVERED_CAMERA, flat.clone())],
     };
     for p in policies {
-        let loaded = match &p.kind {
-            PolicyKind::Student(path) => {
-                if !path.exists() {
-                    report.skipped.push(Skipped {
-                        policy: p.name.clone(),
-                        reason: format!(
-                            "{} not found (produce it with `cargo run --release --example distill_student` or `finetune_student`)",
-                            path.display()
-                        ),
-                    });
-                    continue;
-                }
-                Some(StudentController::load(path, n, cfg.seed)?.with_name(&p.name))
+        let loaded = match load_policy(p, n, cfg.seed)? {
+            Ok(loaded) => loaded,
+            Err(skipped) => {
+                report.skipped.push(skipped);
+                continue;
             }
-            PolicyKind::Teacher => None,
         };
         report.policies.push(p.name.clone());
         let record = cfg.frames_policy.as_deref() == Some(p.name.as_str());
