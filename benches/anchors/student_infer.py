@@ -86,34 +86,37 @@ class Student(nn.Module):
         x = [op, bmean, var] if self.var_in else [op, bmean]
         return self.action(torch.cat(x, 1))
 
-    def batched(self, op, hts, h, mb, mh):
-        """h: [K, B, HID]; mb, mh: [K, D, B, MLP]."""
-        k, d, b = self.k, self.d, op.shape[0]
+    def members(self, op, hts, h):
+        """The extero features and every member's GRU step and gate, once per member."""
         le, x = self.features(op, hts)
         gi = torch.einsum("bi,koi->kbo", x, self.w_ih) + self.b_ih.unsqueeze(1)
         gh = torch.baddbmm(self.b_hh.unsqueeze(1), h, self.w_hh.transpose(1, 2))
         hn = self.gru(gi, gh, h)
-        gate = torch.sigmoid(self.gate(hn))
+        return le, hn, torch.sigmoid(self.gate(hn))
+
+    def decode(self, hn, mh):
+        """The height decoder for every pass: [K*D, B, 2*N_H]."""
+        k, d, b = self.k, self.d, hn.shape[1]
+        t = F.elu(self.hd[0](hn)).unsqueeze(1) * mh
+        return self.hd[1](t.reshape(k, d * b, MLP)).reshape(k * d, b, 2 * N_H)
+
+    def batched(self, op, hts, h, mb, mh):
+        """h: [K, B, HID]; mb, mh: [K, D, B, MLP]."""
+        k, d, b = self.k, self.d, op.shape[0]
+        le, hn, gate = self.members(op, hts, h)
         u = F.elu(self.bh[0](hn)).unsqueeze(1) * mb  # [K, D, B, MLP]
         head = self.bh[1](u.reshape(k, d * b, MLP)).reshape(k * d, b, N_LE)
         bmean = head.mean(0) + gate.mean(0) * le
-        t = F.elu(self.hd[0](hn)).unsqueeze(1) * mh
-        dec = self.hd[1](t.reshape(k, d * b, MLP)).reshape(k * d, b, 2 * N_H)
+        dec = self.decode(hn, mh)
         return self.act(op, bmean, dec[..., :N_H], dec[..., N_H:]), hn
 
     def batched_mean_belief(self, op, hts, h, mb, mh):
         """As `batched`, with wary's exact shortcut for the belief: its second layer is affine, so
         the mean over a member's D passes is one pass with the mean of its D masks."""
-        k, d, b = self.k, self.d, op.shape[0]
-        le, x = self.features(op, hts)
-        gi = torch.einsum("bi,koi->kbo", x, self.w_ih) + self.b_ih.unsqueeze(1)
-        gh = torch.baddbmm(self.b_hh.unsqueeze(1), h, self.w_hh.transpose(1, 2))
-        hn = self.gru(gi, gh, h)
-        gate = torch.sigmoid(self.gate(hn))
+        le, hn, gate = self.members(op, hts, h)
         u = F.elu(self.bh[0](hn)) * mb.mean(1)  # [K, B, MLP]
         bmean = self.bh[1](u).mean(0) + gate.mean(0) * le
-        t = F.elu(self.hd[0](hn)).unsqueeze(1) * mh
-        dec = self.hd[1](t.reshape(k, d * b, MLP)).reshape(k * d, b, 2 * N_H)
+        dec = self.decode(hn, mh)
         return self.act(op, bmean, dec[..., :N_H], dec[..., N_H:]), hn
 
     def naive(self, op, hts, h, mb, mh):
