@@ -6,6 +6,19 @@
 //!   --output checkpoints/students/finetune_uncertainty/student.safetensors --storage i8
 //! ```
 //!
+//! A fine-tuned student shares its frozen belief encoder/decoder with the distilled one it started
+//! from: `--parent` stores only the tensors stage 3 trains (`--keep`, default `action.`) and refers
+//! to the parent file for the rest (`Student::save_overlay`, refused if an omitted tensor differs
+//! from the parent's):
+//!
+//! ```sh
+//! cargo run --release --example convert_student -- --input runs/finetune_uncertainty/student.safetensors \
+//!   --output checkpoints/students/finetune_uncertainty/student.safetensors --storage i8 \
+//!   --parent checkpoints/students/distill_uncertainty/student.safetensors
+//! ```
+//!
+//! In PyTorch an overlay is `sd = load_file(parent); sd.update(load_file(overlay))`.
+//!
 //! Loading (`wary_policy::Student::load`) reads every storage back as f32; in PyTorch an int8 tensor
 //! `n` is `sd[n].float() * sd[n + ".qscale"].unsqueeze(-1)`. Writes the converted file (and a
 //! `convert.json` with the figures into `--out`, default `runs/convert_student`) and prints one line.
@@ -39,6 +52,12 @@ struct Args {
     /// Storage of the output.
     #[arg(long, value_enum, default_value = "f16")]
     storage: Kind,
+    /// Write an overlay on this (already converted) student file: only the `--keep` tensors.
+    #[arg(long)]
+    parent: Option<PathBuf>,
+    /// Name prefixes of the tensors an overlay stores (repeatable).
+    #[arg(long, default_values_t = ["action.".to_string()])]
+    keep: Vec<String>,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -59,7 +78,13 @@ fn main() -> anyhow::Result<()> {
     if let Some(dir) = args.output.parent() {
         std::fs::create_dir_all(dir)?;
     }
-    s.save_as(&args.output, storage)?;
+    match &args.parent {
+        Some(parent) => {
+            let keep: Vec<&str> = args.keep.iter().map(String::as_str).collect();
+            s.save_overlay(&args.output, storage, parent, &keep)?;
+        }
+        None => s.save_as(&args.output, storage)?,
+    }
     let back = Student::load(&args.output)?;
     let mut worst: (f32, String) = (0.0, String::new());
     for ((_, name, a), (_, _, b)) in s.params().iter().zip(back.params().iter()) {
@@ -88,6 +113,8 @@ fn main() -> anyhow::Result<()> {
             "input": args.input.display().to_string(),
             "output": args.output.display().to_string(),
             "storage": format!("{storage:?}"),
+            "parent": args.parent.as_ref().map(|p| p.display().to_string()),
+            "kept": args.parent.as_ref().map(|_| &args.keep),
             "bytes_before": before,
             "bytes_after": after,
             "max_relative_weight_change": worst.0,

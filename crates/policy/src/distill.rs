@@ -52,6 +52,8 @@ pub struct DistillConfig {
     pub seed: u64,
     /// Threads of the update's matrix products (`1`: this thread only).
     pub num_threads: usize,
+    /// Adam steps per chunk: the env columns are cut into this many groups, one step each.
+    pub num_minibatches: usize,
 }
 
 impl Default for DistillConfig {
@@ -65,6 +67,7 @@ impl Default for DistillConfig {
             max_grad_norm: 1.0,
             seed: 0,
             num_threads: 1,
+            num_minibatches: 1,
         }
     }
 }
@@ -94,6 +97,9 @@ impl DistillConfig {
         }
         if self.num_threads == 0 {
             return Err(bad("distill.num_threads", "must be ≥ 1"));
+        }
+        if self.num_minibatches == 0 {
+            return Err(bad("distill.num_minibatches", "must be ≥ 1"));
         }
         if !(self.member_fraction > 0.0 && self.member_fraction <= 1.0) {
             return Err(bad(
@@ -288,18 +294,21 @@ impl Distiller {
 
     /// One update on a chunk: forward over the `T` steps (BPTT inside the chunk), the loss of the
     /// module docs, backward, global-norm clip, Adam; then the carried states move to the chunk's end.
+    /// With `num_minibatches = n > 1` the env columns are cut into `n` contiguous groups, each one
+    /// Adam step on its own columns' `T` steps (their GRU states are carried as usual): `n` times the
+    /// optimizer steps for the same samples and about the same compute. The returned losses are the
+    /// groups' means.
     ///
     /// # Errors
     /// If the batch has the wrong sizes or non-finite values, or the loss or gradients are not
-    /// finite (the student is then unchanged).
+    /// finite (the student then keeps the groups' updates made before the failing one).
     pub fn step<'a>(
         &mut self,
         student: &mut Student,
         batch: &DistillBatch<'a>,
     ) -> Result<DistillLosses> {
         batch.check()?;
-        let (t_len, b) = (batch.steps, batch.envs);
-        let (k, hs) = (student.members(), student.hidden());
+        let b = batch.envs;
         if self.hidden.dims()[1] != b {
             return Err(bad(
                 "batch.envs",
@@ -308,6 +317,87 @@ impl Distiller {
                     self.hidden.dims()[1]
                 ),
             ));
+        }
+        let groups = self.cfg.num_minibatches.min(b);
+        if groups <= 1 {
+            let hidden = self.hidden.clone();
+            let (losses, h_last) = self.step_columns(student, batch, &hidden)?;
+            self.hidden.data_mut().copy_from_slice(&h_last);
+            return Ok(losses);
+        }
+        let (k, hs, t_len) = (student.members(), student.hidden(), batch.steps);
+        let mut sum = DistillLosses::default();
+        for gi in 0..groups {
+            let cols = gi * b / groups..(gi + 1) * b / groups;
+            let w = cols.len();
+            let take = |x: &[f32], dim: usize| -> Vec<f32> {
+                let mut v = Vec::with_capacity(t_len * w * dim);
+                for t in 0..t_len {
+                    v.extend_from_slice(&x[(t * b + cols.start) * dim..(t * b + cols.end) * dim]);
+                }
+                v
+            };
+            let (p, h, th) = (
+                take(batch.proprio, PROPRIO_DIM),
+                take(batch.heights, HEIGHTS_DIM),
+                take(batch.true_heights, HEIGHTS_DIM),
+            );
+            let (s, a, r) = (
+                take(batch.privileged, PRIVILEGED_DIM),
+                take(batch.teacher_actions, ACTION_DIM),
+                take(batch.resets, 1),
+            );
+            let var = batch.variance.map(|v| take(v, HEIGHTS_DIM));
+            let sub = DistillBatch {
+                steps: t_len,
+                envs: w,
+                proprio: &p,
+                heights: &h,
+                true_heights: &th,
+                privileged: &s,
+                teacher_actions: &a,
+                resets: &r,
+                variance: var.as_deref(),
+            };
+            let mut hidden = Tensor::zeros([k, w, hs]);
+            for km in 0..k {
+                hidden.data_mut()[km * w * hs..(km + 1) * w * hs].copy_from_slice(
+                    &self.hidden.data()[(km * b + cols.start) * hs..(km * b + cols.end) * hs],
+                );
+            }
+            let (l, h_last) = self.step_columns(student, &sub, &hidden)?;
+            for km in 0..k {
+                self.hidden.data_mut()[(km * b + cols.start) * hs..(km * b + cols.end) * hs]
+                    .copy_from_slice(&h_last[km * w * hs..(km + 1) * w * hs]);
+            }
+            sum.action += l.action;
+            sum.heights_nll += l.heights_nll;
+            sum.privileged_nll += l.privileged_nll;
+            sum.total += l.total;
+            sum.grad_norm += l.grad_norm;
+        }
+        let n = groups as f32;
+        Ok(DistillLosses {
+            action: sum.action / n,
+            heights_nll: sum.heights_nll / n,
+            privileged_nll: sum.privileged_nll / n,
+            total: sum.total / n,
+            grad_norm: sum.grad_norm / n,
+        })
+    }
+
+    /// One Adam step on `batch` (every column), from the GRU states `hidden` `[K, B, H]`; returns
+    /// the losses and the states at the chunk's end.
+    fn step_columns<'a>(
+        &mut self,
+        student: &mut Student,
+        batch: &DistillBatch<'a>,
+        hidden: &Tensor,
+    ) -> Result<(DistillLosses, Vec<f32>)> {
+        let (t_len, b) = (batch.steps, batch.envs);
+        let (k, hs) = (student.members(), student.hidden());
+        if self.pred.mean.dims()[0] != b {
+            self.pred = Prediction::zeros(b, HEIGHTS_DIM);
         }
         let d = self.cfg.dropout_passes;
         let m = k * d;
@@ -344,7 +434,7 @@ impl Distiller {
         let (losses, h_last) = {
             let mut g = self.tape.graph(student.params());
             g.set_par(crate::par(cfg.num_threads));
-            let mut h = g.input_slice(self.hidden.data(), [k, b, hs]);
+            let mut h = g.input_slice(hidden.data(), [k, b, hs]);
             let whv = g.input_slice(&wh, [m * b, 1]);
             let wsv = g.input_slice(&ws, [m * b, 1]);
             let mut act_terms = Vec::with_capacity(t_len);
@@ -436,11 +526,13 @@ impl Distiller {
         self.grads.check_finite(student.params())?;
         let grad_norm = self.grads.clip_global_norm(cfg.max_grad_norm);
         self.optimizer.step(student.params_mut(), &self.grads);
-        self.hidden.data_mut().copy_from_slice(&h_last);
-        Ok(DistillLosses {
-            grad_norm,
-            ..losses
-        })
+        Ok((
+            DistillLosses {
+                grad_norm,
+                ..losses
+            },
+            h_last,
+        ))
     }
 
     /// The seeded stream of masks and column subsets (for checkpointing its position).

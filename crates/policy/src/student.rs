@@ -704,9 +704,115 @@ impl Student {
             serde_json::from_str(text).map_err(|e| file_err(format!("config: {e}")))?;
         // the weights are overwritten below: any seed will do
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-        let mut s = Self::new(&cfg, &mut rng)?;
-        ckpt.load_params("", &mut s.store)?;
+        let Some(rel) = ckpt.meta("parent") else {
+            let mut s = Self::new(&cfg, &mut rng)?;
+            ckpt.load_params("", &mut s.store)?;
+            return Ok(s);
+        };
+        // An overlay (`save_overlay`): the parent holds the tensors this file does not.
+        let parent = path.parent().unwrap_or(Path::new("")).join(rel);
+        let want = ckpt
+            .meta("parent_fnv64")
+            .ok_or_else(|| file_err("overlay without `parent_fnv64` metadata".into()))?;
+        let bytes = std::fs::read(&parent).map_err(|e| {
+            file_err(format!(
+                "its parent {} (metadata `parent` = {rel:?}) cannot be read: {e}",
+                parent.display()
+            ))
+        })?;
+        let got = format!("{:016x}", fnv64(&bytes));
+        if got != want {
+            return Err(file_err(format!(
+                "its parent {} has changed since the overlay was written (FNV-1a {got}, recorded {want})",
+                parent.display()
+            )));
+        }
+        let mut s = Self::load(&parent)?;
+        if s.cfg != cfg {
+            return Err(file_err(format!(
+                "its config differs from its parent {}'s",
+                parent.display()
+            )));
+        }
+        let mut found = Vec::new();
+        for name in ckpt.names() {
+            let id = s
+                .store
+                .id(name)
+                .ok_or_else(|| wary_nn::Error::UnexpectedTensor {
+                    path: path.into(),
+                    name: name.into(),
+                })?;
+            let dims = s.store.get(id).dims().to_vec();
+            found.push((id, ckpt.tensor_shaped(name, &dims)?));
+        }
+        for (id, t) in found {
+            s.store.get_mut(id).data_mut().copy_from_slice(t.data());
+        }
         Ok(s)
+    }
+
+    /// As [`Student::save_as`], but only the tensors whose names start with one of `keep` (stage 3
+    /// trains `action.` alone) are written; the others are taken from `parent`, an existing student
+    /// file, when the overlay is loaded. The file records `parent` relative to its own directory and
+    /// the parent's FNV-1a checksum, so [`Student::load`] finds the parent and refuses a changed one.
+    /// Every omitted tensor must equal the parent's up to its storage error (≤ 1/127 of the tensor's
+    /// largest |w|, per-row int8's rounding), or this is an error naming the tensor: an overlay of a
+    /// network that does not share those weights with `parent` is refused.
+    ///
+    /// # Errors
+    /// If `parent` cannot be loaded or has another config, an omitted tensor differs from it, or a
+    /// file cannot be written.
+    pub fn save_overlay(
+        &self,
+        path: impl AsRef<Path>,
+        storage: wary_nn::Storage,
+        parent: impl AsRef<Path>,
+        keep: &[&str],
+    ) -> Result<()> {
+        let (path, parent) = (path.as_ref(), parent.as_ref());
+        let base = Self::load(parent)?;
+        let err = |reason: String| Error::File {
+            path: path.into(),
+            reason,
+        };
+        if base.cfg != self.cfg {
+            return Err(err(format!(
+                "its config differs from the parent {}'s",
+                parent.display()
+            )));
+        }
+        let mut ckpt = Checkpoint::new();
+        ckpt.set_storage(storage);
+        for ((_, name, t), (_, _, b)) in self.store.iter().zip(base.store.iter()) {
+            if keep.iter().any(|k| name.starts_with(k)) {
+                ckpt.insert(name, t.clone());
+                continue;
+            }
+            let max = t.data().iter().fold(0.0f32, |m, x| m.max(x.abs()));
+            let diff = t
+                .data()
+                .iter()
+                .zip(b.data())
+                .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+            if diff > max / 127.0 + 1e-7 {
+                return Err(err(format!(
+                    "tensor `{name}` differs from the parent {}'s by {diff:.3e} (its max |w| is {max:.3e}): \
+                     this network does not share it with that parent",
+                    parent.display()
+                )));
+            }
+        }
+        let dir = path.parent().unwrap_or(Path::new(""));
+        let rel = relative_path(dir, parent).map_err(|e| err(e))?;
+        let bytes = std::fs::read(parent).map_err(|e| err(format!("{}: {e}", parent.display())))?;
+        ckpt.set_meta("format", STUDENT_FORMAT);
+        let cfg = serde_json::to_string(&self.cfg).map_err(|e| err(format!("config: {e}")))?;
+        ckpt.set_meta("config", cfg);
+        ckpt.set_meta("parent", rel);
+        ckpt.set_meta("parent_fnv64", format!("{:016x}", fnv64(&bytes)));
+        ckpt.save(path)?;
+        Ok(())
     }
 
     /// Load the weights of a checkpoint into this network (its own config is kept). All names and
@@ -719,6 +825,36 @@ impl Student {
         ckpt.load_params("", &mut self.store)?;
         Ok(())
     }
+}
+
+/// FNV-1a, 64 bit: the integrity check of an overlay's parent (not a cryptographic hash).
+fn fnv64(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+/// `target` relative to the directory `from` (both made absolute first), with `/` separators.
+fn relative_path(from: &Path, target: &Path) -> std::result::Result<String, String> {
+    let abs = |p: &Path| {
+        let p = if p.as_os_str().is_empty() {
+            Path::new(".")
+        } else {
+            p
+        };
+        std::fs::canonicalize(p).map_err(|e| format!("{}: {e}", p.display()))
+    };
+    let (from, target) = (abs(from)?, abs(target)?);
+    let a: Vec<_> = from.components().collect();
+    let b: Vec<_> = target.components().collect();
+    let common = a.iter().zip(&b).take_while(|(x, y)| x == y).count();
+    let mut parts: Vec<String> = vec!["..".into(); a.len() - common];
+    parts.extend(
+        b[common..]
+            .iter()
+            .map(|c| c.as_os_str().to_string_lossy().into_owned()),
+    );
+    Ok(parts.join("/"))
 }
 
 #[derive(Clone, Copy)]

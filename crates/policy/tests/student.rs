@@ -289,6 +289,82 @@ fn checkpoints_round_trip_and_reject_other_shapes() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+#[test]
+fn an_overlay_stores_the_trained_tensors_and_takes_the_rest_from_its_parent() {
+    let dir = std::env::temp_dir().join(format!("wary-student-overlay-{}", std::process::id()));
+    let (pdir, cdir) = (dir.join("distill"), dir.join("finetune"));
+    std::fs::create_dir_all(&pdir).unwrap();
+    std::fs::create_dir_all(&cdir).unwrap();
+    let mut r = ChaCha8Rng::seed_from_u64(6);
+    let s = Student::new(&tiny(), &mut r).unwrap();
+    let parent = pdir.join("student.safetensors");
+    s.save_as(&parent, wary_nn::Storage::I8Rows).unwrap();
+    // stage 3: only the action net changes
+    let mut tuned = s.clone();
+    let ids: Vec<_> = tuned
+        .params()
+        .iter()
+        .filter(|(_, n, _)| n.starts_with("action."))
+        .map(|(id, _, _)| id)
+        .collect();
+    assert!(!ids.is_empty());
+    for id in ids {
+        for x in tuned.params_mut().get_mut(id).data_mut() {
+            *x += 0.25;
+        }
+    }
+    let child = cdir.join("student.safetensors");
+    tuned
+        .save_overlay(&child, wary_nn::Storage::F32, &parent, &["action."])
+        .unwrap();
+    let full = dir.join("full.safetensors");
+    tuned.save(&full).unwrap();
+    assert!(
+        std::fs::metadata(&child).unwrap().len() * 2 < std::fs::metadata(&full).unwrap().len(),
+        "the overlay holds the action net only"
+    );
+    let back = Student::load(&child).unwrap();
+    let from_parent = Student::load(&parent).unwrap();
+    for (((_, n, a), (_, _, b)), (_, _, p)) in back
+        .params()
+        .iter()
+        .zip(tuned.params().iter())
+        .zip(from_parent.params().iter())
+    {
+        if n.starts_with("action.") {
+            assert_eq!(a, b, "{n}: the overlay's own tensor");
+        } else {
+            assert_eq!(a, p, "{n}: the parent's tensor");
+        }
+    }
+    // a network that does not share its belief with the parent is refused, naming the tensor
+    let other = Student::new(&tiny(), &mut r).unwrap();
+    let e = other
+        .save_overlay(
+            dir.join("bad.safetensors"),
+            wary_nn::Storage::F32,
+            &parent,
+            &["action."],
+        )
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("differs from the parent") && e.contains("tensor `"),
+        "{e}"
+    );
+    // a changed parent is refused by name
+    other.save_as(&parent, wary_nn::Storage::I8Rows).unwrap();
+    let e = Student::load(&child).unwrap_err().to_string();
+    assert!(e.contains("has changed") && e.contains("distill"), "{e}");
+    std::fs::remove_file(&parent).unwrap();
+    let e = Student::load(&child).unwrap_err().to_string();
+    assert!(
+        e.contains("cannot be read") && e.contains("../distill/student.safetensors"),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 /// Gradients of a scalar of every output of one batched step (two passes per member, given masks)
 /// with respect to the inputs, the carried GRU states and every parameter touched.
 #[test]

@@ -475,3 +475,115 @@ fn unfrozen_actor_window_equals_single_steps() {
         "window vs steps: actions {d}, hidden {dh}"
     );
 }
+
+/// `num_minibatches = 2`: two Adam steps per chunk, each on its own half of the env columns. The
+/// first half runs on the weights before any step, so its carried GRU states equal those of a
+/// distiller that owns those columns alone; the chunk's samples are all used once.
+#[test]
+fn minibatches_split_the_env_columns_and_step_once_each() {
+    let (b, t_len) = (6, 4);
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let student = Student::new(
+        &StudentConfig {
+            dropout: 0.0,
+            ..tiny()
+        },
+        &mut rng,
+    )
+    .unwrap();
+    let r = t_len * b;
+    let mut fill = |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random::<f32>() - 0.5).collect() };
+    let (p, h, th, s, a) = (
+        fill(r * PROPRIO_DIM),
+        fill(r * HEIGHTS_DIM),
+        fill(r * HEIGHTS_DIM),
+        fill(r * PRIVILEGED_DIM),
+        fill(r * ACTION_DIM),
+    );
+    let mut resets = vec![0.0; r];
+    resets[2 * b + 1] = 1.0; // an episode starts at step 2 of column 1
+    let batch = DistillBatch {
+        steps: t_len,
+        envs: b,
+        proprio: &p,
+        heights: &h,
+        true_heights: &th,
+        privileged: &s,
+        teacher_actions: &a,
+        resets: &resets,
+        variance: None,
+    };
+    let cfg = DistillConfig {
+        member_fraction: 1.0,
+        num_minibatches: 2,
+        ..DistillConfig::default()
+    };
+    let mut split = student.clone();
+    let mut two = Distiller::new(cfg.clone(), &split, b).unwrap();
+    let l = two.step(&mut split, &batch).unwrap();
+    assert!(l.total.is_finite() && l.grad_norm > 0.0, "{l:?}");
+    assert_eq!(two.optimizer.steps(), 2);
+    // the first three columns alone, one group
+    let cols = |x: &[f32], dim: usize| -> Vec<f32> {
+        (0..t_len)
+            .flat_map(|t| x[t * b * dim..(t * b + 3) * dim].to_vec())
+            .collect()
+    };
+    let (p3, h3, th3, s3, a3, r3) = (
+        cols(&p, PROPRIO_DIM),
+        cols(&h, HEIGHTS_DIM),
+        cols(&th, HEIGHTS_DIM),
+        cols(&s, PRIVILEGED_DIM),
+        cols(&a, ACTION_DIM),
+        cols(&resets, 1),
+    );
+    let mut alone = student.clone();
+    let mut one = Distiller::new(
+        DistillConfig {
+            num_minibatches: 1,
+            ..cfg
+        },
+        &alone,
+        3,
+    )
+    .unwrap();
+    one.step(
+        &mut alone,
+        &DistillBatch {
+            steps: t_len,
+            envs: 3,
+            proprio: &p3,
+            heights: &h3,
+            true_heights: &th3,
+            privileged: &s3,
+            teacher_actions: &a3,
+            resets: &r3,
+            variance: None,
+        },
+    )
+    .unwrap();
+    assert_eq!(one.optimizer.steps(), 1);
+    let (k, hs) = (student.members(), student.hidden());
+    for km in 0..k {
+        let got = &two.hidden().data()[km * b * hs..(km * b + 3) * hs];
+        let want = &one.hidden().data()[km * 3 * hs..(km + 1) * 3 * hs];
+        for (x, y) in got.iter().zip(want) {
+            assert!((x - y).abs() <= 1e-5, "member {km}: {x} vs {y}");
+        }
+    }
+    // the second group ran on stepped weights: its states are not those of the first weights
+    let moved = two.hidden().data()[3 * hs..6 * hs]
+        .iter()
+        .any(|&x| x != 0.0);
+    assert!(moved, "the second group's states were carried");
+    assert!(
+        DistillConfig {
+            num_minibatches: 0,
+            ..DistillConfig::default()
+        }
+        .validate()
+        .unwrap_err()
+        .to_string()
+        .contains("distill.num_minibatches")
+    );
+}
