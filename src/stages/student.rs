@@ -306,7 +306,8 @@ pub struct DistillSummary {
     pub heights_rmse: f32,
     /// Mean of the last 10 iterations' height NLL.
     pub heights_nll: f32,
-    /// Seconds in env steps, inference (teacher + student) and the distillation update.
+    /// Seconds in env steps, inference (teacher + student) and the distillation update, summed over
+    /// every iteration of the run (all sittings: the logged rows).
     pub time_split_s: [f64; 3],
     /// Where the student is.
     pub student: PathBuf,
@@ -508,7 +509,6 @@ pub fn distill(
         bar.set_style(style.progress_chars("=> "));
     }
     let t0 = Instant::now();
-    let mut split = [0.0f64; 3];
     while st.iteration < cfg.iterations {
         let beta = cfg.beta(st.iteration);
         let (mut te, mut ti) = (0.0, 0.0);
@@ -580,9 +580,6 @@ pub fn distill(
         let tu = tu0.elapsed().as_secs_f64();
         st.iteration += 1;
         st.samples += (t_len * n) as u64;
-        split[0] += te;
-        split[1] += ti;
-        split[2] += tu;
         let row = DistillRow {
             iteration: st.iteration,
             samples: st.samples,
@@ -618,6 +615,9 @@ pub fn distill(
     if let Err(e) = plot_distill(&dir.join("distill_curves.png"), &rows) {
         eprintln!("distillation curves not drawn: {e}");
     }
+    let split = rows.iter().fold([0.0f64; 3], |a, r| {
+        [a[0] + r.env_s, a[1] + r.inference_s, a[2] + r.update_s]
+    });
     let last: Vec<&DistillRow> = rows.iter().rev().take(10).collect();
     let k = last.len().max(1) as f32;
     Ok(DistillSummary {
