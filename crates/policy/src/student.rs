@@ -804,7 +804,7 @@ impl Student {
             }
         }
         let dir = path.parent().unwrap_or(Path::new(""));
-        let rel = relative_path(dir, parent).map_err(|e| err(e))?;
+        let rel = relative_path(dir, parent).map_err(err)?;
         let bytes = std::fs::read(parent).map_err(|e| err(format!("{}: {e}", parent.display())))?;
         ckpt.set_meta("format", STUDENT_FORMAT);
         let cfg = serde_json::to_string(&self.cfg).map_err(|e| err(format!("config: {e}")))?;
