@@ -166,6 +166,34 @@ impl Checkpoint {
         Ok(())
     }
 
+    /// Copy every tensor of this checkpoint into the parameter of `store` with the same name,
+    /// leaving the others as they are (a partial checkpoint laid over a full network). All names
+    /// and shapes are checked before anything is copied; a tensor the store does not know is an
+    /// error.
+    pub fn overlay_params(&self, store: &mut ParamStore) -> Result<()> {
+        let mut found = Vec::with_capacity(self.tensors.len());
+        for (name, t) in &self.tensors {
+            let id = store.id(name).ok_or_else(|| Error::UnexpectedTensor {
+                path: self.path.clone(),
+                name: name.clone(),
+            })?;
+            let dims = store.get(id).dims();
+            if t.dims() != dims {
+                return Err(Error::ShapeMismatch {
+                    path: self.path.clone(),
+                    name: name.clone(),
+                    expected: dims.to_vec(),
+                    found: t.dims().to_vec(),
+                });
+            }
+            found.push((id, t));
+        }
+        for (id, t) in found {
+            store.get_mut(id).data_mut().copy_from_slice(t.data());
+        }
+        Ok(())
+    }
+
     /// Serialize to safetensors bytes, the tensors stored as [`Checkpoint::set_storage`] chose.
     pub fn to_bytes(&self) -> Result<Vec<u8>> {
         let le32 = |v: &[f32]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };

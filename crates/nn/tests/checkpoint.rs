@@ -152,6 +152,43 @@ fn wrong_shape_missing_and_unknown_names_are_errors_naming_the_tensor() {
 }
 
 #[test]
+fn an_overlay_copies_its_tensors_and_keeps_the_rest() {
+    let (src, _) = model(1);
+    let (mut dst, _) = model(2);
+    let before = dst.clone();
+    let mut c = Checkpoint::new();
+    c.insert("std", Tensor::full([3], 0.5));
+    c.overlay_params(&mut dst).unwrap();
+    for ((_, n, a), (_, _, b)) in dst.iter().zip(before.iter()) {
+        if n == "std" {
+            assert_eq!(a.data(), &[0.5; 3]);
+        } else {
+            assert_eq!(a, b, "{n} changed");
+        }
+    }
+    // an unknown name or a wrong shape is an error, and nothing is copied
+    let snapshot = dst.clone();
+    let mut bad = Checkpoint::new();
+    bad.insert_params("", &src);
+    bad.insert("actor.2.bias", Tensor::zeros([4]));
+    let err = bad.overlay_params(&mut dst).unwrap_err();
+    assert!(
+        matches!(&err, Error::ShapeMismatch { name, .. } if name == "actor.2.bias"),
+        "{err}"
+    );
+    let mut bad = Checkpoint::new();
+    bad.insert("critic.0.weight", Tensor::zeros([1]));
+    let err = bad.overlay_params(&mut dst).unwrap_err();
+    assert!(
+        matches!(&err, Error::UnexpectedTensor { name, .. } if name == "critic.0.weight"),
+        "{err}"
+    );
+    for ((_, _, a), (_, _, b)) in dst.iter().zip(snapshot.iter()) {
+        assert_eq!(a, b);
+    }
+}
+
+#[test]
 fn wrong_dtype_is_an_error() {
     use safetensors::{Dtype, tensor::TensorView};
     let data = [0u8; 8];

@@ -686,7 +686,16 @@ impl Student {
     /// missing or has the wrong shape (the error names it and both shapes).
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
-        let ckpt = Checkpoint::load(path)?;
+        let bytes = std::fs::read(path).map_err(|source| wary_nn::Error::Io {
+            path: path.into(),
+            source,
+        })?;
+        Self::from_file_bytes(path, &bytes)
+    }
+
+    /// [`Student::load`] on the bytes of `path`, already read.
+    fn from_file_bytes(path: &Path, bytes: &[u8]) -> Result<Self> {
+        let ckpt = Checkpoint::from_bytes(bytes, path)?;
         let file_err = |reason: String| Error::File {
             path: path.into(),
             reason,
@@ -727,28 +736,14 @@ impl Student {
                 parent.display()
             )));
         }
-        let mut s = Self::load(&parent)?;
+        let mut s = Self::from_file_bytes(&parent, &bytes)?;
         if s.cfg != cfg {
             return Err(file_err(format!(
                 "its config differs from its parent {}'s",
                 parent.display()
             )));
         }
-        let mut found = Vec::new();
-        for name in ckpt.names() {
-            let id = s
-                .store
-                .id(name)
-                .ok_or_else(|| wary_nn::Error::UnexpectedTensor {
-                    path: path.into(),
-                    name: name.into(),
-                })?;
-            let dims = s.store.get(id).dims().to_vec();
-            found.push((id, ckpt.tensor_shaped(name, &dims)?));
-        }
-        for (id, t) in found {
-            s.store.get_mut(id).data_mut().copy_from_slice(t.data());
-        }
+        ckpt.overlay_params(&mut s.store)?;
         Ok(s)
     }
 
@@ -771,11 +766,12 @@ impl Student {
         keep: &[&str],
     ) -> Result<()> {
         let (path, parent) = (path.as_ref(), parent.as_ref());
-        let base = Self::load(parent)?;
         let err = |reason: String| Error::File {
             path: path.into(),
             reason,
         };
+        let bytes = std::fs::read(parent).map_err(|e| err(format!("{}: {e}", parent.display())))?;
+        let base = Self::from_file_bytes(parent, &bytes)?;
         if base.cfg != self.cfg {
             return Err(err(format!(
                 "its config differs from the parent {}'s",
@@ -805,7 +801,6 @@ impl Student {
         }
         let dir = path.parent().unwrap_or(Path::new(""));
         let rel = relative_path(dir, parent).map_err(err)?;
-        let bytes = std::fs::read(parent).map_err(|e| err(format!("{}: {e}", parent.display())))?;
         ckpt.set_meta("format", STUDENT_FORMAT);
         let cfg = serde_json::to_string(&self.cfg).map_err(|e| err(format!("config: {e}")))?;
         ckpt.set_meta("config", cfg);
