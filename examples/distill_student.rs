@@ -9,13 +9,14 @@
 //! exact resume), `student.safetensors` + `student_norm.json` and `summary.json` into `--out`
 //! (default `runs/distill_<variant>`), then measures the calibration of the height reconstruction
 //! on held-out episodes per noise preset (`wary::eval::calibration`; `calibration.json`,
-//! `reliability.png`; `--no-calibration` skips it).
+//! `reliability.png`; `--no-calibration` skips it). Rerun only the calibration of a finished run with
+//! `--resume --iterations N` (N = its last iteration).
 
 use std::path::PathBuf;
 
 use clap::Parser;
 use wary::cli::{RunArgs, write_json};
-use wary::eval::calibration::{self, CalibrationConfig};
+use wary::eval::calibration::{self, CalibrationConfig, Driver};
 use wary::stages::student::{DistillStage, Variant, distill};
 use wary_sim::noise::NoisePreset;
 
@@ -42,6 +43,9 @@ struct Args {
     /// Skip the held-out calibration of the height reconstruction after training.
     #[arg(long)]
     no_calibration: bool,
+    /// Who acts in the calibration episodes: the teacher (paired rows, the default) or the student.
+    #[arg(long, value_enum, default_value = "teacher")]
+    calibration_driver: Driver,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -67,7 +71,10 @@ fn main() -> anyhow::Result<()> {
         String::new()
     } else {
         // Held-out episodes per noise preset (wary::eval::calibration): calibration.json, reliability.png.
-        let c = CalibrationConfig::default();
+        let c = CalibrationConfig {
+            driver: args.calibration_driver,
+            ..CalibrationConfig::default()
+        };
         let bar = indicatif::ProgressBar::new(c.rows.len() as u64);
         let report = calibration::evaluate(&c, &cfg.teacher, &s.student, &mut |p, i| {
             bar.inc(1);

@@ -126,22 +126,18 @@ fn jittered(n: usize, xy: Vec2, yaw: f32, lateral: Vec2, rng: &mut ChaCha8Rng) -
         .collect()
 }
 
-/// The env of one scenario: the teacher's groups, or the students' with the teacher's input
-/// statistics (`norms`) and noise-free heights.
+/// The env of one scenario: the teacher's groups, or the student's (`norms`: its actor and critic
+/// normalisations with the teacher's input statistics, and its groups) with noise-free heights.
 fn env_on(
     stage: &TeacherStage,
     map: TerrainMap,
     n: usize,
     seed: u64,
-    norms: Option<&(GroupNorm, GroupNorm)>,
+    norms: Option<&(GroupNorm, GroupNorm, ObsSpec)>,
 ) -> anyhow::Result<TaskEnv> {
-    let spec = if norms.is_some() {
-        ObsSpec::student()
-    } else {
-        ObsSpec::teacher()
-    };
+    let spec = norms.map_or_else(ObsSpec::teacher, |n| n.2.clone());
     let mut env = TaskEnv::with_terrain(eval_task(&stage.task, n), Some(map), spec, seed)?;
-    if let Some((actor, critic)) = norms {
+    if let Some((actor, critic, _)) = norms {
         env.set_group_norm(false, actor.clone());
         env.set_group_norm(true, critic.clone());
         for i in 0..n {
@@ -193,11 +189,14 @@ fn main() -> anyhow::Result<()> {
         Some(path) => {
             let dir = args.checkpoint.parent().unwrap_or(Path::new("."));
             let labels = TeacherLabels::load(dir)?;
-            let norms = (labels.actor_norm(), labels.critic_norm());
-            (
-                Box::new(StudentController::load(path, args.trials, args.run.seed)?),
-                Some(norms),
-            )
+            let ctrl = StudentController::load(path, args.trials, args.run.seed)?;
+            let missing = ctrl.student.config().missing_input;
+            let norms = (
+                labels.actor_norm_reading_mask(missing),
+                labels.critic_norm(),
+                ObsSpec::student_reading_mask(missing),
+            );
+            (Box::new(ctrl), Some(norms))
         }
     };
     let evaluated = args.student.as_ref().unwrap_or(&args.checkpoint).clone();

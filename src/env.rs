@@ -114,6 +114,22 @@ impl ObsSpec {
         }
     }
 
+    /// The students' groups for a student that also reads the scan's missing mask
+    /// (`wary_policy::StudentConfig::missing_input`): actor `[proprio | heights_noisy |
+    /// heights_missing]`; `false` is [`ObsSpec::student`].
+    pub fn student_reading_mask(missing: bool) -> Self {
+        let mut s = Self::student();
+        if missing {
+            s.actor.push(Part::HeightsMissing);
+        }
+        s
+    }
+
+    /// The students' groups for `student` ([`ObsSpec::student_reading_mask`] of its config).
+    pub fn for_student(student: &wary_policy::Student) -> Self {
+        Self::student_reading_mask(student.config().missing_input)
+    }
+
     /// Width of the actor group.
     pub fn actor_dim(&self) -> usize {
         Self::dim(&self.actor)

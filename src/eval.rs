@@ -15,7 +15,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use wary_nn::Tape;
 use wary_policy::inference::{InferenceMode, StepOutput, StudentInference, StudentState};
-use wary_policy::obs::{HEIGHTS_DIM, PROPRIO_DIM};
+use wary_policy::obs::PROPRIO_DIM;
 use wary_policy::{Student, Teacher};
 use wary_rl::actor_critic::Policy;
 use wary_rl::env::{ACTOR, VecEnv};
@@ -101,7 +101,9 @@ impl Controller for TeacherController {
 }
 
 /// A distilled or fine-tuned student acting with its mean actions (the action net's output) on the
-/// env's `actor` group `[proprio | heights_noisy]` (the proprio normalised with the teacher's
+/// env's `actor` group `[proprio | heights_noisy]` (`[proprio | heights_noisy | heights_missing]` for
+/// a student reading the missing mask, [`crate::env::ObsSpec::for_student`]; the proprio normalised
+/// with the teacher's
 /// statistics by the env, see [`crate::stages::student::student_env`]), running the configured
 /// `M = K·D` passes ([`InferenceMode::configured`]) with dropout masks from its own seeded stream.
 pub struct StudentController {
@@ -179,10 +181,11 @@ impl Controller for StudentController {
     fn act(&mut self, env: &TaskEnv, actions: &mut [f32]) {
         let n = env.num_envs();
         let d = env.spec().actor_dim();
+        let hi = self.student.config().height_input();
         assert_eq!(
             d,
-            PROPRIO_DIM + HEIGHTS_DIM,
-            "StudentController: the env's actor group must be [proprio | heights_noisy] (ObsSpec::student)"
+            PROPRIO_DIM + hi,
+            "StudentController: the env's actor group must be what the student reads (ObsSpec::for_student)"
         );
         assert_eq!(
             self.state.num_envs(),
@@ -200,10 +203,7 @@ impl Controller for StudentController {
         // A diverging robot (an untrained policy feeding back its own actions) can overflow the
         // normalised inputs to ±inf: such values are zeroed and counted per env, so that one env
         // cannot stop the evaluation of the others.
-        for (buf, dim) in [
-            (&mut self.proprio, PROPRIO_DIM),
-            (&mut self.heights, HEIGHTS_DIM),
-        ] {
+        for (buf, dim) in [(&mut self.proprio, PROPRIO_DIM), (&mut self.heights, hi)] {
             for (e, row) in buf.chunks_exact_mut(dim).enumerate() {
                 let mut bad = false;
                 for v in row.iter_mut().filter(|v| !v.is_finite()) {

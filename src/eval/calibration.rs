@@ -7,9 +7,15 @@
 //!   seed the training never used (`seed`), `envs` envs;
 //! - the whole map carries one noise configuration, `preset.scaled(i)` (a uniform background, no
 //!   region partition), so each row measures one (preset, intensity);
-//! - the student drives (mean actions) with forward command 0.5 m/s for `warmup + steps` policy
-//!   steps; the first `warmup` steps are not counted (its GRU state settles); an env stops counting
-//!   at its first episode end (the adapter's reset would start a new episode behind the GRU state);
+//! - [`Driver::Teacher`] (the default since 2026-12-21): the teacher drives (mean actions, on the
+//!   true heights of the critic group) and the student only observes, so every row of one config sees
+//!   the same trajectories on the same terrain and the rows differ only in the student's input (a
+//!   paired comparison). With [`Driver::Student`] the student drives, as it does when deployed; its
+//!   reaction to the noise then changes where it walks and falls, and the rows also differ in the
+//!   terrain they sample (the protocol of the students shipped before that date);
+//! - forward command 0.5 m/s for `warmup + steps` policy steps; the first `warmup` steps are not
+//!   counted (the GRU state settles); an env stops counting at its first episode end (the adapter's
+//!   reset would start a new episode behind the GRU state);
 //! - every one of the 208 points of every counted step is a sample, missing points included (the
 //!   decoder reconstructs the true height everywhere; there the variance should be large).
 
@@ -23,14 +29,30 @@ use wary_sim::glam::Vec2;
 use wary_sim::noise::{Background, NoiseConfig, NoisePreset};
 use wary_uncertainty::calibration::{Calibration, calibration_of};
 
-use super::{Command, StudentController, eval_task, run_trials};
+use wary_nn::Tape;
+use wary_policy::inference::StepOutput;
+use wary_rl::env::CRITIC;
+
+use super::{Command, Controller, StudentController, eval_task, run_trials};
 use crate::env::{HEIGHTS_MISSING, HEIGHTS_TRUE, ObsSpec, TaskEnv};
 use crate::plot::{PALETTE, init_fonts, tick};
 use crate::stages::student::TeacherLabels;
 
+/// Who acts in the calibration episodes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Driver {
+    /// The teacher acts on the true heights; the student observes (paired rows).
+    Teacher,
+    /// The student acts on what it reconstructs.
+    Student,
+}
+
 /// The protocol's parameters.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct CalibrationConfig {
+    /// Who acts.
+    pub driver: Driver,
     /// Envs per (preset, intensity).
     pub envs: usize,
     /// Uncounted policy steps at the start.
@@ -52,6 +74,7 @@ impl Default for CalibrationConfig {
         ];
         rows.extend([0.0, 0.2, 0.4, 0.6, 0.8, 1.0].map(|i| (NoisePreset::Noisy, i)));
         Self {
+            driver: Driver::Teacher,
             envs: 32,
             warmup: 50,
             steps: 200,
@@ -74,6 +97,9 @@ pub struct CalibrationRow {
     pub missing_fraction: f64,
     /// Mean per-point total variance (m²).
     pub mean_total_variance: f64,
+    /// Mean true height of the samples (m): the terrain the row saw (equal in every row with
+    /// [`Driver::Teacher`]).
+    pub mean_true_height: f64,
     /// NLL, RMSE, coverage, calibration curve, ECE, sharpness.
     pub calibration: Calibration,
 }
@@ -133,8 +159,12 @@ pub fn evaluate(
             preset.name()
         );
         let noise: NoiseConfig = task.noise.presets.get(preset).scaled(intensity);
-        let mut env = TaskEnv::new(task.clone(), ObsSpec::student(), cfg.seed)?;
-        env.set_group_norm(false, labels.actor_norm());
+        let spec = ObsSpec::for_student(&loaded.student);
+        let mut env = TaskEnv::new(task.clone(), spec, cfg.seed)?;
+        env.set_group_norm(
+            false,
+            labels.actor_norm_reading_mask(loaded.student.config().missing_input),
+        );
         env.set_group_norm(true, labels.critic_norm());
         for i in 0..n {
             let f = env.task_mut().noise_field_mut(i);
@@ -148,7 +178,24 @@ pub fn evaluate(
                 (Vec2::new(p.x, p.y), 0.0)
             })
             .collect();
-        let mut ctrl = StudentController::new(loaded.student.clone(), n, cfg.seed, "student");
+        let student = StudentController::new(loaded.student.clone(), n, cfg.seed, "student");
+        let mut driven;
+        let mut observed;
+        let ctrl: &mut dyn Controller = match cfg.driver {
+            Driver::Student => {
+                driven = student;
+                &mut driven
+            }
+            Driver::Teacher => {
+                observed = TeacherDriven {
+                    labels: &labels,
+                    student,
+                    tape: Tape::new(),
+                    scratch: Vec::new(),
+                };
+                &mut observed
+            }
+        };
         let (mut mean, mut var, mut truth) = (Vec::new(), Vec::new(), Vec::new());
         let mut missing = 0usize;
         let mut alive = vec![true; n];
@@ -158,39 +205,32 @@ pub fn evaluate(
         let mut prev_truth: Vec<f32> = Vec::new();
         let mut prev_missing: Vec<f32> = Vec::new();
         let commands = vec![Command::Velocity([0.5, 0.0, 0.0]); n];
-        run_trials(
-            &mut env,
-            &mut ctrl,
-            &starts,
-            &commands,
-            total,
-            |step, env, c| {
-                // `c.output()` is the act of this step, on the observation after step − 1 (kept below).
-                if let Some(out) = c
-                    .output()
-                    .filter(|_| step >= cfg.warmup && !prev_truth.is_empty())
-                {
-                    for i in (0..n).filter(|&i| alive[i]) {
-                        let r = i * HEIGHTS_DIM..(i + 1) * HEIGHTS_DIM;
-                        mean.extend_from_slice(&out.heights_mean[r.clone()]);
-                        var.extend_from_slice(&out.total_variance[r.clone()]);
-                        truth.extend_from_slice(&prev_truth[r.clone()]);
-                        missing += prev_missing[r].iter().filter(|&&m| m > 0.5).count();
-                    }
+        run_trials(&mut env, ctrl, &starts, &commands, total, |step, env, c| {
+            // `c.output()` is the act of this step, on the observation after step − 1 (kept below).
+            if let Some(out) = c
+                .output()
+                .filter(|_| step >= cfg.warmup && !prev_truth.is_empty())
+            {
+                for i in (0..n).filter(|&i| alive[i]) {
+                    let r = i * HEIGHTS_DIM..(i + 1) * HEIGHTS_DIM;
+                    mean.extend_from_slice(&out.heights_mean[r.clone()]);
+                    var.extend_from_slice(&out.total_variance[r.clone()]);
+                    truth.extend_from_slice(&prev_truth[r.clone()]);
+                    missing += prev_missing[r].iter().filter(|&&m| m > 0.5).count();
                 }
-                for (i, a) in alive.iter_mut().enumerate() {
-                    let f = env.task().done_flags(i);
-                    if f.terminated() || f.truncated() {
-                        *a = false;
-                    }
+            }
+            for (i, a) in alive.iter_mut().enumerate() {
+                let f = env.task().done_flags(i);
+                if f.terminated() || f.truncated() {
+                    *a = false;
                 }
-                let obs = env.observations();
-                prev_truth.clear();
-                prev_truth.extend_from_slice(obs.get(HEIGHTS_TRUE));
-                prev_missing.clear();
-                prev_missing.extend_from_slice(obs.get(HEIGHTS_MISSING));
-            },
-        );
+            }
+            let obs = env.observations();
+            prev_truth.clear();
+            prev_truth.extend_from_slice(obs.get(HEIGHTS_TRUE));
+            prev_missing.clear();
+            prev_missing.extend_from_slice(obs.get(HEIGHTS_MISSING));
+        });
         anyhow::ensure!(
             !truth.is_empty(),
             "calibration {} at {intensity}: every env ended before the warm-up was over",
@@ -203,6 +243,7 @@ pub fn evaluate(
             samples: truth.len(),
             missing_fraction: missing as f64 / truth.len() as f64,
             mean_total_variance: var.iter().map(|&v| v as f64).sum::<f64>() / var.len() as f64,
+            mean_true_height: truth.iter().map(|&v| v as f64).sum::<f64>() / truth.len() as f64,
             calibration: cal,
         });
         progress(preset, intensity);
@@ -221,6 +262,36 @@ pub fn evaluate(
         rows,
         noisy_variance_monotone,
     })
+}
+
+/// The teacher acts (mean actions on the env's critic group, the teacher's own normalised
+/// observation); the student runs its step on the same observation and its actions are dropped.
+struct TeacherDriven<'a> {
+    labels: &'a TeacherLabels,
+    student: StudentController,
+    tape: Tape,
+    scratch: Vec<f32>,
+}
+
+impl Controller for TeacherDriven<'_> {
+    fn act(&mut self, env: &TaskEnv, actions: &mut [f32]) {
+        self.scratch.resize(actions.len(), 0.0);
+        self.student.act(env, &mut self.scratch);
+        self.labels
+            .act(&mut self.tape, env.observations().get(CRITIC), actions);
+    }
+
+    fn reset(&mut self, mask: &[bool]) {
+        self.student.reset(mask);
+    }
+
+    fn name(&self) -> String {
+        "teacher driving, student observing".into()
+    }
+
+    fn output(&self) -> Option<&StepOutput> {
+        self.student.output()
+    }
 }
 
 /// The reliability diagram (observed against expected quantile level per row, with the diagonal) and,

@@ -32,6 +32,7 @@ use std::path::{Path, PathBuf};
 use plotters::prelude::*;
 use rand::RngExt;
 use serde::Serialize;
+use wary_policy::Student;
 use wary_policy::obs::{FEET, HEIGHTS_DIM, POINTS_PER_FOOT};
 use wary_rl::env::VecEnv;
 use wary_sim::glam::Vec2;
@@ -474,19 +475,18 @@ pub(crate) fn load_policy(
 pub(crate) fn build_env(
     task: &TaskConfig,
     labels: &TeacherLabels,
-    student: bool,
+    student: Option<&Student>,
     map: &wary_sim::terrain::TerrainMap,
     regions: &[NoiseRegion],
     seed: u64,
 ) -> anyhow::Result<TaskEnv> {
-    let spec = if student {
-        ObsSpec::student()
-    } else {
-        ObsSpec::teacher()
-    };
+    let spec = student.map_or_else(ObsSpec::teacher, ObsSpec::for_student);
     let mut env = TaskEnv::with_terrain(task.clone(), Some(map.clone()), spec, seed)?;
-    if student {
-        env.set_group_norm(false, labels.actor_norm());
+    if let Some(s) = student {
+        env.set_group_norm(
+            false,
+            labels.actor_norm_reading_mask(s.config().missing_input),
+        );
         env.set_group_norm(true, labels.critic_norm());
     }
     let bg = Background::Uniform(task.noise.presets.nominal);
@@ -592,7 +592,8 @@ pub fn evaluate(
                 max: [band_x[1], 1e4],
                 config: noisy.scaled(i),
             };
-            let mut env = build_env(&task, &labels, loaded.is_some(), &map, &[band], cfg.seed)?;
+            let s = loaded.as_ref().map(|c| &c.student);
+            let mut env = build_env(&task, &labels, s, &map, &[band], cfg.seed)?;
             let dt = env.task().policy_dt();
             report.protocol.policy_dt = dt;
             let snap = fig4_policy == Some(&p.name) && i == cfg.fig4_intensity;

@@ -365,7 +365,7 @@ pub fn evaluate(
         let mut env = build_env(
             &task,
             &labels,
-            loaded.is_some(),
+            loaded.as_ref().map(|c| &c.student),
             &box_map,
             &beyond,
             cfg.seed,
@@ -440,7 +440,7 @@ pub fn evaluate(
         let mut env = build_env(
             &task,
             &labels,
-            loaded.is_some(),
+            loaded.as_ref().map(|c| &c.student),
             &flat,
             &[cover_at(start_x)],
             cfg.seed,

@@ -102,7 +102,7 @@ pub fn build(cfg: &FinetuneStage, student: &Path) -> anyhow::Result<FinetuneRunn
         anyhow::anyhow!("{e} (distil one with `cargo run --release --example distill_student`)")
     })?;
     let seed = cfg.runner.seed;
-    let env = student_env(&cfg.task, &labels, seed)?;
+    let env = student_env(&cfg.task, &labels, student.config().missing_input, seed)?;
     let n = wary_rl::env::VecEnv::num_envs(&env);
     let mode = InferenceMode::configured(&student);
     let policy = FinetunePolicy::new(&student, &cfg.finetune, &mut stream(seed, streams::INIT))?;

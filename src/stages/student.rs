@@ -169,7 +169,13 @@ impl TeacherLabels {
     /// (it had learned to ignore them), and such students do not act correctly with this
     /// normalisation.
     pub fn actor_norm(&self) -> GroupNorm {
-        let dim = PROPRIO_DIM + HEIGHTS_DIM;
+        self.actor_norm_reading_mask(false)
+    }
+
+    /// [`TeacherLabels::actor_norm`] for a student that also reads the missing mask
+    /// ([`ObsSpec::student_reading_mask`]): the 208 mask columns pass through (0 or 1).
+    pub fn actor_norm_reading_mask(&self, missing: bool) -> GroupNorm {
+        let dim = PROPRIO_DIM + HEIGHTS_DIM * if missing { 2 } else { 1 };
         let mut g = GroupNorm::from_normalizer(
             &self.ctrl.norm,
             toff::PROPRIO[0]..toff::PROPRIO[0] + PROPRIO_DIM,
@@ -203,15 +209,17 @@ impl TeacherLabels {
     }
 }
 
-/// The students' env: the stage's task with the students' observation groups, normalised with the
-/// teacher's statistics.
+/// The students' env: the stage's task with the students' observation groups (with the missing mask
+/// if `missing`, [`ObsSpec::student_reading_mask`]), normalised with the teacher's statistics.
 pub fn student_env(
     task: &TaskConfig,
     labels: &TeacherLabels,
+    missing: bool,
     seed: u64,
 ) -> anyhow::Result<TaskEnv> {
-    let mut env = TaskEnv::new(task.clone(), ObsSpec::student(), seed)?;
-    env.set_group_norm(false, labels.actor_norm());
+    let spec = ObsSpec::student_reading_mask(missing);
+    let mut env = TaskEnv::new(task.clone(), spec, seed)?;
+    env.set_group_norm(false, labels.actor_norm_reading_mask(missing));
     env.set_group_norm(true, labels.critic_norm());
     Ok(env)
 }
@@ -441,7 +449,7 @@ pub fn distill(
     let mut scfg = cfg.student.clone();
     scfg.variance_input = variant == Variant::Uncertainty;
     let seed = cfg.seed;
-    let mut env = student_env(&cfg.task, &labels, seed)?;
+    let mut env = student_env(&cfg.task, &labels, scfg.missing_input, seed)?;
     let n = env.num_envs();
     let student = Student::new(&scfg, &mut stream(seed, 0x57d))?;
     let distiller = Distiller::new(cfg.distill.clone(), &student, n)?;
@@ -469,7 +477,10 @@ pub fn distill(
         );
     }
     std::fs::write(dir.join("distill.toml"), toml::to_string(cfg)?)?;
-    crate::cli::write_json(&dir.join(NORM_FILE), &labels.actor_norm())?;
+    crate::cli::write_json(
+        &dir.join(NORM_FILE),
+        &labels.actor_norm_reading_mask(scfg.missing_input),
+    )?;
     let csv_path = dir.join("distill_metrics.csv");
     let mut rows: Vec<DistillRow> = std::fs::read_to_string(&csv_path)
         .map(|t| {
@@ -497,7 +508,10 @@ pub fn distill(
     inference.set_threads(cfg.distill.num_threads);
     let mut tape = Tape::new();
     let (da, dc) = (env.spec().actor_dim(), env.spec().critic_dim());
-    let mut buf = ChunkBuffers::new(t_len, n);
+    // [h~] or [h~ | mask]: what the student's encoder reads, the env's actor columns after o_p
+    let hi = st.student.config().height_input();
+    debug_assert_eq!(da, PROPRIO_DIM + hi);
+    let mut buf = ChunkBuffers::new(t_len, n, hi);
     let mut teacher_a = vec![0.0f32; n * ACTION_DIM];
     let mut exec = vec![0.0f32; n * ACTION_DIM];
     let mut starts = vec![true; n];
@@ -525,8 +539,7 @@ pub fn distill(
                 let r = t * n + i;
                 buf.proprio[r * PROPRIO_DIM..(r + 1) * PROPRIO_DIM]
                     .copy_from_slice(&a[..PROPRIO_DIM]);
-                buf.heights[r * HEIGHTS_DIM..(r + 1) * HEIGHTS_DIM]
-                    .copy_from_slice(&a[PROPRIO_DIM..]);
+                buf.heights[r * hi..(r + 1) * hi].copy_from_slice(&a[PROPRIO_DIM..]);
                 buf.privileged[r * PRIVILEGED_DIM..(r + 1) * PRIVILEGED_DIM]
                     .copy_from_slice(&c[toff::PRIVILEGED[0]..toff::PRIVILEGED[0] + PRIVILEGED_DIM]);
                 buf.resets[r] = if starts[i] { 1.0 } else { 0.0 };
@@ -536,7 +549,7 @@ pub fn distill(
             buf.teacher[t * n * ACTION_DIM..(t + 1) * n * ACTION_DIM].copy_from_slice(&teacher_a);
             st.state.reset(&starts);
             let p = &buf.proprio[t * n * PROPRIO_DIM..(t + 1) * n * PROPRIO_DIM];
-            let h = &buf.heights[t * n * HEIGHTS_DIM..(t + 1) * n * HEIGHTS_DIM];
+            let h = &buf.heights[t * n * hi..(t + 1) * n * hi];
             let out = inference.step(&st.student, &mut st.state, p, h, mode, &mut st.rng)?;
             for i in 0..n {
                 let use_teacher = beta > 0.0 && st.rng.random::<f32>() < beta;
@@ -646,11 +659,12 @@ struct ChunkBuffers {
 }
 
 impl ChunkBuffers {
-    fn new(t: usize, n: usize) -> Self {
+    /// Buffers of `t` steps × `n` envs for height inputs of `hi` values per env.
+    fn new(t: usize, n: usize, hi: usize) -> Self {
         let r = t * n;
         Self {
             proprio: vec![0.0; r * PROPRIO_DIM],
-            heights: vec![0.0; r * HEIGHTS_DIM],
+            heights: vec![0.0; r * hi],
             true_heights: vec![0.0; r * HEIGHTS_DIM],
             privileged: vec![0.0; r * PRIVILEGED_DIM],
             teacher: vec![0.0; r * ACTION_DIM],

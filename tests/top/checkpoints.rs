@@ -98,11 +98,14 @@ fn every_shipped_student_loads_and_runs_a_short_episode() {
         let mut env = TaskEnv::with_terrain(
             eval_task(&labels.stage.task, n),
             Some(map),
-            ObsSpec::student(),
+            ObsSpec::for_student(&ctrl.student),
             0,
         )
         .unwrap();
-        env.set_group_norm(false, labels.actor_norm());
+        env.set_group_norm(
+            false,
+            labels.actor_norm_reading_mask(ctrl.student.config().missing_input),
+        );
         env.set_group_norm(true, labels.critic_norm());
         env.refresh();
         let starts = vec![(c, 0.0), (c + Vec2::new(0.0, 1.0), 0.0)];
@@ -134,7 +137,7 @@ fn every_shipped_student_loads_and_runs_a_short_episode() {
 
 #[test]
 fn calibration_rows_count_every_point_of_the_counted_steps() {
-    use wary::eval::calibration::{CalibrationConfig, evaluate, plot_reliability};
+    use wary::eval::calibration::{CalibrationConfig, Driver, evaluate, plot_reliability};
     use wary_sim::noise::NoisePreset;
     let teacher = shipped("checkpoints/teacher");
     let dir = std::env::temp_dir().join(format!("wary-calibration-{}", std::process::id()));
@@ -181,6 +184,30 @@ fn calibration_rows_count_every_point_of_the_counted_steps() {
         missing.missing_fraction
     );
     assert_eq!(clean.missing_fraction, 0.0);
+    // The teacher drives by default: every row walks the same trajectories, only the student's
+    // input differs. When the (untrained) student drives, its noisy input changes where it goes.
+    assert_eq!(c.driver, Driver::Teacher);
+    for row in &r.rows {
+        assert_eq!(row.samples, clean.samples, "{row:?}");
+        assert_eq!(row.mean_true_height, clean.mean_true_height, "{row:?}");
+    }
+    let s = evaluate(
+        &CalibrationConfig {
+            driver: Driver::Student,
+            ..c.clone()
+        },
+        &teacher,
+        &file,
+        &mut |_, _| {},
+    )
+    .unwrap();
+    assert!(
+        s.rows
+            .iter()
+            .any(|row| row.mean_true_height != s.rows[0].mean_true_height),
+        "{:?}",
+        s.rows
+    );
     plot_reliability(&dir.join("reliability.png"), &r).unwrap();
     assert!(
         std::fs::metadata(dir.join("reliability.png"))

@@ -1,6 +1,8 @@
 //! The sim → rl adapter: observation layouts, the final observation of ended episodes.
 
-use wary::env::{HEIGHTS_TRUE, ObsSpec, PRIVILEGED, PROPRIO, Part, TaskEnv};
+use wary::env::{
+    HEIGHTS_MISSING, HEIGHTS_NOISY, HEIGHTS_TRUE, ObsSpec, PRIVILEGED, PROPRIO, Part, TaskEnv,
+};
 use wary_rl::env::{ACTOR, CRITIC, VecEnv};
 use wary_sim::task::TaskConfig;
 use wary_sim::terrain::TerrainConfig;
@@ -62,6 +64,40 @@ fn policy_and_sim_layouts_agree() {
     for p in Part::ALL {
         assert_eq!(o.dim(p.name()), Some(p.dim()), "group {}", p.name());
     }
+}
+
+#[test]
+fn a_student_reading_the_mask_gets_it_after_the_noisy_heights() {
+    use wary_policy::obs::{HEIGHTS_DIM, PROPRIO_DIM};
+    let mut task = tiny_task();
+    task.noise.weights = wary_sim::noise::PresetWeights {
+        nominal: 0.0,
+        offset: 0.0,
+        noisy: 0.0,
+        missing: 1.0,
+    };
+    task.noise.intensity_min = 1.0;
+    let env = TaskEnv::new(task, ObsSpec::student_reading_mask(true), 0).unwrap();
+    let o = env.observations();
+    assert_eq!(o.dim(ACTOR), Some(PROPRIO_DIM + 2 * HEIGHTS_DIM));
+    assert_eq!(
+        ObsSpec::student_reading_mask(false),
+        ObsSpec::student(),
+        "without the mask: the students' groups"
+    );
+    let mut missing = 0.0;
+    for i in 0..env.num_envs() {
+        let row = o.row(ACTOR, i);
+        assert_eq!(&row[..PROPRIO_DIM], o.row(PROPRIO, i));
+        assert_eq!(&row[PROPRIO_DIM..][..HEIGHTS_DIM], o.row(HEIGHTS_NOISY, i));
+        assert_eq!(&row[PROPRIO_DIM + HEIGHTS_DIM..], o.row(HEIGHTS_MISSING, i));
+        missing += o.row(HEIGHTS_MISSING, i).iter().sum::<f32>();
+    }
+    // the missing preset at full intensity everywhere (90 % of the points): the mask says so
+    assert!(
+        missing > 0.5 * (env.num_envs() * HEIGHTS_DIM) as f32,
+        "{missing}"
+    );
 }
 
 #[test]

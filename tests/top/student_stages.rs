@@ -69,6 +69,20 @@ fn distil_and_finetune_tiny_students() {
         }
     }
     assert!(action_changed, "PPO did not change the action net");
+    // A student reading the scan's missing mask goes through both stages the same way.
+    let mut dm = d.clone();
+    dm.student.missing_input = true;
+    let masked = root.join("masked");
+    let mdir = masked.join("distill_uncertainty");
+    distill(&dm, Variant::Uncertainty, &mdir, false).unwrap();
+    let st = Student::load(mdir.join(STUDENT_FILE)).unwrap();
+    assert!(st.config().missing_input);
+    let fm = FinetuneStage {
+        students: masked.clone(),
+        ..f.clone()
+    };
+    let runner = finetune(&fm, Variant::Uncertainty, &masked.join("finetune"), false).unwrap();
+    assert_eq!(runner.iteration(), 2);
     // Stage 3 refuses the empirical normaliser (the inputs are fixed by distillation).
     let mut bad = f.clone();
     bad.runner.empirical_normalization = true;

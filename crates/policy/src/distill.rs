@@ -120,7 +120,8 @@ pub struct DistillBatch<'a> {
     pub envs: usize,
     /// Proprioception `[T·B, 133]`.
     pub proprio: &'a [f32],
-    /// Noisy heights the student sees `[T·B, 208]`.
+    /// Noisy heights the student sees `[T·B, 208]` (`[T·B, 416]` = `[h~ | mask]` for a student with
+    /// `missing_input`).
     pub heights: &'a [f32],
     /// True heights `[T·B, 208]` (reconstruction target).
     pub true_heights: &'a [f32],
@@ -138,18 +139,18 @@ pub struct DistillBatch<'a> {
 }
 
 impl DistillBatch<'_> {
-    fn check(&self) -> Result<()> {
+    fn check(&self, height_input: usize) -> Result<()> {
         let r = self.steps * self.envs;
         for (name, data, dim) in [
             ("proprio", self.proprio, PROPRIO_DIM),
-            ("heights", self.heights, HEIGHTS_DIM),
+            ("heights", self.heights, height_input),
             ("true_heights", self.true_heights, HEIGHTS_DIM),
             ("privileged", self.privileged, PRIVILEGED_DIM),
             ("teacher_actions", self.teacher_actions, ACTION_DIM),
             ("resets", self.resets, 1),
             (
                 "variance",
-                self.variance.unwrap_or(self.heights),
+                self.variance.unwrap_or(self.true_heights),
                 HEIGHTS_DIM,
             ),
         ] {
@@ -307,7 +308,7 @@ impl Distiller {
         student: &mut Student,
         batch: &DistillBatch<'a>,
     ) -> Result<DistillLosses> {
-        batch.check()?;
+        batch.check(student.config().height_input())?;
         let b = batch.envs;
         if self.hidden.dims()[1] != b {
             return Err(bad(
@@ -339,7 +340,7 @@ impl Distiller {
             };
             let (p, h, th) = (
                 take(batch.proprio, PROPRIO_DIM),
-                take(batch.heights, HEIGHTS_DIM),
+                take(batch.heights, student.config().height_input()),
                 take(batch.true_heights, HEIGHTS_DIM),
             );
             let (s, a, r) = (
@@ -453,7 +454,8 @@ impl Distiller {
                 }
                 let sl = |x: &'a [f32], dim: usize| step_rows(x, t, b, dim);
                 let op = g.input_slice(sl(batch.proprio, PROPRIO_DIM), [b, PROPRIO_DIM]);
-                let ht = g.input_slice(sl(batch.heights, HEIGHTS_DIM), [b, HEIGHTS_DIM]);
+                let hi = student.config().height_input();
+                let ht = g.input_slice(sl(batch.heights, hi), [b, hi]);
                 let bv = student.belief_step(
                     &mut g,
                     op,

@@ -39,8 +39,14 @@ use crate::obs::{ACTION_DIM, HEIGHTS_DIM, PROPRIO_DIM, TEACHER_OBS_DIM};
 use crate::student::{Dropout, Student};
 use crate::teacher::{check_log_std, check_widths};
 
-/// The raw actor observation the [`BeliefEnv`] reads from its inner env: `[o_p | noisy heights]`.
+/// The raw actor observation the [`BeliefEnv`] reads from its inner env: `[o_p | noisy heights]`
+/// (a student with `missing_input` reads `[o_p | h~ | mask]`, [`raw_actor_dim`]).
 pub const RAW_ACTOR_DIM: usize = PROPRIO_DIM + HEIGHTS_DIM;
+
+/// The raw actor width `student` reads: `133 + 208`, or `133 + 416` with `missing_input`.
+pub fn raw_actor_dim(student: &Student) -> usize {
+    PROPRIO_DIM + student.config().height_input()
+}
 
 /// Settings of [`FinetunePolicy`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -264,8 +270,8 @@ impl BeliefObserver {
         self.student.config().action_input()
     }
 
-    /// One step: `proprio: [N, 133]`, `heights: [N, 208]` → `out: [N, obs_dim]`; advances the GRU
-    /// states.
+    /// One step: `proprio: [N, 133]`, `heights: [N, 208]` (`[N, 416]` = `[h~ | mask]` with
+    /// `missing_input`) → `out: [N, obs_dim]`; advances the GRU states.
     ///
     /// # Errors
     /// If an observation is not finite (nothing is updated).
@@ -303,15 +309,17 @@ impl BeliefObserver {
         Ok(())
     }
 
-    /// [`BeliefObserver::observe`] on raw rows `[N, 133 + 208]` = `[o_p | noisy heights]`.
+    /// [`BeliefObserver::observe`] on raw rows `[N, 133 + 208]` = `[o_p | noisy heights]` (`[N, 133 +
+    /// 416]` with `missing_input`).
     ///
     /// # Errors
     /// As [`BeliefObserver::observe`].
     pub fn observe_raw(&mut self, raw: &[f32], out: &mut [f32]) -> Result<()> {
         let n = self.state.num_envs();
+        let hi = self.student.config().height_input();
         let mut p = Vec::with_capacity(n * PROPRIO_DIM);
-        let mut h = Vec::with_capacity(n * HEIGHTS_DIM);
-        for row in raw.chunks_exact(RAW_ACTOR_DIM) {
+        let mut h = Vec::with_capacity(n * hi);
+        for row in raw.chunks_exact(PROPRIO_DIM + hi) {
             p.extend_from_slice(&row[..PROPRIO_DIM]);
             h.extend_from_slice(&row[PROPRIO_DIM..]);
         }
@@ -342,12 +350,18 @@ impl<E: VecEnv> BeliefEnv<E> {
     pub fn new(inner: E, observer: BeliefObserver) -> Result<Self> {
         let n = inner.num_envs();
         let o = inner.observations();
-        if o.dim(ACTOR) != Some(RAW_ACTOR_DIM) {
+        let raw = raw_actor_dim(observer.student());
+        if o.dim(ACTOR) != Some(raw) {
             return Err(bad(
                 "env.actor",
                 format!(
-                    "{:?} features, expected [o_p | h~] = {RAW_ACTOR_DIM}",
-                    o.dim(ACTOR)
+                    "{:?} features, the student reads {}= {raw}",
+                    o.dim(ACTOR),
+                    if observer.student().config().missing_input {
+                        "[o_p | h~ | mask] "
+                    } else {
+                        "[o_p | h~] "
+                    }
                 ),
             ));
         }
@@ -607,7 +621,7 @@ impl Policy for UnfrozenPolicy {
         &mut self.store
     }
     fn actor_dim(&self) -> usize {
-        RAW_ACTOR_DIM
+        raw_actor_dim(&self.student)
     }
     fn critic_dim(&self) -> usize {
         TEACHER_OBS_DIM
@@ -618,7 +632,8 @@ impl Policy for UnfrozenPolicy {
     fn hidden_dim(&self) -> usize {
         self.student.members() * self.student.hidden()
     }
-    /// `obs: [T·B, 341]` time-major with `mem` (required: this policy is recurrent).
+    /// `obs: [T·B, 341]` (`[T·B, 549]` with `missing_input`) time-major with `mem` (required: this
+    /// policy is recurrent).
     ///
     /// # Panics
     /// Without a [`Memory`].
@@ -645,7 +660,7 @@ impl Policy for UnfrozenPolicy {
             }
             let x = g.slice_rows(obs, t * b, b);
             let op = g.slice(x, 0, PROPRIO_DIM);
-            let ht = g.slice(x, PROPRIO_DIM, HEIGHTS_DIM);
+            let ht = g.slice(x, PROPRIO_DIM, s.config().height_input());
             let bv = s.belief_step(g, op, ht, h, 1, &mut Dropout::Off, &[], false);
             h = bv.hidden;
             let var = s.config().variance_input.then(|| {

@@ -162,17 +162,15 @@ pub struct StudentInference {
     threads: usize,
 }
 
-fn check_inputs(proprio: &[f32], heights: &[f32], n: usize) -> Result<()> {
+fn check_inputs(student: &Student, proprio: &[f32], heights: &[f32], n: usize) -> Result<()> {
+    let hi = student.config().height_input();
     assert!(
-        proprio.len() == n * PROPRIO_DIM && heights.len() == n * HEIGHTS_DIM,
-        "student step: proprio of {} and heights of {} values for {n} envs × ({PROPRIO_DIM}, {HEIGHTS_DIM})",
+        proprio.len() == n * PROPRIO_DIM && heights.len() == n * hi,
+        "student step: proprio of {} and heights of {} values for {n} envs × ({PROPRIO_DIM}, {hi})",
         proprio.len(),
         heights.len()
     );
-    for (what, data, dim) in [
-        ("proprio", proprio, PROPRIO_DIM),
-        ("heights", heights, HEIGHTS_DIM),
-    ] {
+    for (what, data, dim) in [("proprio", proprio, PROPRIO_DIM), ("heights", heights, hi)] {
         if let Some(i) = data.iter().position(|v| !v.is_finite()) {
             return Err(Error::NonFinite {
                 what: what.into(),
@@ -195,7 +193,8 @@ impl StudentInference {
         self.threads = threads;
     }
 
-    /// One control step for the `N` envs of `state`: `proprio: [N, 133]`, `heights: [N, 208]` (noisy);
+    /// One control step for the `N` envs of `state`: `proprio: [N, 133]`, `heights: [N, 208]` (noisy;
+    /// `[N, 416]` = `[h~ | mask]` for a student with `missing_input`);
     /// masks for `mode` are sampled from `rng` into reused buffers. Updates `state`.
     ///
     /// # Errors
@@ -214,7 +213,7 @@ impl StudentInference {
         rng: &mut (impl Rng + ?Sized),
     ) -> Result<&StepOutput> {
         let n = state.num_envs();
-        check_inputs(proprio, heights, n)?;
+        check_inputs(student, proprio, heights, n)?;
         let d = mode.passes();
         let mut masks = std::mem::take(&mut self.masks);
         match mode {
@@ -255,7 +254,7 @@ impl StudentInference {
         passes: usize,
         masks: PassMasks<'_>,
     ) -> Result<&StepOutput> {
-        check_inputs(proprio, heights, state.num_envs())?;
+        check_inputs(student, proprio, heights, state.num_envs())?;
         self.run(
             student,
             state,
@@ -319,7 +318,7 @@ impl StudentInference {
         let mut g = self.tape.no_grad(student.params());
         g.set_par(crate::par(self.threads));
         let op = g.input_slice(proprio, [n, PROPRIO_DIM]);
-        let ht = g.input_slice(heights, [n, HEIGHTS_DIM]);
+        let ht = g.input_slice(heights, [n, student.config().height_input()]);
         let h0 = g.input_slice(state.h.data(), [k, n, h]);
         let bv = student.belief_step(&mut g, op, ht, h0, passes, &mut dropout, &self.tile, false);
         let var = student.variance_input(&mut g, &bv, pred);
@@ -420,7 +419,20 @@ pub fn naive_step(
     let (k, hs, bd) = (c.members, c.gru_hidden, c.belief_dim());
     let (bh, dh) = (c.belief_hidden, c.decoder_hidden);
     let ext_layers = c.extero_hidden.len() + 1;
-    let le = mlp(student, "extero", ext_layers, heights, FEET * n);
+    // the per-foot rows of the encoder: 52 heights, then their 52 mask values if read
+    let per_foot = c.extero_input();
+    let ppf = HEIGHTS_DIM / FEET;
+    let mut rows = Vec::with_capacity(FEET * n * per_foot);
+    for e in 0..n {
+        let row = &heights[e * c.height_input()..(e + 1) * c.height_input()];
+        for f in 0..FEET {
+            rows.extend_from_slice(&row[f * ppf..(f + 1) * ppf]);
+            if c.missing_input {
+                rows.extend_from_slice(&row[HEIGHTS_DIM + f * ppf..HEIGHTS_DIM + (f + 1) * ppf]);
+            }
+        }
+    }
+    let le = mlp(student, "extero", ext_layers, &rows, FEET * n);
     let gin = c.gru_input();
     let mut x = vec![0.0; n * gin];
     for e in 0..n {

@@ -92,6 +92,12 @@ pub struct StudentConfig {
     pub variance_input: bool,
     /// Range of the decoders' log-variances `s = log σ²` (clamped before use, eq. 1 and 3).
     pub log_var: LogVarRange,
+    /// The per-foot encoder also reads the scan's missing mask (1 = missing), so that a missing
+    /// point, filled with `wary_sim::noise::MISSING_FILL` = 0 m, is not read as flat ground at the
+    /// foot's height (ours, not in the paper). The student's height input is then `[h~ | mask]`,
+    /// `2 × 208` values per env, and the encoder `104 → 80 → 60` per foot. `false` (the reference
+    /// architecture of the benches): `h~` only.
+    pub missing_input: bool,
 }
 
 impl Default for StudentConfig {
@@ -109,6 +115,7 @@ impl Default for StudentConfig {
             activation: Activation::Elu,
             variance_input: true,
             log_var: LogVarRange::default(),
+            missing_input: false,
         }
     }
 }
@@ -161,6 +168,21 @@ impl StudentConfig {
             }
             other => bad("student.log_var", other.to_string()),
         })
+    }
+
+    /// Values of the height input per env: `208` (`h~`), or `416` (`[h~ | mask]`) with
+    /// [`StudentConfig::missing_input`].
+    pub fn height_input(&self) -> usize {
+        if self.missing_input {
+            2 * HEIGHTS_DIM
+        } else {
+            HEIGHTS_DIM
+        }
+    }
+
+    /// Inputs of the per-foot encoder: `52`, or `104` with [`StudentConfig::missing_input`].
+    pub fn extero_input(&self) -> usize {
+        self.height_input() / FEET
     }
 
     /// The belief (and extero feature) size `4·extero_out`.
@@ -283,7 +305,7 @@ impl Student {
         let extero = Mlp::new(
             &mut store,
             "extero",
-            &layers(POINTS_PER_FOOT, &cfg.extero_hidden, cfg.extero_out),
+            &layers(cfg.extero_input(), &cfg.extero_hidden, cfg.extero_out),
             a,
             i,
             i,
@@ -385,10 +407,20 @@ impl Student {
             .collect()
     }
 
-    /// The per-foot extero encoder: `heights: [B, 208]` → `l_e: [B, 4·extero_out]`.
+    /// The per-foot extero encoder: `heights: [B, 208]` (or `[B, 416]` = `[h~ | mask]` with
+    /// [`StudentConfig::missing_input`]) → `l_e: [B, 4·extero_out]`. Foot `f` reads its 52 points
+    /// (and their 52 mask values).
     pub fn extero_features(&self, g: &mut Graph, heights: Var) -> Var {
         let b = g.shape(heights).rows();
-        let x = g.reshape(heights, [FEET * b, POINTS_PER_FOOT]);
+        let x = if self.cfg.missing_input {
+            let h = g.slice(heights, 0, HEIGHTS_DIM);
+            let h = g.reshape(h, [FEET * b, POINTS_PER_FOOT]);
+            let m = g.slice(heights, HEIGHTS_DIM, HEIGHTS_DIM);
+            let m = g.reshape(m, [FEET * b, POINTS_PER_FOOT]);
+            g.concat(&[h, m])
+        } else {
+            g.reshape(heights, [FEET * b, POINTS_PER_FOOT])
+        };
         let e = self.extero.forward(g, x);
         g.reshape(e, [b, self.cfg.belief_dim()])
     }
@@ -505,7 +537,8 @@ impl Student {
 
     /// One batched belief step of all `M = K·D` passes (see the module docs).
     ///
-    /// `proprio: [B, 133]`, `heights: [B, 208]` (noisy), `h: [K, B, H]`; `tile` the row indices of
+    /// `proprio: [B, 133]`, `heights: [B, 208]` (noisy; `[B, 416]` = `[h~ | mask]` with
+    /// [`StudentConfig::missing_input`]), `h: [K, B, H]`; `tile` the row indices of
     /// [`tile_indices`] for `(K, passes, B)` (unused when `passes == 1`); `decode_privileged` adds the
     /// privileged decoder (needed by the distillation loss only).
     ///
@@ -526,12 +559,13 @@ impl Student {
     ) -> BeliefVars {
         let (k, hs, bd) = (self.cfg.members, self.cfg.gru_hidden, self.cfg.belief_dim());
         let b = g.shape(proprio).rows();
+        let hi = self.cfg.height_input();
         assert!(passes >= 1, "Student::belief_step: passes must be ≥ 1");
         assert!(
             g.shape(proprio).cols() == PROPRIO_DIM
-                && g.shape(heights).dims() == [b, HEIGHTS_DIM]
+                && g.shape(heights).dims() == [b, hi]
                 && g.shape(h).dims() == [k, b, hs],
-            "Student::belief_step: proprio {:?}, heights {:?}, hidden {:?} do not fit [B, {PROPRIO_DIM}], [B, {HEIGHTS_DIM}], [{k}, B, {hs}]",
+            "Student::belief_step: proprio {:?}, heights {:?}, hidden {:?} do not fit [B, {PROPRIO_DIM}], [B, {hi}], [{k}, B, {hs}]",
             g.shape(proprio),
             g.shape(heights),
             g.shape(h)

@@ -31,9 +31,38 @@ fn tiny() -> StudentConfig {
 }
 
 fn inputs(n: usize, seed: u64) -> (Vec<f32>, Vec<f32>) {
+    inputs_for(&tiny(), n, seed)
+}
+
+/// Random proprio and heights; with `missing_input` a 0/1 mask after the heights (missing points
+/// filled with 0, as the sim fills them).
+fn inputs_for(cfg: &StudentConfig, n: usize, seed: u64) -> (Vec<f32>, Vec<f32>) {
     let mut r = ChaCha8Rng::seed_from_u64(seed);
     let p = Tensor::randn([n, PROPRIO_DIM], &mut r).into_vec();
-    let h = Tensor::randn([n, HEIGHTS_DIM], &mut r).into_vec();
+    let mut h = Tensor::randn([n, HEIGHTS_DIM], &mut r).into_vec();
+    if cfg.missing_input {
+        let m: Vec<f32> = (0..n * HEIGHTS_DIM)
+            .map(|_| {
+                if rand::RngExt::random::<f32>(&mut r) < 0.3 {
+                    1.0
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let mut both = Vec::with_capacity(n * 2 * HEIGHTS_DIM);
+        for e in 0..n {
+            let row = e * HEIGHTS_DIM..(e + 1) * HEIGHTS_DIM;
+            both.extend(
+                h[row.clone()]
+                    .iter()
+                    .zip(&m[row.clone()])
+                    .map(|(z, k)| z * (1.0 - k)),
+            );
+            both.extend_from_slice(&m[row]);
+        }
+        h = both;
+    }
     (p, h)
 }
 
@@ -109,7 +138,7 @@ fn batched_equals_naive(cfg: StudentConfig) {
     let mut inf = StudentInference::new();
     let mut masks = MaskBuffers::default();
     for step in 0..3 {
-        let (p, h) = inputs(n, 10 + step);
+        let (p, h) = inputs_for(&cfg, n, 10 + step);
         masks.sample(&s, d, n, &mut r);
         let a = inf
             .step_with_masks(&s, &mut st_a, &p, &h, d, masks.as_masks())
@@ -133,7 +162,7 @@ fn batched_equals_naive(cfg: StudentConfig) {
         assert!(a.total_variance.iter().all(|v| *v > 0.0));
     }
     // deterministic: dropout off, one pass per member
-    let (p, h) = inputs(n, 99);
+    let (p, h) = inputs_for(&cfg, n, 99);
     let a = inf
         .step(&s, &mut st_a, &p, &h, InferenceMode::Deterministic, &mut r)
         .unwrap()
@@ -150,6 +179,65 @@ fn batched_step_equals_the_naive_loop() {
         dropout_passes: 4,
         ..StudentConfig::default()
     });
+}
+
+#[test]
+fn batched_step_equals_the_naive_loop_when_reading_the_missing_mask() {
+    batched_equals_naive(StudentConfig {
+        missing_input: true,
+        ..tiny()
+    });
+}
+
+#[test]
+fn the_missing_mask_widens_the_encoder_and_changes_the_belief() {
+    let cfg = StudentConfig {
+        missing_input: true,
+        ..tiny()
+    };
+    assert_eq!((cfg.height_input(), cfg.extero_input()), (416, 104));
+    let mut r = ChaCha8Rng::seed_from_u64(4);
+    let s = Student::new(&cfg, &mut r).unwrap();
+    let p = s.params();
+    assert_eq!(p.get(p.id("extero.0.weight").unwrap()).dims(), [8, 104]);
+    // the same heights (a missing point reads 0 m), with and without the mask saying so
+    let n = 2;
+    let (pr, h) = inputs_for(&cfg, n, 5);
+    let mut cleared = h.clone();
+    for e in 0..n {
+        cleared[e * 416 + 208..(e + 1) * 416].fill(0.0);
+    }
+    assert_ne!(h, cleared, "the draw has missing points");
+    let step = |x: &[f32]| {
+        let mut st = StudentState::new(&s, n);
+        StudentInference::new()
+            .step(
+                &s,
+                &mut st,
+                &pr,
+                x,
+                InferenceMode::Deterministic,
+                &mut ChaCha8Rng::seed_from_u64(0),
+            )
+            .unwrap()
+            .belief_mean
+            .clone()
+    };
+    assert!(max_diff(&step(&h), &step(&cleared)) > 1e-4);
+    // a student built without it takes 208 values per env and rejects 416
+    let plain = Student::new(&tiny(), &mut r).unwrap();
+    let mut st = StudentState::new(&plain, n);
+    let wrong = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        let _ = StudentInference::new().step(
+            &plain,
+            &mut st,
+            &pr,
+            &h,
+            InferenceMode::Deterministic,
+            &mut ChaCha8Rng::seed_from_u64(0),
+        );
+    }));
+    assert!(wrong.is_err());
 }
 
 #[test]

@@ -587,3 +587,130 @@ fn minibatches_split_the_env_columns_and_step_once_each() {
         .contains("distill.num_minibatches")
     );
 }
+
+/// With the missing mask as input, distillation learns where the scan carries no information: each
+/// foot's true heights are its own `z_f ~ U(−1, 1)`; in half of the episodes the last foot's points are
+/// missing (filled with 0 m, mask 1, as the sim does). The predicted variance of those points ends at
+/// least 5× that of the observed feet (whose heights the scan gives to σ = 0.02).
+#[test]
+fn the_missing_mask_lets_the_variance_flag_missing_points() {
+    use wary_policy::obs::{FEET, POINTS_PER_FOOT};
+    let (b, t_len) = (16, 8);
+    let cfg = StudentConfig {
+        missing_input: true,
+        ..tiny()
+    };
+    let hi = cfg.height_input();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut student = Student::new(&cfg, &mut rng).unwrap();
+    let mut dist = Distiller::new(
+        DistillConfig {
+            learning_rate: 3e-3,
+            ..DistillConfig::default()
+        },
+        &student,
+        b,
+    )
+    .unwrap();
+    // per env: (z per foot, last foot missing, step)
+    let draw = |rng: &mut ChaCha8Rng| -> ([f32; FEET], bool, usize) {
+        let mut z = [0.0; FEET];
+        z.iter_mut().for_each(|v| *v = rng.random_range(-1.0..1.0));
+        (z, rng.random::<bool>(), 0)
+    };
+    let fill =
+        |e: &([f32; FEET], bool, usize), rng: &mut ChaCha8Rng, h: &mut [f32], th: &mut [f32]| {
+            for f in 0..FEET {
+                for k in 0..POINTS_PER_FOOT {
+                    let j = f * POINTS_PER_FOOT + k;
+                    th[j] = e.0[f];
+                    let missing = e.1 && f == FEET - 1;
+                    let n: f32 = rand_distr::Distribution::sample(&rand_distr::StandardNormal, rng);
+                    h[j] = if missing { 0.0 } else { e.0[f] + QUIET * n };
+                    h[HEIGHTS_DIM + j] = if missing { 1.0 } else { 0.0 };
+                }
+            }
+        };
+    let mut envs: Vec<_> = (0..b).map(|_| draw(&mut rng)).collect();
+    let r = t_len * b;
+    let (mut p, mut h, mut th, s, a, mut resets) = (
+        vec![0.0; r * PROPRIO_DIM],
+        vec![0.0; r * hi],
+        vec![0.0; r * HEIGHTS_DIM],
+        vec![0.0; r * PRIVILEGED_DIM],
+        vec![0.0; r * ACTION_DIM],
+        vec![0.0; r],
+    );
+    for _ in 0..300 {
+        for t in 0..t_len {
+            for (j, e) in envs.iter_mut().enumerate() {
+                let i = t * b + j;
+                resets[i] = if e.2 == 0 { 1.0 } else { 0.0 };
+                p[i * PROPRIO_DIM] = 1.0;
+                fill(
+                    e,
+                    &mut rng,
+                    &mut h[i * hi..(i + 1) * hi],
+                    &mut th[i * HEIGHTS_DIM..(i + 1) * HEIGHTS_DIM],
+                );
+                e.2 += 1;
+                if e.2 == EPISODE {
+                    *e = draw(&mut rng);
+                }
+            }
+        }
+        let batch = DistillBatch {
+            steps: t_len,
+            envs: b,
+            proprio: &p,
+            heights: &h,
+            true_heights: &th,
+            privileged: &s,
+            teacher_actions: &a,
+            resets: &resets,
+            variance: None,
+        };
+        dist.step(&mut student, &batch).unwrap();
+    }
+    // fresh episodes with the last foot missing: variance per foot from step 2 on
+    let n = 16;
+    let mut st = StudentState::new(&student, n);
+    let mut inf = StudentInference::new();
+    let eval: Vec<_> = (0..n).map(|_| (draw(&mut rng).0, true, 0)).collect();
+    let (pe, mut he, mut the) = (
+        {
+            let mut v = vec![0.0; n * PROPRIO_DIM];
+            v.iter_mut().step_by(PROPRIO_DIM).for_each(|x| *x = 1.0);
+            v
+        },
+        vec![0.0; n * hi],
+        vec![0.0; n * HEIGHTS_DIM],
+    );
+    let mode = InferenceMode::configured(&student);
+    let (mut seen, mut unseen) = (0.0f64, 0.0f64);
+    for t in 0..6 {
+        for (j, e) in eval.iter().enumerate() {
+            fill(
+                e,
+                &mut rng,
+                &mut he[j * hi..(j + 1) * hi],
+                &mut the[j * HEIGHTS_DIM..(j + 1) * HEIGHTS_DIM],
+            );
+        }
+        let out = inf
+            .step(&student, &mut st, &pe, &he, mode, &mut rng)
+            .unwrap();
+        if t >= 2 {
+            for row in out.total_variance.chunks_exact(HEIGHTS_DIM) {
+                let last = (FEET - 1) * POINTS_PER_FOOT;
+                seen += row[..last].iter().map(|&v| v as f64).sum::<f64>() / last as f64;
+                unseen +=
+                    row[last..].iter().map(|&v| v as f64).sum::<f64>() / POINTS_PER_FOOT as f64;
+            }
+        }
+    }
+    eprintln!(
+        "mean total variance: observed feet {seen:.4}, missing foot {unseen:.4} (summed over rows)"
+    );
+    assert!(unseen >= 5.0 * seen, "missing {unseen} vs observed {seen}");
+}
