@@ -7,7 +7,8 @@
 //!
 //! Writes the runner's `metrics.csv`, TensorBoard events, `learning_curve.png`, checkpoints and the
 //! fine-tuned `student.safetensors` into `--out` (default `runs/finetune_<variant>`), and
-//! `finetune_curves.png` with the return of both variants when the other run is beside it.
+//! `finetune_curves.png` with the return of both variants when the other run is beside it (or at
+//! `--compare-with DIR`).
 
 use std::path::{Path, PathBuf};
 
@@ -37,6 +38,10 @@ struct Args {
     /// Where the distilled students are (overrides `students`).
     #[arg(long)]
     students: Option<PathBuf>,
+    /// The other variant's run directory, drawn beside this one in `finetune_curves.png` (default:
+    /// `finetune_<other variant>` beside `--out`).
+    #[arg(long)]
+    compare_with: Option<PathBuf>,
     /// Threads (default: every core).
     #[arg(long)]
     threads: Option<usize>,
@@ -91,11 +96,19 @@ fn main() -> anyhow::Result<()> {
         Variant::Uncertainty => Variant::Baseline,
         Variant::Baseline => Variant::Uncertainty,
     };
-    let other_dir = out
-        .parent()
-        .unwrap_or(Path::new("."))
-        .join(format!("finetune_{}", other.name()));
+    let other_dir = args.compare_with.clone().unwrap_or_else(|| {
+        out.parent()
+            .unwrap_or(Path::new("."))
+            .join(format!("finetune_{}", other.name()))
+    });
     let (mine, theirs) = (returns(&out), returns(&other_dir));
+    if !theirs.is_empty() {
+        eprintln!(
+            "finetune_curves.png: the {} curve is {}",
+            other.name(),
+            other_dir.join("metrics.csv").display()
+        );
+    }
     let mut series = vec![Series {
         label: args.variant.name(),
         points: &mine,

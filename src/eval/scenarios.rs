@@ -718,6 +718,8 @@ pub fn write_animations(
         let map = report
             .map(&rec.scenario)
             .ok_or_else(|| anyhow::anyhow!("no terrain recorded for {}", rec.scenario))?;
+        // 80 frames keep a 20 s trial's animation under 2 MB (100 made 2.1 MB)
+        let stride = rec.frames.len().div_ceil(80).max(1);
         let spec = GifSpec {
             title: format!(
                 "{}: {} ({})",
@@ -729,8 +731,9 @@ pub fn write_animations(
             y: (y0 - 2.0, y0 + 2.0),
             z,
             grid: map.grid(),
-            stride: rec.frames.len().div_ceil(100).max(1),
-            delay_ms: 200,
+            stride,
+            // real time: one frame per `stride` policy steps of 20 ms
+            delay_ms: 20 * stride as u32,
             variance_max: 0.05,
         };
         let gif = out.join(format!("{}.gif", rec.scenario));
