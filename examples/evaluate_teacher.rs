@@ -21,7 +21,6 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use wary::cli::{RunArgs, write_json};
-use wary::env::GroupNorm;
 use wary::env::{ObsSpec, TaskEnv};
 use wary::eval::{
     Command, Controller, StudentController, TeacherController, TrialRecord, eval_task, kind_map,
@@ -126,20 +125,19 @@ fn jittered(n: usize, xy: Vec2, yaw: f32, lateral: Vec2, rng: &mut ChaCha8Rng) -
         .collect()
 }
 
-/// The env of one scenario: the teacher's groups, or the student's (`norms`: its actor and critic
-/// normalisations with the teacher's input statistics, and its groups) with noise-free heights.
+/// The env of one scenario: the teacher's groups, or a student's (`student`: its groups, normalised
+/// with the teacher's input statistics) with noise-free heights.
 fn env_on(
     stage: &TeacherStage,
     map: TerrainMap,
     n: usize,
     seed: u64,
-    norms: Option<&(GroupNorm, GroupNorm, ObsSpec)>,
+    student: Option<&(ObsSpec, TeacherLabels)>,
 ) -> anyhow::Result<TaskEnv> {
-    let spec = norms.map_or_else(ObsSpec::teacher, |n| n.2.clone());
+    let spec = student.map_or_else(ObsSpec::teacher, |s| s.0.clone());
     let mut env = TaskEnv::with_terrain(eval_task(&stage.task, n), Some(map), spec, seed)?;
-    if let Some((actor, critic, _)) = norms {
-        env.set_group_norm(false, actor.clone());
-        env.set_group_norm(true, critic.clone());
+    if let Some((_, labels)) = student {
+        labels.normalize_student_env(&mut env);
         for i in 0..n {
             let f = env.task_mut().noise_field_mut(i);
             f.set_background(Background::Uniform(NoiseConfig::NONE));
@@ -181,7 +179,7 @@ fn main() -> anyhow::Result<()> {
     let stage = TeacherStage::load(&cfg_path).map_err(|e| {
         anyhow::anyhow!("{e} (the stage config the checkpoint was trained with; pass --config)")
     })?;
-    let (mut ctrl, norms): (Box<dyn Controller>, _) = match &args.student {
+    let (mut ctrl, student): (Box<dyn Controller>, _) = match &args.student {
         None => (
             Box::new(TeacherController::load(&args.checkpoint, &stage.teacher)?),
             None,
@@ -190,13 +188,8 @@ fn main() -> anyhow::Result<()> {
             let dir = args.checkpoint.parent().unwrap_or(Path::new("."));
             let labels = TeacherLabels::load(dir)?;
             let ctrl = StudentController::load(path, args.trials, args.run.seed)?;
-            let missing = ctrl.student.config().missing_input;
-            let norms = (
-                labels.actor_norm_reading_mask(missing),
-                labels.critic_norm(),
-                ObsSpec::student_reading_mask(missing),
-            );
-            (Box::new(ctrl), Some(norms))
+            let spec = ObsSpec::for_student(&ctrl.student);
+            (Box::new(ctrl), Some((spec, labels)))
         }
     };
     let evaluated = args.student.as_ref().unwrap_or(&args.checkpoint).clone();
@@ -209,7 +202,7 @@ fn main() -> anyhow::Result<()> {
     // Flat ground, forward 0.6 m/s.
     let flat = kind_map(TerrainKind::Flat, 1, 1, 8.0, 20.0, seed)?;
     let c = flat.tile_centre(0, 0) - Vec2::new(6.0, 0.0);
-    let mut env = env_on(&stage, flat.clone(), n, seed, norms.as_ref())?;
+    let mut env = env_on(&stage, flat.clone(), n, seed, student.as_ref())?;
     let starts = jittered(n, c, 0.0, Vec2::Y, &mut rng);
     let flat_recs = run_trials(
         &mut env,
@@ -278,7 +271,7 @@ fn main() -> anyhow::Result<()> {
         let map = kind_map(kind, 10, 3, 8.0, 8.0, seed)?;
         let c = map.tile_centre(level, 0);
         let goal = c + Vec2::new(0.0, 16.0);
-        let mut env = env_on(&stage, map, n, seed, norms.as_ref())?;
+        let mut env = env_on(&stage, map, n, seed, student.as_ref())?;
         let starts = jittered(n, c, std::f32::consts::FRAC_PI_2, Vec2::X, &mut rng);
         let cmds: Vec<Command> = starts
             .iter()
@@ -328,7 +321,7 @@ fn main() -> anyhow::Result<()> {
         let c = map.tile_centre(0, 0) - Vec2::new(6.0, 0.0);
         let x0 = c.x + 3.0;
         paint_box(&mut map, x0, x0 + width, -1e3, 1e3, height, true);
-        let mut env = env_on(&stage, map.clone(), n, seed, norms.as_ref())?;
+        let mut env = env_on(&stage, map.clone(), n, seed, student.as_ref())?;
         let starts = jittered(n, c, 0.0, Vec2::Y, &mut rng);
         let recs = run_trials(
             &mut env,

@@ -161,11 +161,7 @@ pub fn evaluate(
         let noise: NoiseConfig = task.noise.presets.get(preset).scaled(intensity);
         let spec = ObsSpec::for_student(&loaded.student);
         let mut env = TaskEnv::new(task.clone(), spec, cfg.seed)?;
-        env.set_group_norm(
-            false,
-            labels.actor_norm_reading_mask(loaded.student.config().missing_input),
-        );
-        env.set_group_norm(true, labels.critic_norm());
+        labels.normalize_student_env(&mut env);
         for i in 0..n {
             let f = env.task_mut().noise_field_mut(i);
             f.set_background(Background::Uniform(noise));

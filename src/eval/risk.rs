@@ -482,12 +482,8 @@ pub(crate) fn build_env(
 ) -> anyhow::Result<TaskEnv> {
     let spec = student.map_or_else(ObsSpec::teacher, ObsSpec::for_student);
     let mut env = TaskEnv::with_terrain(task.clone(), Some(map.clone()), spec, seed)?;
-    if let Some(s) = student {
-        env.set_group_norm(
-            false,
-            labels.actor_norm_reading_mask(s.config().missing_input),
-        );
-        env.set_group_norm(true, labels.critic_norm());
+    if student.is_some() {
+        labels.normalize_student_env(&mut env);
     }
     let bg = Background::Uniform(task.noise.presets.nominal);
     for i in 0..env.num_envs() {

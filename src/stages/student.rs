@@ -29,7 +29,7 @@ use wary_rl::rng::{RngState, stream};
 use wary_sim::config::Validate;
 use wary_sim::task::TaskConfig;
 
-use crate::env::{GroupNorm, HEIGHTS_TRUE, ObsSpec, TaskEnv};
+use crate::env::{GroupNorm, HEIGHTS_TRUE, ObsSpec, Part, TaskEnv};
 use crate::eval::TeacherController;
 use crate::plot::{PALETTE, Panel, Series, panel_chart};
 use crate::stages::teacher::TeacherStage;
@@ -193,6 +193,15 @@ impl TeacherLabels {
         g
     }
 
+    /// Normalise a students' env ([`ObsSpec::student_reading_mask`]) with the teacher's statistics:
+    /// the actor group as [`TeacherLabels::actor_norm_reading_mask`] of what the group holds, the
+    /// critic group as [`TeacherLabels::critic_norm`].
+    pub fn normalize_student_env(&self, env: &mut TaskEnv) {
+        let missing = env.spec().actor.contains(&Part::HeightsMissing);
+        env.set_group_norm(false, self.actor_norm_reading_mask(missing));
+        env.set_group_norm(true, self.critic_norm());
+    }
+
     /// Critic normalisation: the teacher's whole normaliser (its observation layout).
     pub fn critic_norm(&self) -> GroupNorm {
         let d = self.ctrl.norm.dim();
@@ -219,8 +228,7 @@ pub fn student_env(
 ) -> anyhow::Result<TaskEnv> {
     let spec = ObsSpec::student_reading_mask(missing);
     let mut env = TaskEnv::new(task.clone(), spec, seed)?;
-    env.set_group_norm(false, labels.actor_norm_reading_mask(missing));
-    env.set_group_norm(true, labels.critic_norm());
+    labels.normalize_student_env(&mut env);
     Ok(env)
 }
 

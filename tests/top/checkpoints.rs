@@ -102,11 +102,7 @@ fn every_shipped_student_loads_and_runs_a_short_episode() {
             0,
         )
         .unwrap();
-        env.set_group_norm(
-            false,
-            labels.actor_norm_reading_mask(ctrl.student.config().missing_input),
-        );
-        env.set_group_norm(true, labels.critic_norm());
+        labels.normalize_student_env(&mut env);
         env.refresh();
         let starts = vec![(c, 0.0), (c + Vec2::new(0.0, 1.0), 0.0)];
         let recs = run_trials(

@@ -172,21 +172,12 @@ impl Checkpoint {
     /// error.
     pub fn overlay_params(&self, store: &mut ParamStore) -> Result<()> {
         let mut found = Vec::with_capacity(self.tensors.len());
-        for (name, t) in &self.tensors {
+        for name in self.tensors.keys() {
             let id = store.id(name).ok_or_else(|| Error::UnexpectedTensor {
                 path: self.path.clone(),
                 name: name.clone(),
             })?;
-            let dims = store.get(id).dims();
-            if t.dims() != dims {
-                return Err(Error::ShapeMismatch {
-                    path: self.path.clone(),
-                    name: name.clone(),
-                    expected: dims.to_vec(),
-                    found: t.dims().to_vec(),
-                });
-            }
-            found.push((id, t));
+            found.push((id, self.tensor_shaped(name, store.get(id).dims())?));
         }
         for (id, t) in found {
             store.get_mut(id).data_mut().copy_from_slice(t.data());
