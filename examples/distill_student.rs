@@ -73,6 +73,8 @@ fn main() -> anyhow::Result<()> {
         // Held-out episodes per noise preset (wary::eval::calibration): calibration.json, reliability.png.
         let c = CalibrationConfig {
             driver: args.calibration_driver,
+            // The noise the student trained on.
+            persistence_cell: cfg.task.noise.persistence_cell,
             ..CalibrationConfig::default()
         };
         let bar = indicatif::ProgressBar::new(c.rows.len() as u64);

@@ -52,6 +52,10 @@ use wary::eval::risk::{PolicyKind, PolicySpec, RiskConfig, evaluate, plot_fig4, 
 struct Args {
     #[command(flatten)]
     run: RunArgs,
+    /// Side of the world cells the scan noise stays fixed in for a trial (m; 0 = new noise every step).
+    /// Default: the students' training noise (`configs/distill.toml`).
+    #[arg(long, default_value_t = wary::eval::STUDENT_PERSISTENCE_CELL)]
+    persistence_cell: f32,
     /// The teacher directory (`teacher.safetensors`, `teacher.toml`).
     #[arg(long, default_value = "checkpoints/teacher")]
     teacher: PathBuf,
@@ -109,6 +113,7 @@ fn main() -> anyhow::Result<()> {
         seed: args.run.seed,
         fig4_intensity,
         fig4_policies: vec![FT_U.into(), BC_U.into()],
+        persistence_cell: args.persistence_cell,
         ..RiskConfig::default()
     };
     let policies: Vec<PolicySpec> = [

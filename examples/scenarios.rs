@@ -33,6 +33,10 @@ use wary::eval::scenarios::{ScenarioConfig, evaluate, plot_scenarios, write_anim
 struct Args {
     #[command(flatten)]
     run: RunArgs,
+    /// Side of the world cells the scan noise stays fixed in for a trial (m; 0 = new noise every step).
+    /// Default: the students' training noise (`configs/distill.toml`).
+    #[arg(long, default_value_t = wary::eval::STUDENT_PERSISTENCE_CELL)]
+    persistence_cell: f32,
     /// The teacher directory (`teacher.safetensors`, `teacher.toml`).
     #[arg(long, default_value = "checkpoints/teacher")]
     teacher: PathBuf,
@@ -95,6 +99,7 @@ fn main() -> anyhow::Result<()> {
         trials: args.trials,
         seed: args.run.seed,
         frames_policy,
+        persistence_cell: args.persistence_cell,
         ..ScenarioConfig::default()
     };
     let bar = indicatif::ProgressBar::new((policies.len() * 2) as u64);

@@ -63,6 +63,9 @@ pub struct CalibrationConfig {
     pub seed: u64,
     /// (preset, intensity) rows.
     pub rows: Vec<(NoisePreset, f32)>,
+    /// Side of the world cells the scan noise is tied to for a whole episode (m; `0`: new noise every
+    /// step): the students' training noise, [`crate::eval::STUDENT_PERSISTENCE_CELL`] by default.
+    pub persistence_cell: f32,
 }
 
 impl Default for CalibrationConfig {
@@ -80,6 +83,7 @@ impl Default for CalibrationConfig {
             steps: 200,
             seed: 1_000_003,
             rows,
+            persistence_cell: crate::eval::STUDENT_PERSISTENCE_CELL,
         }
     }
 }
@@ -145,6 +149,7 @@ pub fn evaluate(
     let loaded = StudentController::load(student, cfg.envs, cfg.seed)?;
     let n = cfg.envs;
     let mut task = eval_task(&labels.stage.task, n);
+    task.noise.persistence_cell = cfg.persistence_cell;
     let dt = task.physics.dt * task.physics.decimation as f32;
     let total = cfg.warmup + cfg.steps;
     task.termination.episode_seconds = task

@@ -74,12 +74,16 @@ pub struct RiskConfig {
     pub fig4_policies: Vec<String>,
     /// Env of the Fig. 4 trial.
     pub fig4_env: usize,
+    /// Side of the world cells the scan noise is tied to for a whole episode (m; `0`: new noise every
+    /// step): the students' training noise, [`crate::eval::STUDENT_PERSISTENCE_CELL`] by default.
+    pub persistence_cell: f32,
 }
 
 impl Default for RiskConfig {
     fn default() -> Self {
         Self {
             intensities: vec![0.0, 0.2, 0.4, 0.6, 0.8, 1.0],
+            persistence_cell: crate::eval::STUDENT_PERSISTENCE_CELL,
             trials: 20,
             steps: 1000,
             seed: 0,
@@ -520,6 +524,7 @@ pub fn evaluate(
     })?;
     let n = cfg.trials;
     let mut task = eval_task(&labels.stage.task, n);
+    task.noise.persistence_cell = cfg.persistence_cell;
     // No time-out inside a trial: a timed-out env would be reset to its spawn point mid-trial.
     let dt = task.physics.dt * task.physics.decimation as f32;
     task.termination.episode_seconds = task

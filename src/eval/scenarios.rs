@@ -60,12 +60,16 @@ pub struct ScenarioConfig {
     pub jitter_yaw: f32,
     /// Record the frames of trial 0 of this policy (the animations), if it is evaluated.
     pub frames_policy: Option<String>,
+    /// Side of the world cells the scan noise is tied to for a whole episode (m; `0`: new noise every
+    /// step): the students' training noise, [`crate::eval::STUDENT_PERSISTENCE_CELL`] by default.
+    pub persistence_cell: f32,
 }
 
 impl Default for ScenarioConfig {
     fn default() -> Self {
         Self {
             trials: 20,
+            persistence_cell: crate::eval::STUDENT_PERSISTENCE_CELL,
             seed: 0,
             speed: 0.6,
             box_height: 0.5,
@@ -285,6 +289,7 @@ pub fn evaluate(
     })?;
     let n = cfg.trials;
     let mut task = eval_task(&labels.stage.task, n);
+    task.noise.persistence_cell = cfg.persistence_cell;
     let dt = task.physics.dt * task.physics.decimation as f32;
     task.termination.episode_seconds = task
         .termination

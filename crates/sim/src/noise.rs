@@ -24,6 +24,11 @@
 //! decide missing and outliers, words 2 and 3 hold the bits of the three normals. Only 32-bit
 //! multiplies are involved, which vectorize on every SIMD instruction set. The index is taken modulo
 //! 2³² (the words repeat after 2³² points in one episode: 4.8 days of 208-point scans at 50 Hz).
+//!
+//! Persistent noise ([`RegionNoiseConfig::persistence_cell`] `> 0`) replaces the point's counter by a
+//! hash of the world cell its true position falls in: every read of that cell in the episode gets the
+//! same words, hence the same offset, jitter, outlier and missing flag, as in a fused elevation map
+//! whose errors do not go away by looking again.
 
 use glam::Vec2;
 use rand::{Rng, RngExt, SeedableRng};
@@ -324,6 +329,103 @@ pub enum PartitionShape {
     Voronoi,
 }
 
+/// One more region per episode, laid over a hazard near the robot's spawn (ours): with the random
+/// partition alone, a noisy or missing region covers a pit or a wall only where the two happen to
+/// meet, too rarely for caution under noise to pay in reinforcement learning. Drawn by
+/// [`NoiseField::draw_cover`] (the task calls it at every reset).
+///
+/// With probability `probability` an episode gets a square cover of side uniform in
+/// `[size_min, size_max]`, a preset drawn by `weights` at an intensity uniform in
+/// `[intensity_min, intensity_max]`. Its centre is the first of `SAMPLES` points drawn uniformly in
+/// the disc of radius `radius` around the spawn that is not traversable, or the first point if none
+/// is (so on a traversable tile the cover lies over safe ground, and caution is not free).
+/// `probability = 0` (default) draws nothing and leaves the field's random stream as without it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct HazardCover {
+    /// Chance per episode of a cover.
+    pub probability: f32,
+    /// Radius around the spawn searched for a hazard (m).
+    pub radius: f32,
+    /// Smallest side of the cover (m).
+    pub size_min: f32,
+    /// Largest side of the cover (m).
+    pub size_max: f32,
+    /// How often each preset is drawn for the cover.
+    pub weights: PresetWeights,
+    /// Lowest intensity of the cover.
+    pub intensity_min: f32,
+    /// Highest intensity of the cover.
+    pub intensity_max: f32,
+}
+
+impl HazardCover {
+    /// Points drawn around the spawn when looking for a hazard.
+    pub const SAMPLES: usize = 64;
+}
+
+impl Default for HazardCover {
+    /// Off; when turned on: covers of 1.5–3 m within 3 m of the spawn, missing or noisy (even odds)
+    /// at intensity 0.5–1.
+    fn default() -> Self {
+        HazardCover {
+            probability: 0.0,
+            radius: 3.0,
+            size_min: 1.5,
+            size_max: 3.0,
+            weights: PresetWeights {
+                nominal: 0.0,
+                offset: 0.0,
+                noisy: 0.5,
+                missing: 0.5,
+            },
+            intensity_min: 0.5,
+            intensity_max: 1.0,
+        }
+    }
+}
+
+impl HazardCover {
+    fn validate(&self) -> Result<(), SimError> {
+        probability("cover.probability", self.probability)?;
+        non_negative("cover.radius", self.radius)?;
+        positive("cover.size_min", self.size_min)?;
+        if self.size_max < self.size_min {
+            return Err(SimError::invalid(
+                "cover.size_max",
+                format!(
+                    "must be >= cover.size_min {}, got {}",
+                    self.size_min, self.size_max
+                ),
+            ));
+        }
+        for p in NoisePreset::ALL {
+            non_negative(&format!("cover.weights.{}", p.name()), self.weights.get(p))?;
+        }
+        if self.probability > 0.0
+            && NoisePreset::ALL
+                .iter()
+                .map(|&p| self.weights.get(p))
+                .sum::<f32>()
+                <= 0.0
+        {
+            return Err(SimError::invalid("cover.weights", "must not all be zero"));
+        }
+        probability("cover.intensity_min", self.intensity_min)?;
+        probability("cover.intensity_max", self.intensity_max)?;
+        if self.intensity_max < self.intensity_min {
+            return Err(SimError::invalid(
+                "cover.intensity_max",
+                format!(
+                    "must be >= cover.intensity_min {}, got {}",
+                    self.intensity_min, self.intensity_max
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// The region partition and the distribution the regions draw their configurations from.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -342,6 +444,14 @@ pub struct RegionNoiseConfig {
     pub intensity_max: f32,
     /// The presets' full-intensity values.
     pub presets: NoisePresets,
+    /// `0` (default): every read of a point draws new noise, so a policy that looks at the same
+    /// ground again sees fresh noise and averages it away over time. `c > 0`: the noise is tied to the
+    /// world cell of side `c` m the point's true position falls in, and stays the same for the whole
+    /// episode (a mis-mapped patch stays mis-mapped, an occluded cell stays missing), as in a real
+    /// elevation map; looking again reveals nothing more. See [`NoiseField::set_persistence_cell`].
+    pub persistence_cell: f32,
+    /// The per-episode cover over a hazard near the spawn (off by default).
+    pub cover: HazardCover,
 }
 
 impl Default for RegionNoiseConfig {
@@ -356,6 +466,8 @@ impl Default for RegionNoiseConfig {
             intensity_min: 0.0,
             intensity_max: 1.0,
             presets: NoisePresets::default(),
+            persistence_cell: 0.0,
+            cover: HazardCover::default(),
         }
     }
 }
@@ -387,6 +499,8 @@ impl Validate for RegionNoiseConfig {
         {
             return Err(SimError::invalid("weights", "must not all be zero"));
         }
+        non_negative("persistence_cell", self.persistence_cell)?;
+        self.cover.validate()?;
         probability("intensity_min", self.intensity_min)?;
         probability("intensity_max", self.intensity_max)?;
         if self.intensity_max < self.intensity_min {
@@ -437,6 +551,8 @@ pub enum RegionId {
     Fixed(usize),
     /// A cell of the random partition.
     Cell(i32, i32),
+    /// This episode's [`HazardCover`].
+    Cover,
     /// The uniform background.
     Uniform,
 }
@@ -451,6 +567,9 @@ pub enum RegionId {
 pub struct NoiseField {
     background: Background,
     fixed: Vec<NoiseRegion>,
+    /// This episode's hazard cover (below the fixed regions, above the background).
+    #[serde(default)]
+    cover: Option<NoiseRegion>,
     #[serde(with = "crate::snapshot::rng")]
     rng: ChaCha8Rng,
     key: u64,
@@ -458,6 +577,9 @@ pub struct NoiseField {
     point_key: u64,
     /// Points corrupted so far this episode (the index of the next point's words).
     draws: u64,
+    /// Side of the world cells persistent noise is tied to (m); `0` = new noise on every read.
+    #[serde(default)]
+    persistence_cell: f32,
     inv_size: Vec2,
     size: Vec2,
     phase: Vec2,
@@ -504,6 +626,18 @@ fn floor_small(v: f32) -> i32 {
     let t = v + MAGIC;
     let down = (t - MAGIC > v) as i32;
     (t.to_bits() as i32 - MAGIC.to_bits() as i32) - down
+}
+
+/// The index of the words of a point whose true world position is `(x, y)`, under persistent noise
+/// with cells of side `1 / inv_cell`: a hash of the cell's integer coordinates. Meaningless (but
+/// harmless) for `|x · inv_cell| ≥ 2²¹`.
+#[inline(always)]
+fn cell_index(x: f32, y: f32, inv_cell: f32) -> u32 {
+    let (cx, cy) = (
+        floor_small(x * inv_cell) as u32,
+        floor_small(y * inv_cell) as u32,
+    );
+    mix32(cx ^ cy.wrapping_mul(0x9e37_79b9).rotate_left(16))
 }
 
 /// The 32-bit finaliser of the per-point words (Wellons' `lowbias32`: two multiplies, three
@@ -675,26 +809,25 @@ impl LaneParams {
 }
 
 /// One chunk of [`NoiseField::corrupt_many`]: `CHUNK` points (padding lanes repeat a real point) with
-/// point indices `first, first + 1, ...`. Returns the noisy heights and the missing flags. The same
+/// point indices `idx` (`first, first + 1, ...`, or their cells' under persistent noise). Returns the noisy heights and the missing flags. The same
 /// operations as [`kernel`] and [`NoiseField::corrupt_prepared`], so bit-identical to them.
 #[inline(always)]
 fn noise_chunk<const PAIRS: bool>(
     grid: &HeightGrid,
     (t, isa): (&crate::gauss::Table, crate::simd::Isa),
     point_key: u64,
-    first: u64,
+    idx: &[u32; CHUNK],
     (x, y, truth): (&[f32; CHUNK], &[f32; CHUNK], &[f32; CHUNK]),
     p: &LaneParams,
     jitter: bool,
 ) -> ([f32; CHUNK], [bool; CHUNK]) {
     let keys = WordKeys::new(point_key);
-    let base0 = keys.base(first as u32);
-    let (step, mul) = (keys.mul.wrapping_mul(4), keys.mul);
+    let mul = keys.mul;
     // Words and their fields (vectorized 32-bit arithmetic).
     let (mut mb, mut ob) = ([0u32; CHUNK], [0u32; CHUNK]);
     let mut nb = [[0u32; CHUNK]; 3];
     for k in 0..CHUNK {
-        let b = base0.wrapping_add((k as u32).wrapping_mul(step));
+        let b = keys.base(idx[k]);
         let w0 = mix32(b);
         let w1 = mix32(b.wrapping_add(mul));
         let w2 = mix32(b.wrapping_add(mul.wrapping_mul(2)));
@@ -746,7 +879,7 @@ fn noise_chunk<const PAIRS: bool>(
     while tails != 0 {
         let k = tails.trailing_zeros() as usize;
         tails &= tails - 1;
-        let (w0, w1) = point_words(point_key, first.wrapping_add(k as u64));
+        let (w0, w1) = point_words(point_key, idx[k] as u64);
         let o = kernel(&p.lane(k), w0, w1, t);
         jx[k] = x[k] + o.dx;
         jy[k] = y[k] + o.dy;
@@ -803,16 +936,25 @@ fn unit(h: u64) -> f32 {
 
 impl NoiseField {
     /// A field for environment `env` of a run seeded `seed`, with its first episode already drawn.
+    ///
+    /// The noise is persistent if `background` is a random partition with a positive
+    /// [`RegionNoiseConfig::persistence_cell`]; [`NoiseField::set_background`] keeps that setting.
     pub fn new(background: Background, seed: u64, env: u64) -> Self {
+        let persistence_cell = match &background {
+            Background::Regions(c) => c.persistence_cell,
+            Background::Uniform(_) => 0.0,
+        };
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         rng.set_stream(env);
         let mut field = NoiseField {
             background,
             fixed: Vec::new(),
+            cover: None,
             rng,
             key: 0,
             point_key: 0,
             draws: 0,
+            persistence_cell,
             inv_size: Vec2::ONE,
             size: Vec2::ONE,
             phase: Vec2::ZERO,
@@ -824,8 +966,10 @@ impl NoiseField {
     }
 
     /// Start a new episode: draw a new partition (sizes, phase) and new region configurations, and
-    /// reset the clock. Fixed regions are kept.
+    /// reset the clock. Fixed regions are kept; the hazard cover is removed (see
+    /// [`NoiseField::draw_cover`]).
     pub fn reset_episode(&mut self) {
+        self.cover = None;
         self.key = self.rng.next_u64();
         self.point_key = splitmix(self.key ^ 0x243f_6a88_85a3_08d3);
         self.draws = 0;
@@ -872,6 +1016,93 @@ impl NoiseField {
         self.fixed.push(region);
     }
 
+    /// Tie the noise to world cells of side `cell` m for the whole episode (`0`: new noise on every
+    /// read); see [`RegionNoiseConfig::persistence_cell`].
+    ///
+    /// # Panics
+    /// If `cell` is negative or not finite.
+    #[track_caller]
+    pub fn set_persistence_cell(&mut self, cell: f32) {
+        assert!(
+            cell.is_finite() && cell >= 0.0,
+            "NoiseField::set_persistence_cell: cell must be finite and >= 0, got {cell}"
+        );
+        self.persistence_cell = cell;
+    }
+
+    /// The side of the cells persistent noise is tied to (m); `0` if the noise is new on every read.
+    pub fn persistence_cell(&self) -> f32 {
+        self.persistence_cell
+    }
+
+    /// The index of the words of the next point read at true world `(x, y)`.
+    #[inline(always)]
+    fn point_index(&self, x: f32, y: f32) -> u64 {
+        if self.persistence_cell > 0.0 {
+            cell_index(x, y, 1.0 / self.persistence_cell) as u64
+        } else {
+            self.draws
+        }
+    }
+
+    /// Draw this episode's [`HazardCover`] (the background's [`RegionNoiseConfig::cover`]) around the
+    /// spawn `centre`, `is_hazard(x, y)` telling non-traversable ground; call it after
+    /// [`NoiseField::reset_episode`]. Does nothing (and draws no random numbers) if the background is
+    /// not a random partition or the cover's probability is 0. Returns the cover, if any.
+    pub fn draw_cover(
+        &mut self,
+        centre: Vec2,
+        is_hazard: impl Fn(f32, f32) -> bool,
+    ) -> Option<NoiseRegion> {
+        let (c, presets) = match &self.background {
+            Background::Regions(r) if r.cover.probability > 0.0 => (r.cover, r.presets),
+            _ => return None,
+        };
+        self.cover = None;
+        if self.rng.random::<f32>() >= c.probability {
+            return None;
+        }
+        let mut at = None;
+        for _ in 0..HazardCover::SAMPLES {
+            let (u, a) = (self.rng.random::<f32>(), self.rng.random::<f32>());
+            let (s, co) = (std::f32::consts::TAU * a).sin_cos();
+            let p = centre + c.radius * u.sqrt() * Vec2::new(co, s);
+            let first = at.is_none();
+            if first {
+                at = Some(p);
+            }
+            if is_hazard(p.x, p.y) {
+                at = Some(p);
+                break;
+            }
+        }
+        let at = at.unwrap_or(centre);
+        let side = c.size_min + (c.size_max - c.size_min) * self.rng.random::<f32>();
+        let i = c.intensity_min + (c.intensity_max - c.intensity_min) * self.rng.random::<f32>();
+        let preset = c.weights.pick(self.rng.random::<f32>());
+        let mut config = presets.get(preset).scaled(i.clamp(0.0, 1.0));
+        let signs = self.rng.next_u32();
+        if signs & 1 == 1 {
+            config.z_offset = -config.z_offset;
+        }
+        if signs & 2 == 2 {
+            config.drift_rate = -config.drift_rate;
+        }
+        let h = 0.5 * side;
+        let region = NoiseRegion {
+            min: [at.x - h, at.y - h],
+            max: [at.x + h, at.y + h],
+            config,
+        };
+        self.cover = Some(region);
+        Some(region)
+    }
+
+    /// This episode's hazard cover, if any.
+    pub fn cover(&self) -> Option<&NoiseRegion> {
+        self.cover.as_ref()
+    }
+
     /// Remove all fixed regions.
     pub fn clear_fixed(&mut self) {
         self.fixed.clear();
@@ -900,6 +1131,11 @@ impl NoiseField {
             if r.contains(x, y) {
                 return RegionId::Fixed(k);
             }
+        }
+        if let Some(c) = &self.cover
+            && c.contains(x, y)
+        {
+            return RegionId::Cover;
         }
         match &self.background {
             Background::Uniform(_) => RegionId::Uniform,
@@ -958,6 +1194,7 @@ impl NoiseField {
     pub fn region_config(&self, region: RegionId) -> NoiseConfig {
         match (region, &self.background) {
             (RegionId::Fixed(k), _) => self.fixed[k].config,
+            (RegionId::Cover, _) => self.cover.map_or(NoiseConfig::NONE, |c| c.config),
             (RegionId::Uniform, Background::Uniform(c)) => *c,
             (RegionId::Cell(cx, cy), Background::Regions(c)) => {
                 let h = self.cell_hash(cx, cy);
@@ -1030,7 +1267,7 @@ impl NoiseField {
         y: f32,
         truth: f32,
     ) -> NoisyHeight {
-        let (w0, w1) = point_words(self.point_key, self.draws);
+        let (w0, w1) = point_words(self.point_key, self.point_index(x, y));
         self.draws += 1;
         let k = kernel(p, w0, w1, self.gauss);
         if k.missing {
@@ -1059,14 +1296,16 @@ impl NoiseField {
         s.slot.clear();
         s.slot.resize(n, 0);
         match &self.background {
-            Background::Uniform(_) if self.fixed.is_empty() => {
+            Background::Uniform(_) if self.fixed.is_empty() && self.cover.is_none() => {
                 let id = RegionId::Uniform;
                 s.regions.push((id, self.prepare(&self.region_config(id))));
                 s.used.push(0);
                 return;
             }
             Background::Regions(c)
-                if self.fixed.is_empty() && c.partition == PartitionShape::Rectangles =>
+                if self.fixed.is_empty()
+                    && self.cover.is_none()
+                    && c.partition == PartitionShape::Rectangles =>
             {
                 if self.rectangle_slots(xs, ys, s) {
                     return;
@@ -1198,6 +1437,12 @@ impl NoiseField {
         let first_params = LaneParams::splat(&regions[used[0] as usize].1);
         let (t, key) = (self.gauss, self.point_key);
         let isa = crate::simd::isa();
+        let persistent = self.persistence_cell > 0.0;
+        let inv_cell = if persistent {
+            1.0 / self.persistence_cell
+        } else {
+            0.0
+        };
         for c0 in (0..n).step_by(CHUNK) {
             let m = (n - c0).min(CHUNK);
             // The chunk's inputs; a short last chunk repeats its last point.
@@ -1225,15 +1470,19 @@ impl NoiseField {
                 }
                 p.blend(&sl, j, &regions[j as usize].1);
             }
-            let (out, miss) = noise_chunk::<PAIRS>(
-                grid,
-                (t, isa),
-                key,
-                first.wrapping_add(c0 as u64),
-                (&x, &y, &h),
-                &p,
-                jitter,
-            );
+            let mut idx = [0u32; CHUNK];
+            if persistent {
+                for k in 0..CHUNK {
+                    idx[k] = cell_index(x[k], y[k], inv_cell);
+                }
+            } else {
+                let first = first.wrapping_add(c0 as u64) as u32;
+                for k in 0..CHUNK {
+                    idx[k] = first.wrapping_add(k as u32);
+                }
+            }
+            let (out, miss) =
+                noise_chunk::<PAIRS>(grid, (t, isa), key, &idx, (&x, &y, &h), &p, jitter);
             if m == CHUNK {
                 // Fixed-size copies stay inline (a variable-length one is a `memcpy` call).
                 noisy[c0..c0 + CHUNK].copy_from_slice(&out);

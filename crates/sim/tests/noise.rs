@@ -8,8 +8,8 @@ use std::collections::HashMap;
 use glam::Vec2;
 use wary_sim::config::{Validate, from_toml_str};
 use wary_sim::noise::{
-    Background, NoiseConfig, NoiseField, NoisePreset, NoiseRegion, PartitionShape, PresetWeights,
-    RegionId, RegionNoiseConfig,
+    Background, HazardCover, NoiseConfig, NoiseField, NoisePreset, NoiseRegion, PartitionShape,
+    PresetWeights, RegionId, RegionNoiseConfig,
 };
 use wary_sim::terrain::HeightGrid;
 
@@ -418,6 +418,172 @@ fn seed_0_noise_samples_are_frozen() {
     assert_eq!(h, 13_066_694_794_531_914_101, "seed-0 noise stream changed");
 }
 
+/// Persistent noise: a cell reads the same every time in an episode (so re-reading averages nothing
+/// away), points in different cells draw independently with the configured statistics, and a new
+/// episode draws anew. Per-read noise (the default) differs between reads.
+#[test]
+fn persistent_noise_is_tied_to_world_cells_for_the_episode() {
+    let g = flat();
+    let cfg = NoiseConfig {
+        z_sigma: 0.1,
+        missing_prob: 0.3,
+        ..NoiseConfig::NONE
+    };
+    let regions = RegionNoiseConfig {
+        persistence_cell: 0.1,
+        weights: PresetWeights {
+            nominal: 1.0,
+            offset: 0.0,
+            noisy: 0.0,
+            missing: 0.0,
+        },
+        intensity_min: 1.0,
+        ..Default::default()
+    };
+    let mut f = NoiseField::new(Background::Regions(regions), 4, 0);
+    assert_eq!(f.persistence_cell(), 0.1);
+    // The background changes, the persistence stays (the evaluation's fixed bands rely on it).
+    f.set_background(Background::Uniform(cfg));
+    assert_eq!(f.persistence_cell(), 0.1);
+    // Cell centres on a 100 x 100 raster, read three times (twice within each cell).
+    let read = |f: &mut NoiseField, dx: f32| -> Vec<Option<f32>> {
+        (0..10_000)
+            .map(|k| {
+                let (x, y) = (
+                    -5.0 + 0.1 * (k % 100) as f32 + 0.05 + dx,
+                    -5.0 + 0.1 * (k / 100) as f32 + 0.05,
+                );
+                f.corrupt(&g, &cfg, x, y, 0.0)
+            })
+            .collect()
+    };
+    let first = read(&mut f, 0.0);
+    f.advance(1.0);
+    assert_eq!(read(&mut f, 0.0), first, "same cells, same noise");
+    assert_eq!(read(&mut f, 0.03), first, "same cells, other points");
+    let missing = first.iter().filter(|v| v.is_none()).count() as f64 / 1e4;
+    assert!((missing - 0.3).abs() < 0.02, "missing rate {missing}");
+    let z: Vec<f64> = first.iter().flatten().map(|&v| v as f64).collect();
+    let (m, s) = mean_std(&z);
+    assert!(
+        m.abs() < 0.005 && (s - 0.1).abs() < 0.005,
+        "mean {m}, std {s}"
+    );
+    f.reset_episode();
+    let next = read(&mut f, 0.0);
+    let same = next.iter().zip(&first).filter(|(a, b)| a == b).count();
+    assert!(same < 3_500, "{same} of 10,000 cells repeat after a reset");
+    // Per-read noise: the same points differ from one read to the next.
+    let mut f = uniform(cfg);
+    assert_eq!(f.persistence_cell(), 0.0);
+    let (a, b) = (read(&mut f, 0.0), read(&mut f, 0.0));
+    let same = a.iter().zip(&b).filter(|(a, b)| a == b).count();
+    assert!(same < 1_500, "{same} of 10,000 per-read points repeat");
+}
+
+fn covered(probability: f32) -> RegionNoiseConfig {
+    RegionNoiseConfig {
+        cover: HazardCover {
+            probability,
+            ..Default::default()
+        },
+        ..Default::default()
+    }
+}
+
+/// The hazard cover lies over a hazard within its radius of the spawn when there is one, over safe
+/// ground near the spawn when there is none, takes a preset and intensity from its own distribution,
+/// overrides the partition but not the fixed regions, is gone after a reset, comes with the
+/// configured probability, and draws nothing when off (the streams stay as without it).
+#[test]
+fn hazard_cover_lies_over_a_hazard_near_the_spawn() {
+    let spawn = Vec2::new(10.0, -3.0);
+    // A 0.5 m strip of hazard 2 m east of the spawn.
+    let strip = |x: f32, _: f32| (12.0..12.5).contains(&x);
+    let mut f = NoiseField::new(Background::Regions(covered(1.0)), 9, 2);
+    let mut presets = HashMap::new();
+    for episode in 0..200 {
+        f.reset_episode();
+        assert!(f.cover().is_none(), "a reset removes the cover");
+        let c = f.draw_cover(spawn, strip).expect("probability 1");
+        assert_eq!(f.cover(), Some(&c));
+        let centre = Vec2::new(0.5 * (c.min[0] + c.max[0]), 0.5 * (c.min[1] + c.max[1]));
+        let side = c.max[0] - c.min[0];
+        assert!((1.5..=3.0).contains(&side), "side {side}");
+        assert!((c.max[1] - c.min[1] - side).abs() < 1e-4, "square");
+        // 64 samples in a 3 m disc miss a 0.5 m strip 2 m away with probability (1 - 0.05)^64 ≈ 0.04.
+        if strip(centre.x, centre.y) {
+            presets.entry("hazard").and_modify(|n| *n += 1).or_insert(1);
+        }
+        assert!(
+            (centre - spawn).length() <= 3.0 + 1e-4,
+            "episode {episode}: {centre}"
+        );
+        assert_eq!(f.region_at(centre.x, centre.y), RegionId::Cover);
+        let cfg = f.config_at(centre.x, centre.y);
+        let noisy = NoiseConfig::preset(NoisePreset::Noisy);
+        let missing = NoiseConfig::preset(NoisePreset::Missing);
+        let i = if cfg.missing_prob > 0.2 {
+            presets
+                .entry("missing")
+                .and_modify(|n| *n += 1)
+                .or_insert(1);
+            cfg.missing_prob / missing.missing_prob
+        } else {
+            presets.entry("noisy").and_modify(|n| *n += 1).or_insert(1);
+            cfg.z_sigma / noisy.z_sigma
+        };
+        assert!((0.5 - 1e-4..=1.0 + 1e-4).contains(&i), "intensity {i}");
+    }
+    let hazard = presets["hazard"];
+    assert!(
+        (175..=200).contains(&hazard),
+        "{hazard} of 200 covers on the hazard"
+    );
+    let (m, n) = (presets["missing"], presets["noisy"]);
+    assert!(
+        (70..=130).contains(&m) && m + n == 200,
+        "{m} missing, {n} noisy"
+    );
+    // No hazard anywhere: the cover lies near the spawn, over safe ground.
+    f.reset_episode();
+    let c = f.draw_cover(spawn, |_, _| false).unwrap();
+    let centre = Vec2::new(0.5 * (c.min[0] + c.max[0]), 0.5 * (c.min[1] + c.max[1]));
+    assert!((centre - spawn).length() <= 3.0 + 1e-4);
+    // Fixed regions stay on top.
+    f.push_fixed(NoiseRegion {
+        min: [c.min[0] - 1.0, c.min[1] - 1.0],
+        max: [c.max[0] + 1.0, c.max[1] + 1.0],
+        config: NoiseConfig::NONE,
+    });
+    assert_eq!(f.region_at(centre.x, centre.y), RegionId::Fixed(0));
+    // Probability 0.3: about 30 % of episodes.
+    let mut f = NoiseField::new(Background::Regions(covered(0.3)), 9, 2);
+    let got = (0..1000)
+        .filter(|_| {
+            f.reset_episode();
+            f.draw_cover(spawn, strip).is_some()
+        })
+        .count();
+    assert!((250..=350).contains(&got), "{got} covers in 1000 episodes");
+    // Off: no cover and the same partition stream as a field that never asks.
+    let mut off = NoiseField::new(Background::Regions(covered(0.0)), 9, 2);
+    let mut plain = NoiseField::new(Background::Regions(RegionNoiseConfig::default()), 9, 2);
+    for _ in 0..10 {
+        off.reset_episode();
+        plain.reset_episode();
+        assert!(off.draw_cover(spawn, strip).is_none());
+        assert_eq!(off.cell_size(), plain.cell_size());
+        for k in 0..20 {
+            let id = RegionId::Cell(k, -k);
+            assert_eq!(off.region_config(id), plain.region_config(id));
+        }
+    }
+    // A uniform background never gets a cover.
+    let mut u = uniform(NoiseConfig::NONE);
+    assert!(u.draw_cover(spawn, |_, _| true).is_none());
+}
+
 #[test]
 fn bad_noise_configs_name_the_field() {
     let mut c = RegionNoiseConfig::default();
@@ -437,6 +603,22 @@ fn bad_noise_configs_name_the_field() {
         ..Default::default()
     };
     assert_eq!(c.validate().unwrap_err().field(), Some("region_size_min"));
+    let c = RegionNoiseConfig {
+        persistence_cell: -0.1,
+        ..Default::default()
+    };
+    assert_eq!(c.validate().unwrap_err().field(), Some("persistence_cell"));
+    let mut c = covered(0.5);
+    c.cover.size_max = 1.0;
+    assert_eq!(c.validate().unwrap_err().field(), Some("cover.size_max"));
+    let mut c = covered(1.5);
+    assert_eq!(c.validate().unwrap_err().field(), Some("cover.probability"));
+    c.cover.probability = 0.5;
+    c.cover.weights.missing = -1.0;
+    assert_eq!(
+        c.validate().unwrap_err().field(),
+        Some("cover.weights.missing")
+    );
     let c = RegionNoiseConfig {
         region_size_min: 3.0,
         region_size_max: 2.0,

@@ -386,6 +386,18 @@ fn batched_noise_equals_point_by_point_noise() {
         partition: wary_sim::noise::PartitionShape::Voronoi,
         ..Default::default()
     };
+    let persistent = RegionNoiseConfig {
+        persistence_cell: 0.1,
+        ..Default::default()
+    };
+    // A hazard cover in every episode, over x > 9 m (where most feet are).
+    let covered = RegionNoiseConfig {
+        cover: wary_sim::noise::HazardCover {
+            probability: 1.0,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
     // The foot rings (208 points per robot) and the base grid (187, not a multiple of the batch
     // passes' vector width, so padded).
     let feet_scanner = Scanner::new(ScanPattern::foot_rings());
@@ -399,6 +411,9 @@ fn batched_noise_equals_point_by_point_noise() {
             &feet,
         ),
         ("voronoi", voronoi, false, &feet_scanner, &feet),
+        ("persistent", persistent, false, &feet_scanner, &feet),
+        ("persistent + fixed", persistent, true, &feet_scanner, &feet),
+        ("covered", covered, false, &feet_scanner, &feet),
         (
             "rectangles + fixed",
             RegionNoiseConfig::default(),
@@ -429,6 +444,7 @@ fn batched_noise_equals_point_by_point_noise() {
                         config: NoiseConfig::preset(wary_sim::noise::NoisePreset::Noisy),
                     });
                 }
+                f.draw_cover(glam::Vec2::new(8.0, 8.0), |x, _| x > 9.0);
                 f.advance(2.5);
                 f
             })

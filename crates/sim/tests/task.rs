@@ -240,3 +240,80 @@ fn heading_and_goal_commands_turn_towards_the_target() {
     let c = task.command(0);
     assert!(c[2] > 0.3, "{c:?}");
 }
+
+/// With a hazard cover configured, every new episode (at construction and at each reset) lays one over
+/// the non-traversable ground near the env's spawn: on a pits-only map the covers are centred on a pit
+/// far more often than chance (the share of pit ground within the cover's radius of the spawns).
+#[test]
+fn every_episode_gets_a_hazard_cover_over_a_pit_near_the_spawn() {
+    use wary_sim::glam::Vec2;
+    use wary_sim::terrain::{TerrainKind, TerrainProportions};
+    let mut cfg = small(8);
+    cfg.terrain.proportions = TerrainProportions::only(TerrainKind::Pits);
+    cfg.terrain.tile_size = 8.0;
+    cfg.noise.cover.probability = 1.0;
+    cfg.termination.episode_seconds = 0.1;
+    let mut task = LocomotionTask::new(cfg, 5).unwrap();
+    // (cover centre, spawn) of every env's current episode.
+    let covers = |task: &mut LocomotionTask| -> Vec<(Vec2, Vec2)> {
+        (0..8)
+            .map(|i| {
+                let b = task.state(i).base_pos;
+                let c = task
+                    .noise_field_mut(i)
+                    .cover()
+                    .expect("a cover every episode");
+                (
+                    Vec2::new(0.5 * (c.min[0] + c.max[0]), 0.5 * (c.min[1] + c.max[1])),
+                    Vec2::new(b.x, b.y),
+                )
+            })
+            .collect()
+    };
+    let mut all = covers(&mut task);
+    let mut b = Buffers::new(8);
+    let actions = vec![0.0; 8 * 16];
+    for _ in 0..5 {
+        b.step(&mut task, &actions);
+    }
+    assert_eq!(task.stats().timeouts, 8, "every env was reset once");
+    let second = covers(&mut task);
+    assert!(
+        all.iter().zip(&second).all(|(a, b)| a.0 != b.0),
+        "new covers after the resets"
+    );
+    all.extend(second);
+    let grid = task.terrain().grid();
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let (mut on_pits, mut chance, mut dense) = (0, 0.0, 0);
+    for (c, spawn) in &all {
+        assert!(
+            c.distance(*spawn) <= 3.0 + 1e-3,
+            "cover {c} is {} m from its spawn",
+            c.distance(*spawn)
+        );
+        on_pits += !grid.is_traversable(c.x, c.y) as usize;
+        let pit = (0..500)
+            .filter(|_| {
+                let (r, a) = (
+                    3.0 * rng.random::<f32>().sqrt(),
+                    rng.random_range(0.0..6.283f32),
+                );
+                !grid.is_traversable(spawn.x + r * a.cos(), spawn.y + r * a.sin())
+            })
+            .count();
+        chance += pit as f64 / 500.0 / all.len() as f64;
+        // Where pits make up a tenth of the disc, 64 tries miss them with probability 0.9^64 ≈ 0.001.
+        if pit >= 50 {
+            dense += 1;
+            assert!(
+                !grid.is_traversable(c.x, c.y),
+                "cover {c} missed the pits ({pit} of 500)"
+            );
+        }
+    }
+    assert!(
+        dense >= 4 && on_pits as f64 / 16.0 > 2.0 * chance,
+        "{on_pits} of 16 covers centred on a pit; chance {chance:.3}"
+    );
+}

@@ -37,7 +37,7 @@ use crate::gait::{ActionMode, Ftg, GaitConfig, action_to_targets};
 use crate::noise::{Background, NoiseField, RegionNoiseConfig};
 use crate::robot::{NUM_JOINTS, NUM_LEGS, RobotConfig, RobotModel};
 use crate::scan::{ScanInput, ScanOutput, ScanPattern, Scanner};
-use crate::terrain::{TerrainConfig, TerrainMap, next_level, next_level_by_survival};
+use crate::terrain::{HeightGrid, TerrainConfig, TerrainMap, next_level, next_level_by_survival};
 use crate::world::{Contacts, Ground, PhysicsConfig, RobotState, RobotWorld};
 
 use obs::{HEIGHTS_DIM, PRIVILEGED, PRIVILEGED_DIM, PROPRIO, PROPRIO_DIM, Writer};
@@ -836,8 +836,13 @@ impl LocomotionTask {
                 ctx.reset(e, &mut g.world, r, false);
             }
         });
-        for f in &mut self.noise {
-            f.reset_episode();
+        let grid = self.terrain.grid();
+        for (f, e) in self
+            .noise
+            .iter_mut()
+            .zip(self.groups.iter().flat_map(|g| g.envs.iter()))
+        {
+            new_noise_episode(f, grid, e.spawn);
         }
     }
 
@@ -894,7 +899,7 @@ impl LocomotionTask {
             if !ended {
                 self.noise[i].advance(dt);
             } else if auto_reset || e.done.unhealthy() {
-                self.noise[i].reset_episode();
+                new_noise_episode(&mut self.noise[i], self.terrain.grid(), e.spawn);
             }
         }
         self.stats.steps += 1;
@@ -942,7 +947,7 @@ impl LocomotionTask {
         {
             if e.pending_reset {
                 e.pending_reset = false;
-                self.noise[i].reset_episode();
+                new_noise_episode(&mut self.noise[i], self.terrain.grid(), e.spawn);
             }
         }
         count
@@ -970,7 +975,7 @@ impl LocomotionTask {
         g.world.state(slot, &mut e.state);
         e.done = DoneFlags::default();
         e.pending_reset = false;
-        self.noise[i].reset_episode();
+        new_noise_episode(&mut self.noise[i], self.terrain.grid(), e.spawn);
     }
 
     /// Start a new episode in env `i` now, without a curriculum update (e.g. to quarantine an env whose
@@ -988,7 +993,7 @@ impl LocomotionTask {
         ctx.reset(e, &mut g.world, i % per, false);
         e.done = DoneFlags::default();
         e.pending_reset = false;
-        self.noise[i].reset_episode();
+        new_noise_episode(&mut self.noise[i], self.terrain.grid(), e.spawn);
     }
 
     /// Write all observations of the current state.
@@ -1433,4 +1438,13 @@ impl Ctx<'_> {
         wr.put("feet_air_time", e.air_time);
         wr.finish();
     }
+}
+
+/// A new noise episode for an env spawned at `spawn`: a new partition, then the hazard cover (if the
+/// noise config has one) over the non-traversable ground of `grid` near the spawn.
+fn new_noise_episode(field: &mut NoiseField, grid: &HeightGrid, spawn: Vec3) {
+    field.reset_episode();
+    field.draw_cover(Vec2::new(spawn.x, spawn.y), |x, y| {
+        !grid.is_traversable(x, y)
+    });
 }
