@@ -297,7 +297,7 @@ fn every_episode_gets_a_hazard_cover_over_a_pit_near_the_spawn() {
             .filter(|_| {
                 let (r, a) = (
                     3.0 * rng.random::<f32>().sqrt(),
-                    rng.random_range(0.0..6.283f32),
+                    rng.random_range(0.0..std::f32::consts::TAU),
                 );
                 !grid.is_traversable(spawn.x + r * a.cos(), spawn.y + r * a.sin())
             })
