@@ -9,8 +9,8 @@
 //! exact resume), `student.safetensors` + `student_norm.json` and `summary.json` into `--out`
 //! (default `runs/distill_<variant>`), then measures the calibration of the height reconstruction
 //! on held-out episodes per noise preset (`wary::eval::calibration`; `calibration.json`,
-//! `reliability.png`; `--no-calibration` skips it). Rerun only the calibration of a finished run with
-//! `--resume --iterations N` (N = its last iteration).
+//! `reliability.png`; `--no-calibration` skips it). `--calibration-only` measures only the calibration
+//! of the finished run in `--out` (its `student.safetensors`), without loading its checkpoints.
 
 use std::path::PathBuf;
 
@@ -46,6 +46,40 @@ struct Args {
     /// Who acts in the calibration episodes: the teacher (paired rows, the default) or the student.
     #[arg(long, value_enum, default_value = "teacher")]
     calibration_driver: Driver,
+    /// Only measure the calibration of the finished run in --out (its student.safetensors, under the
+    /// config's noise); no training.
+    #[arg(long, conflicts_with_all = ["resume", "no_calibration"])]
+    calibration_only: bool,
+}
+
+/// The held-out calibration of `student` (wary::eval::calibration): `calibration.json` and
+/// `reliability.png` in `out`; returns its part of the summary line.
+fn calibrate(
+    args: &Args,
+    cfg: &DistillStage,
+    out: &std::path::Path,
+    student: &std::path::Path,
+) -> anyhow::Result<String> {
+    let c = CalibrationConfig {
+        driver: args.calibration_driver,
+        // The noise the student trained on.
+        persistence_cell: cfg.task.noise.persistence_cell,
+        ..CalibrationConfig::default()
+    };
+    let bar = indicatif::ProgressBar::new(c.rows.len() as u64);
+    let report = calibration::evaluate(&c, &cfg.teacher, student, &mut |p, i| {
+        bar.inc(1);
+        bar.set_message(format!("calibration: {} i = {i}", p.name()));
+    })?;
+    bar.finish_and_clear();
+    write_json(&out.join("calibration.json"), &report)?;
+    calibration::plot_reliability(&out.join("reliability.png"), &report)?;
+    let nominal = report.row(NoisePreset::Nominal, 1.0);
+    Ok(format!(
+        "held out: nominal 90 % coverage {}, noisy variance rising with intensity: {}",
+        nominal.map_or("-".into(), |r| format!("{:.3}", r.calibration.coverage_90)),
+        report.noisy_variance_monotone
+    ))
 }
 
 fn main() -> anyhow::Result<()> {
@@ -65,32 +99,28 @@ fn main() -> anyhow::Result<()> {
         .build_global()?;
     let name = format!("distill_{}", args.variant.name());
     let out = args.run.out_dir(&name)?;
+    if args.calibration_only {
+        let student = out.join(wary::stages::student::STUDENT_FILE);
+        anyhow::ensure!(
+            student.exists(),
+            "--calibration-only: {} does not exist (no finished run in {})",
+            student.display(),
+            out.display()
+        );
+        let cal = calibrate(&args, &cfg, &out, &student)?;
+        println!(
+            "{} student {}: {cal}",
+            args.variant.name(),
+            student.display()
+        );
+        return Ok(());
+    }
     let s = distill(&cfg, args.variant, &out, args.resume)?;
     write_json(&out.join("summary.json"), &s)?;
     let cal = if args.no_calibration {
         String::new()
     } else {
-        // Held-out episodes per noise preset (wary::eval::calibration): calibration.json, reliability.png.
-        let c = CalibrationConfig {
-            driver: args.calibration_driver,
-            // The noise the student trained on.
-            persistence_cell: cfg.task.noise.persistence_cell,
-            ..CalibrationConfig::default()
-        };
-        let bar = indicatif::ProgressBar::new(c.rows.len() as u64);
-        let report = calibration::evaluate(&c, &cfg.teacher, &s.student, &mut |p, i| {
-            bar.inc(1);
-            bar.set_message(format!("calibration: {} i = {i}", p.name()));
-        })?;
-        bar.finish_and_clear();
-        write_json(&out.join("calibration.json"), &report)?;
-        calibration::plot_reliability(&out.join("reliability.png"), &report)?;
-        let nominal = report.row(NoisePreset::Nominal, 1.0);
-        format!(
-            "; held out: nominal 90 % coverage {}, noisy variance rising with intensity: {}",
-            nominal.map_or("-".into(), |r| format!("{:.3}", r.calibration.coverage_90)),
-            report.noisy_variance_monotone
-        )
+        format!("; {}", calibrate(&args, &cfg, &out, &s.student)?)
     };
     println!(
         "{} student: {} iterations, {:.2e} samples in {:.0} s (env {:.0} s, inference {:.0} s, update {:.0} s); action MSE {:.4}, height RMSE {:.3} m, NLL {:.3}; {}{}",

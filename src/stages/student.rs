@@ -396,6 +396,7 @@ fn restore(dir: &Path, st: &mut State, env: &mut TaskEnv) -> anyhow::Result<Opti
         Err(_) => Vec::new(),
     };
     all.sort_by_key(|x| std::cmp::Reverse(x.0));
+    let mut failed = Vec::new();
     for (_, path) in all {
         let attempt = (|| -> anyhow::Result<()> {
             let c = Checkpoint::load(&path)?;
@@ -437,10 +438,23 @@ fn restore(dir: &Path, st: &mut State, env: &mut TaskEnv) -> anyhow::Result<Opti
             Ok(())
         })();
         match attempt {
-            Ok(()) => return Ok(Some(path)),
-            Err(e) => eprintln!("skipping {}: {e}", path.display()),
+            Ok(()) => {
+                for f in &failed {
+                    eprintln!("skipped {f}");
+                }
+                return Ok(Some(path));
+            }
+            Err(e) => failed.push(format!("{}: {e}", path.display())),
         }
     }
+    // Checkpoints that exist but none of which loads: refuse rather than start afresh over them.
+    anyhow::ensure!(
+        failed.is_empty(),
+        "--resume: none of the {} checkpoints in {} loads (nothing was changed):\n  {}",
+        failed.len(),
+        dir.display(),
+        failed.join("\n  ")
+    );
     Ok(None)
 }
 

@@ -42,6 +42,27 @@ fn distil_and_finetune_tiny_students() {
         assert_eq!(rows.lines().count(), 4, "{rows}");
         let st = Student::load(dir.join(STUDENT_FILE)).unwrap();
         assert_eq!(st.config().variance_input, v == Variant::Uncertainty);
+        if v == Variant::Baseline {
+            // Checkpoints that exist but none of which loads (here truncated): --resume refuses,
+            // naming them, and leaves the run as it was instead of starting afresh over it.
+            for e in std::fs::read_dir(&dir).unwrap() {
+                let p = e.unwrap().path();
+                let n = p.file_name().unwrap().to_string_lossy().to_string();
+                if n.starts_with("distill_") && n.ends_with(".safetensors") {
+                    let b = std::fs::read(&p).unwrap();
+                    std::fs::write(&p, &b[..b.len() / 2]).unwrap();
+                }
+            }
+            let mut again = more.clone();
+            again.iterations = 4;
+            let err = format!("{:#}", distill(&again, v, &dir, true).unwrap_err());
+            assert!(
+                err.contains("none of the 3 checkpoints") && err.contains("distill_000003"),
+                "{err}"
+            );
+            let now = std::fs::read_to_string(dir.join("distill_metrics.csv")).unwrap();
+            assert_eq!(now, rows, "the log changed");
+        }
     }
 
     let mut f = FinetuneStage {

@@ -1502,6 +1502,122 @@ impl NoiseField {
     }
 }
 
+/// The noise layouts of task snapshots written before persistent noise and the hazard cover
+/// (`wary-sim/task-snapshot-1` and `-2`): the same fields without `persistence_cell` and `cover`.
+/// Upgraded, they are per-read noise without a cover, as those snapshots ran.
+pub(crate) mod legacy {
+    use super::*;
+
+    #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+    pub(crate) struct RegionNoiseConfig {
+        partition: PartitionShape,
+        region_size_min: f32,
+        region_size_max: f32,
+        weights: PresetWeights,
+        intensity_min: f32,
+        intensity_max: f32,
+        presets: NoisePresets,
+    }
+
+    #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+    enum Background {
+        Regions(RegionNoiseConfig),
+        Uniform(NoiseConfig),
+    }
+
+    #[derive(Debug, Clone, Serialize, Deserialize)]
+    pub(crate) struct NoiseField {
+        background: Background,
+        fixed: Vec<NoiseRegion>,
+        #[serde(with = "crate::snapshot::rng")]
+        rng: ChaCha8Rng,
+        key: u64,
+        point_key: u64,
+        draws: u64,
+        inv_size: Vec2,
+        size: Vec2,
+        phase: Vec2,
+        time: f32,
+    }
+
+    impl RegionNoiseConfig {
+        /// The current config: per-read noise, no cover.
+        pub(crate) fn upgrade(self) -> super::RegionNoiseConfig {
+            super::RegionNoiseConfig {
+                partition: self.partition,
+                region_size_min: self.region_size_min,
+                region_size_max: self.region_size_max,
+                weights: self.weights,
+                intensity_min: self.intensity_min,
+                intensity_max: self.intensity_max,
+                presets: self.presets,
+                persistence_cell: 0.0,
+                cover: HazardCover::default(),
+            }
+        }
+
+        /// The old layout of `c` (its persistence and cover dropped; tests write old snapshots).
+        #[cfg(test)]
+        pub(crate) fn downgrade(c: super::RegionNoiseConfig) -> Self {
+            RegionNoiseConfig {
+                partition: c.partition,
+                region_size_min: c.region_size_min,
+                region_size_max: c.region_size_max,
+                weights: c.weights,
+                intensity_min: c.intensity_min,
+                intensity_max: c.intensity_max,
+                presets: c.presets,
+            }
+        }
+    }
+
+    impl NoiseField {
+        /// The current field: per-read noise, no cover.
+        pub(crate) fn upgrade(self) -> super::NoiseField {
+            super::NoiseField {
+                background: match self.background {
+                    Background::Regions(c) => super::Background::Regions(c.upgrade()),
+                    Background::Uniform(c) => super::Background::Uniform(c),
+                },
+                fixed: self.fixed,
+                cover: None,
+                rng: self.rng,
+                key: self.key,
+                point_key: self.point_key,
+                draws: self.draws,
+                persistence_cell: 0.0,
+                inv_size: self.inv_size,
+                size: self.size,
+                phase: self.phase,
+                time: self.time,
+                gauss: crate::gauss::table(),
+            }
+        }
+
+        /// The old layout of `f` (tests write old snapshots).
+        #[cfg(test)]
+        pub(crate) fn downgrade(f: &super::NoiseField) -> Self {
+            NoiseField {
+                background: match f.background {
+                    super::Background::Regions(c) => {
+                        Background::Regions(RegionNoiseConfig::downgrade(c))
+                    }
+                    super::Background::Uniform(c) => Background::Uniform(c),
+                },
+                fixed: f.fixed.clone(),
+                rng: f.rng.clone(),
+                key: f.key,
+                point_key: f.point_key,
+                draws: f.draws,
+                inv_size: f.inv_size,
+                size: f.size,
+                phase: f.phase,
+                time: f.time,
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -15,7 +15,7 @@
 //!   it is rebuilt from the config and seed.
 //!
 //! Format (postcard, see `crate::snapshot`): the tag [`SNAPSHOT_FORMAT`] (snapshots of the previous
-//! [`SNAPSHOT_FORMAT_V1`] still restore), then a header (the whole
+//! [`SNAPSHOT_FORMAT_V2`] and [`SNAPSHOT_FORMAT_V1`] still restore), then a header (the whole
 //! [`TaskConfig`], the seed, a 64-bit FNV-1a hash of the terrain heights' bits, the env count and
 //! envs per world), then the body (stats, mode, envs, noise fields, and one byte string per world).
 //! [`LocomotionTask::restore`] checks the tag and the header before it changes anything and names
@@ -31,16 +31,23 @@ use crate::noise::NoiseField;
 
 /// The format tag every task snapshot starts with; bumped whenever the layout changes.
 ///
-/// - `wary-sim/task-snapshot-2`: the health check (config `health`,
-///   [`Contacts::penetration`](crate::world::Contacts::penetration), `DoneFlags::implausible`, the
-///   `implausible_*` counters of [`TaskStats`]).
-/// - [`SNAPSHOT_FORMAT_V1`]: still read.
-pub const SNAPSHOT_FORMAT: &str = "wary-sim/task-snapshot-2";
+/// - `wary-sim/task-snapshot-3`: persistent noise and the hazard cover
+///   ([`RegionNoiseConfig::persistence_cell`](crate::noise::RegionNoiseConfig::persistence_cell),
+///   [`RegionNoiseConfig::cover`](crate::noise::RegionNoiseConfig::cover), and both in every
+///   [`NoiseField`]).
+/// - [`SNAPSHOT_FORMAT_V2`] and [`SNAPSHOT_FORMAT_V1`]: still read.
+pub const SNAPSHOT_FORMAT: &str = "wary-sim/task-snapshot-3";
+
+/// The format with the health check (config `health`,
+/// [`Contacts::penetration`](crate::world::Contacts::penetration), `DoneFlags::implausible`, the
+/// `implausible_*` counters of [`TaskStats`]), written before persistent noise and the hazard cover.
+/// [`LocomotionTask::restore`] still reads it: its noise is per-read, without a cover, as it ran.
+pub const SNAPSHOT_FORMAT_V2: &str = "wary-sim/task-snapshot-2";
 
 /// The first exact format, written before the health check. [`LocomotionTask::restore`] still reads
 /// it: the restored task continues exactly as the old one would have, except that the health check
 /// (this task's `health` config) now runs; the new fields start empty (no penetration, no quarantine,
-/// zero quarantine counters).
+/// zero quarantine counters). Its noise is per-read, without a cover (see [`SNAPSHOT_FORMAT_V2`]).
 pub const SNAPSHOT_FORMAT_V1: &str = "wary-sim/task-snapshot-1";
 
 #[derive(Serialize, Deserialize)]
@@ -77,7 +84,7 @@ mod v1 {
     use serde::{Deserialize, Serialize};
 
     use crate::gait::{Ftg, GaitConfig};
-    use crate::noise::RegionNoiseConfig;
+    use crate::noise::legacy::RegionNoiseConfig;
     use crate::robot::{NUM_JOINTS, NUM_LEGS, RobotConfig};
     use crate::task::reward::{RewardTerms, RewardWeights};
     use crate::task::{
@@ -184,11 +191,12 @@ mod v1 {
             $to { $($f: $from.$f,)* $($extra)* }
         };
     }
+    pub(super) use convert;
 
     macro_rules! config_fields {
         ($from:ident, $to:ident { $($extra:tt)* }) => {
             convert!($from, $to { $($extra)* } [num_envs, robots_per_world, robot, physics, gait,
-                terrain, curriculum, max_init_level, noise, commands, rewards, termination,
+                terrain, curriculum, max_init_level, commands, rewards, termination,
                 randomization])
         };
     }
@@ -205,7 +213,8 @@ mod v1 {
     impl TaskConfig {
         /// The current config, with the health check of `health`.
         pub(super) fn upgrade(self, health: HealthConfig) -> crate::task::TaskConfig {
-            config_fields!(self, NewConfig { health })
+            let noise = self.noise.upgrade();
+            config_fields!(self, NewConfig { health, noise })
         }
     }
 
@@ -237,7 +246,8 @@ mod v1 {
     impl TaskConfig {
         /// The old config of `c` (its health config dropped).
         pub(super) fn downgrade(c: crate::task::TaskConfig) -> Self {
-            config_fields!(c, TaskConfig {})
+            let noise = RegionNoiseConfig::downgrade(c.noise);
+            config_fields!(c, TaskConfig { noise })
         }
     }
 
@@ -275,8 +285,84 @@ struct BodyV1 {
     stats: v1::TaskStats,
     deferred_reset: bool,
     envs: Vec<v1::Env>,
-    noise: Vec<NoiseField>,
+    noise: Vec<crate::noise::legacy::NoiseField>,
     worlds: Vec<Vec<u8>>,
+}
+
+/// The layouts of [`SNAPSHOT_FORMAT_V2`]: the current ones without persistent noise and the cover.
+mod v2 {
+    use serde::{Deserialize, Serialize};
+
+    use super::v1::convert;
+    use crate::gait::GaitConfig;
+    use crate::noise::legacy::{NoiseField, RegionNoiseConfig};
+    use crate::robot::RobotConfig;
+    use crate::task::reward::RewardWeights;
+    use crate::task::{
+        CommandConfig, Env, HealthConfig, RandomizationConfig, TaskConfig as NewConfig, TaskStats,
+        TerminationConfig,
+    };
+    use crate::terrain::TerrainConfig;
+    use crate::world::PhysicsConfig;
+
+    #[derive(Serialize, Deserialize)]
+    pub(super) struct TaskConfig {
+        num_envs: usize,
+        robots_per_world: usize,
+        robot: RobotConfig,
+        physics: PhysicsConfig,
+        gait: GaitConfig,
+        terrain: TerrainConfig,
+        curriculum: bool,
+        max_init_level: usize,
+        noise: RegionNoiseConfig,
+        commands: CommandConfig,
+        rewards: RewardWeights,
+        termination: TerminationConfig,
+        randomization: RandomizationConfig,
+        health: HealthConfig,
+    }
+
+    macro_rules! config_fields {
+        ($from:ident, $to:ident { $($extra:tt)* }) => {
+            convert!($from, $to { $($extra)* } [num_envs, robots_per_world, robot, physics, gait,
+                terrain, curriculum, max_init_level, commands, rewards, termination,
+                randomization, health])
+        };
+    }
+
+    impl TaskConfig {
+        /// The current config: per-read noise, no cover.
+        pub(super) fn upgrade(self) -> NewConfig {
+            let noise = self.noise.upgrade();
+            config_fields!(self, NewConfig { noise })
+        }
+
+        /// The old config of `c` (its persistence and cover dropped).
+        #[cfg(test)]
+        pub(super) fn downgrade(c: NewConfig) -> Self {
+            let noise = RegionNoiseConfig::downgrade(c.noise);
+            config_fields!(c, TaskConfig { noise })
+        }
+    }
+
+    #[derive(Serialize, Deserialize)]
+    pub(super) struct Header {
+        pub(super) config: TaskConfig,
+        pub(super) seed: u64,
+        pub(super) terrain_hash: u64,
+        pub(super) num_envs: u64,
+        pub(super) per_world: u64,
+    }
+
+    #[derive(Deserialize)]
+    pub(super) struct Body {
+        pub(super) stats: TaskStats,
+        pub(super) deferred_reset: bool,
+        pub(super) envs: Vec<Env>,
+        pub(super) noise: Vec<NoiseField>,
+        pub(super) worlds: Vec<Vec<u8>>,
+    }
 }
 
 fn bad(field: impl Into<String>, reason: impl Into<String>) -> SimError {
@@ -356,11 +442,13 @@ impl LocomotionTask {
     pub fn restore(&mut self, bytes: &[u8]) -> Result<(), SimError> {
         let (format, rest) = postcard::take_from_bytes::<String>(bytes)
             .map_err(|e| bad("format", format!("does not decode: {e}")))?;
-        let v1 = format == SNAPSHOT_FORMAT_V1;
-        if format != SNAPSHOT_FORMAT && !v1 {
+        let (v1, v2) = (format == SNAPSHOT_FORMAT_V1, format == SNAPSHOT_FORMAT_V2);
+        if format != SNAPSHOT_FORMAT && !v1 && !v2 {
             return Err(bad(
                 "format",
-                format!("is {format:?}, expected {SNAPSHOT_FORMAT:?} (or {SNAPSHOT_FORMAT_V1:?})"),
+                format!(
+                    "is {format:?}, expected {SNAPSHOT_FORMAT:?} (or {SNAPSHOT_FORMAT_V2:?}, {SNAPSHOT_FORMAT_V1:?})"
+                ),
             ));
         }
         let header_error = |e: postcard::Error| bad("header", format!("does not decode: {e}"));
@@ -368,6 +456,16 @@ impl LocomotionTask {
             let (h, rest) = postcard::take_from_bytes::<v1::Header>(rest).map_err(header_error)?;
             let h = Header {
                 config: h.config.upgrade(self.cfg.health),
+                seed: h.seed,
+                terrain_hash: h.terrain_hash,
+                num_envs: h.num_envs,
+                per_world: h.per_world,
+            };
+            (h, rest)
+        } else if v2 {
+            let (h, rest) = postcard::take_from_bytes::<v2::Header>(rest).map_err(header_error)?;
+            let h = Header {
+                config: h.config.upgrade(),
                 seed: h.seed,
                 terrain_hash: h.terrain_hash,
                 num_envs: h.num_envs,
@@ -408,7 +506,16 @@ impl LocomotionTask {
                 stats: b.stats.upgrade(),
                 deferred_reset: b.deferred_reset,
                 envs: b.envs.into_iter().map(v1::Env::upgrade).collect(),
-                noise: b.noise,
+                noise: b.noise.into_iter().map(|f| f.upgrade()).collect(),
+                worlds: b.worlds,
+            }
+        } else if v2 {
+            let b: v2::Body = postcard::from_bytes(rest).map_err(body_error)?;
+            Body {
+                stats: b.stats,
+                deferred_reset: b.deferred_reset,
+                envs: b.envs,
+                noise: b.noise.into_iter().map(|f| f.upgrade()).collect(),
                 worlds: b.worlds,
             }
         } else {
@@ -488,11 +595,11 @@ mod tests {
     /// `task`'s state in the old format, as the code before the health check wrote it.
     fn snapshot_v1(task: &LocomotionTask) -> Vec<u8> {
         #[derive(Serialize)]
-        struct BodyV1Ref<'a> {
+        struct BodyV1 {
             stats: v1::TaskStats,
             deferred_reset: bool,
             envs: Vec<v1::Env>,
-            noise: &'a [NoiseField],
+            noise: Vec<crate::noise::legacy::NoiseField>,
             worlds: Vec<Vec<u8>>,
         }
         let header = v1::Header {
@@ -502,17 +609,81 @@ mod tests {
             num_envs: task.num_envs as u64,
             per_world: task.per_world as u64,
         };
-        let body = BodyV1Ref {
+        let body = BodyV1 {
             stats: v1::TaskStats::downgrade(task.stats),
             deferred_reset: task.deferred_reset,
             envs: task.all_envs().map(v1::Env::downgrade).collect(),
-            noise: &task.noise,
+            noise: task
+                .noise
+                .iter()
+                .map(crate::noise::legacy::NoiseField::downgrade)
+                .collect(),
             worlds: task.groups.iter().map(|g| g.world.snapshot()).collect(),
         };
         let mut out = postcard::to_stdvec(SNAPSHOT_FORMAT_V1).unwrap();
         out.extend(postcard::to_stdvec(&header).unwrap());
         out.extend(postcard::to_stdvec(&body).unwrap());
         out
+    }
+
+    /// `task`'s state in format 2, as the code before persistent noise wrote it.
+    fn snapshot_v2(task: &LocomotionTask) -> Vec<u8> {
+        #[derive(Serialize)]
+        struct BodyV2Ref<'a> {
+            stats: &'a TaskStats,
+            deferred_reset: bool,
+            envs: Vec<&'a Env>,
+            noise: Vec<crate::noise::legacy::NoiseField>,
+            worlds: Vec<Vec<u8>>,
+        }
+        let header = v2::Header {
+            config: v2::TaskConfig::downgrade(task.cfg.clone()),
+            seed: task.seed,
+            terrain_hash: terrain_hash(task),
+            num_envs: task.num_envs as u64,
+            per_world: task.per_world as u64,
+        };
+        let body = BodyV2Ref {
+            stats: &task.stats,
+            deferred_reset: task.deferred_reset,
+            envs: task.all_envs().collect(),
+            noise: task
+                .noise
+                .iter()
+                .map(crate::noise::legacy::NoiseField::downgrade)
+                .collect(),
+            worlds: task.groups.iter().map(|g| g.world.snapshot()).collect(),
+        };
+        let mut out = postcard::to_stdvec(SNAPSHOT_FORMAT_V2).unwrap();
+        out.extend(postcard::to_stdvec(&header).unwrap());
+        out.extend(postcard::to_stdvec(&body).unwrap());
+        out
+    }
+
+    /// A snapshot in the format before persistent noise (per-read noise, no cover, as the task of
+    /// the default config) restores and continues bit for bit.
+    #[test]
+    fn a_format_2_snapshot_still_restores_exactly() {
+        let mut a = LocomotionTask::new(cfg(), 2).unwrap();
+        for k in 0..30 {
+            step_bits(&mut a, k);
+        }
+        let old = snapshot_v2(&a);
+        let mut b = LocomotionTask::new(cfg(), 2).unwrap();
+        b.restore(&old).unwrap();
+        assert_eq!(a.stats(), b.stats());
+        for k in 30..60 {
+            assert!(step_bits(&mut a, k) == step_bits(&mut b, k), "step {k}");
+        }
+        assert!(a.snapshot() == b.snapshot());
+        // A task with persistent noise is another config: refused, naming the field.
+        let mut c = cfg();
+        c.noise.persistence_cell = 0.1;
+        let mut other = LocomotionTask::new(c, 2).unwrap();
+        match other.restore(&old) {
+            Err(SimError::Snapshot { field, .. }) => assert_eq!(field, "config.noise"),
+            r => panic!("{r:?}"),
+        }
     }
 
     fn step_bits(task: &mut LocomotionTask, k: usize) -> Vec<u32> {
