@@ -288,6 +288,18 @@ impl Default for PresetWeights {
 }
 
 impl PresetWeights {
+    /// Every weight non-negative and, with `some`, not all zero; errors name `{prefix}.{preset}` or
+    /// `prefix`.
+    fn validate_at(&self, prefix: &str, some: bool) -> Result<(), SimError> {
+        for p in NoisePreset::ALL {
+            non_negative(&format!("{prefix}.{}", p.name()), self.get(p))?;
+        }
+        if some && NoisePreset::ALL.iter().map(|&p| self.get(p)).sum::<f32>() <= 0.0 {
+            return Err(SimError::invalid(prefix, "must not all be zero"));
+        }
+        Ok(())
+    }
+
     /// The weight of `preset`.
     pub fn get(&self, preset: NoisePreset) -> f32 {
         match preset {
@@ -359,11 +371,6 @@ pub struct HazardCover {
     pub intensity_max: f32,
 }
 
-impl HazardCover {
-    /// Points drawn around the spawn when looking for a hazard.
-    pub const SAMPLES: usize = 64;
-}
-
 impl Default for HazardCover {
     /// Off; when turned on: covers of 1.5–3 m within 3 m of the spawn, missing or noisy (even odds)
     /// at intensity 0.5–1.
@@ -386,43 +393,25 @@ impl Default for HazardCover {
 }
 
 impl HazardCover {
+    /// Points drawn around the spawn when looking for a hazard.
+    pub const SAMPLES: usize = 64;
+
     fn validate(&self) -> Result<(), SimError> {
         probability("cover.probability", self.probability)?;
         non_negative("cover.radius", self.radius)?;
         positive("cover.size_min", self.size_min)?;
-        if self.size_max < self.size_min {
-            return Err(SimError::invalid(
-                "cover.size_max",
-                format!(
-                    "must be >= cover.size_min {}, got {}",
-                    self.size_min, self.size_max
-                ),
-            ));
-        }
-        for p in NoisePreset::ALL {
-            non_negative(&format!("cover.weights.{}", p.name()), self.weights.get(p))?;
-        }
-        if self.probability > 0.0
-            && NoisePreset::ALL
-                .iter()
-                .map(|&p| self.weights.get(p))
-                .sum::<f32>()
-                <= 0.0
-        {
-            return Err(SimError::invalid("cover.weights", "must not all be zero"));
-        }
+        ordered(
+            ("cover.size_min", self.size_min),
+            ("cover.size_max", self.size_max),
+        )?;
+        self.weights
+            .validate_at("cover.weights", self.probability > 0.0)?;
         probability("cover.intensity_min", self.intensity_min)?;
         probability("cover.intensity_max", self.intensity_max)?;
-        if self.intensity_max < self.intensity_min {
-            return Err(SimError::invalid(
-                "cover.intensity_max",
-                format!(
-                    "must be >= cover.intensity_min {}, got {}",
-                    self.intensity_min, self.intensity_max
-                ),
-            ));
-        }
-        Ok(())
+        ordered(
+            ("cover.intensity_min", self.intensity_min),
+            ("cover.intensity_max", self.intensity_max),
+        )
     }
 }
 
@@ -476,44 +465,36 @@ impl Validate for RegionNoiseConfig {
     fn validate(&self) -> Result<(), SimError> {
         positive("region_size_min", self.region_size_min)?;
         positive("region_size_max", self.region_size_max)?;
-        if self.region_size_max < self.region_size_min {
-            return Err(SimError::invalid(
-                "region_size_max",
-                format!(
-                    "must be >= region_size_min {}, got {}",
-                    self.region_size_min, self.region_size_max
-                ),
-            ));
-        }
+        ordered(
+            ("region_size_min", self.region_size_min),
+            ("region_size_max", self.region_size_max),
+        )?;
+        self.weights.validate_at("weights", true)?;
         for p in NoisePreset::ALL {
-            non_negative(&format!("weights.{}", p.name()), self.weights.get(p))?;
             self.presets
                 .get(p)
                 .validate_at(&format!("presets.{}", p.name()))?;
-        }
-        if NoisePreset::ALL
-            .iter()
-            .map(|&p| self.weights.get(p))
-            .sum::<f32>()
-            <= 0.0
-        {
-            return Err(SimError::invalid("weights", "must not all be zero"));
         }
         non_negative("persistence_cell", self.persistence_cell)?;
         self.cover.validate()?;
         probability("intensity_min", self.intensity_min)?;
         probability("intensity_max", self.intensity_max)?;
-        if self.intensity_max < self.intensity_min {
-            return Err(SimError::invalid(
-                "intensity_max",
-                format!(
-                    "must be >= intensity_min {}, got {}",
-                    self.intensity_min, self.intensity_max
-                ),
-            ));
-        }
-        Ok(())
+        ordered(
+            ("intensity_min", self.intensity_min),
+            ("intensity_max", self.intensity_max),
+        )
     }
+}
+
+/// `max >= min`, else an error naming the max field.
+fn ordered((min_name, min): (&str, f32), (max_name, max): (&str, f32)) -> Result<(), SimError> {
+    if max < min {
+        return Err(SimError::invalid(
+            max_name,
+            format!("must be >= {min_name} {min}, got {max}"),
+        ));
+    }
+    Ok(())
 }
 
 /// A fixed axis-aligned region `[min, max)` with its own configuration, overriding the random partition.
@@ -1067,10 +1048,7 @@ impl NoiseField {
             let (u, a) = (self.rng.random::<f32>(), self.rng.random::<f32>());
             let (s, co) = (std::f32::consts::TAU * a).sin_cos();
             let p = centre + c.radius * u.sqrt() * Vec2::new(co, s);
-            let first = at.is_none();
-            if first {
-                at = Some(p);
-            }
+            at.get_or_insert(p);
             if is_hazard(p.x, p.y) {
                 at = Some(p);
                 break;
