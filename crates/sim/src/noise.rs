@@ -352,6 +352,13 @@ pub enum PartitionShape {
 /// the disc of radius `radius` around the spawn that is not traversable, or the first point if none
 /// is (so on a traversable tile the cover lies over safe ground, and caution is not free).
 /// `probability = 0` (default) draws nothing and leaves the field's random stream as without it.
+///
+/// A cover laid over a hazard *hides* it with probability `hide`: inside the cover the scan reads a
+/// flat phantom floor at the spawn's ground height, with the cover's noise on top, instead of the pit
+/// or the wall (as a map that fills a hole with spurious returns, or smears the ground over an edge it
+/// cannot see). The true heights are unchanged. A hidden hazard cannot be seen through the noise, so
+/// only caution in front of noisy or missing ground avoids it. `hide = 0` (default): every cover is
+/// honest, and the random stream is as without the setting.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct HazardCover {
@@ -369,11 +376,13 @@ pub struct HazardCover {
     pub intensity_min: f32,
     /// Highest intensity of the cover.
     pub intensity_max: f32,
+    /// Chance that a cover laid over a hazard hides it under a phantom floor (see the type's docs).
+    pub hide: f32,
 }
 
 impl Default for HazardCover {
     /// Off; when turned on: covers of 1.5–3 m within 3 m of the spawn, missing or noisy (even odds)
-    /// at intensity 0.5–1.
+    /// at intensity 0.5–1, honest (`hide = 0`).
     fn default() -> Self {
         HazardCover {
             probability: 0.0,
@@ -388,6 +397,7 @@ impl Default for HazardCover {
             },
             intensity_min: 0.5,
             intensity_max: 1.0,
+            hide: 0.0,
         }
     }
 }
@@ -411,7 +421,8 @@ impl HazardCover {
         ordered(
             ("cover.intensity_min", self.intensity_min),
             ("cover.intensity_max", self.intensity_max),
-        )
+        )?;
+        probability("cover.hide", self.hide)
     }
 }
 
@@ -551,6 +562,9 @@ pub struct NoiseField {
     /// This episode's hazard cover (below the fixed regions, above the background).
     #[serde(default)]
     cover: Option<NoiseRegion>,
+    /// The phantom floor's height if this episode's cover hides its hazard ([`HazardCover::hide`]).
+    #[serde(default)]
+    cover_floor: Option<f32>,
     #[serde(with = "crate::snapshot::rng")]
     rng: ChaCha8Rng,
     key: u64,
@@ -931,6 +945,7 @@ impl NoiseField {
             background,
             fixed: Vec::new(),
             cover: None,
+            cover_floor: None,
             rng,
             key: 0,
             point_key: 0,
@@ -951,6 +966,7 @@ impl NoiseField {
     /// [`NoiseField::draw_cover`]).
     pub fn reset_episode(&mut self) {
         self.cover = None;
+        self.cover_floor = None;
         self.key = self.rng.next_u64();
         self.point_key = splitmix(self.key ^ 0x243f_6a88_85a3_08d3);
         self.draws = 0;
@@ -1027,12 +1043,14 @@ impl NoiseField {
     }
 
     /// Draw this episode's [`HazardCover`] (the background's [`RegionNoiseConfig::cover`]) around the
-    /// spawn `centre`, `is_hazard(x, y)` telling non-traversable ground; call it after
+    /// spawn `centre`, `is_hazard(x, y)` telling non-traversable ground and `ground` the height of the
+    /// spawn's ground (the phantom floor of a cover that hides its hazard); call it after
     /// [`NoiseField::reset_episode`]. Does nothing (and draws no random numbers) if the background is
     /// not a random partition or the cover's probability is 0. Returns the cover, if any.
     pub fn draw_cover(
         &mut self,
         centre: Vec2,
+        ground: f32,
         is_hazard: impl Fn(f32, f32) -> bool,
     ) -> Option<NoiseRegion> {
         let (c, presets) = match &self.background {
@@ -1040,17 +1058,18 @@ impl NoiseField {
             _ => return None,
         };
         self.cover = None;
+        self.cover_floor = None;
         if self.rng.random::<f32>() >= c.probability {
             return None;
         }
-        let mut at = None;
+        let (mut at, mut on_hazard) = (None, false);
         for _ in 0..HazardCover::SAMPLES {
             let (u, a) = (self.rng.random::<f32>(), self.rng.random::<f32>());
             let (s, co) = (std::f32::consts::TAU * a).sin_cos();
             let p = centre + c.radius * u.sqrt() * Vec2::new(co, s);
             at.get_or_insert(p);
             if is_hazard(p.x, p.y) {
-                at = Some(p);
+                (at, on_hazard) = (Some(p), true);
                 break;
             }
         }
@@ -1072,6 +1091,10 @@ impl NoiseField {
             max: [at.x + h, at.y + h],
             config,
         };
+        // Drawn only where it can apply, so that `hide = 0` leaves the stream as without it.
+        if on_hazard && c.hide > 0.0 && self.rng.random::<f32>() < c.hide {
+            self.cover_floor = Some(ground);
+        }
         self.cover = Some(region);
         Some(region)
     }
@@ -1079,6 +1102,12 @@ impl NoiseField {
     /// This episode's hazard cover, if any.
     pub fn cover(&self) -> Option<&NoiseRegion> {
         self.cover.as_ref()
+    }
+
+    /// The height of the phantom floor the scan reads inside this episode's cover, if the cover hides
+    /// its hazard ([`HazardCover::hide`]).
+    pub fn cover_floor(&self) -> Option<f32> {
+        self.cover_floor
     }
 
     /// Remove all fixed regions.
@@ -1172,7 +1201,15 @@ impl NoiseField {
     pub fn region_config(&self, region: RegionId) -> NoiseConfig {
         match (region, &self.background) {
             (RegionId::Fixed(k), _) => self.fixed[k].config,
-            (RegionId::Cover, _) => self.cover.map_or(NoiseConfig::NONE, |c| c.config),
+            // A hiding cover's base is a flat floor, which horizontal jitter does not change.
+            (RegionId::Cover, _) => self.cover.map_or(NoiseConfig::NONE, |c| NoiseConfig {
+                xy_sigma: if self.cover_floor.is_some() {
+                    0.0
+                } else {
+                    c.config.xy_sigma
+                },
+                ..c.config
+            }),
             (RegionId::Uniform, Background::Uniform(c)) => *c,
             (RegionId::Cell(cx, cy), Background::Regions(c)) => {
                 let h = self.cell_hash(cx, cy);
@@ -1406,7 +1443,12 @@ impl NoiseField {
         self.draws += n as u64;
         self.assign_regions(xs, ys, s);
         let (regions, used) = (&s.regions, &s.used[..]);
-        if used.iter().all(|&j| regions[j as usize].1.none) {
+        // The slot of a cover that hides its hazard: its points' base is the phantom floor.
+        let phantom = self.cover_floor.and_then(|floor| {
+            let j = regions.iter().position(|(id, _)| *id == RegionId::Cover)?;
+            Some((j as u32, floor))
+        });
+        if phantom.is_none() && used.iter().all(|&j| regions[j as usize].1.none) {
             noisy.copy_from_slice(truth);
             missing.fill(false);
             return;
@@ -1438,6 +1480,13 @@ impl NoiseField {
                 }
                 sl[..m].copy_from_slice(&s.slot[c0..n]);
                 sl[m..].fill(s.slot[n - 1]);
+            }
+            if let Some((j, floor)) = phantom {
+                for k in 0..CHUNK {
+                    if sl[k] == j {
+                        h[k] = floor;
+                    }
+                }
             }
             // Lanes start with the first used region's configuration; every other region present in
             // the chunk is blended in (vectorized selects).
@@ -1473,16 +1522,22 @@ impl NoiseField {
     }
 
     /// Corrupt the point at world `(x, y)` by the configuration of its region (true height from `grid`).
+    /// Inside a cover that hides its hazard the base is the phantom floor instead of the true height.
     pub fn sample(&mut self, grid: &HeightGrid, x: f32, y: f32) -> NoisyHeight {
-        let cfg = self.config_at(x, y);
-        let truth = grid.height(x, y);
+        let region = self.region_at(x, y);
+        let cfg = self.region_config(region);
+        let truth = match (region, self.cover_floor) {
+            (RegionId::Cover, Some(floor)) => floor,
+            _ => grid.height(x, y),
+        };
         self.corrupt(grid, &cfg, x, y, truth)
     }
 }
 
 /// The noise layouts of task snapshots written before persistent noise and the hazard cover
 /// (`wary-sim/task-snapshot-1` and `-2`): the same fields without `persistence_cell` and `cover`.
-/// Upgraded, they are per-read noise without a cover, as those snapshots ran.
+/// Upgraded, they are per-read noise without a cover, as those snapshots ran. [`legacy::v3`]: the
+/// layouts of `-3`.
 pub(crate) mod legacy {
     use super::*;
 
@@ -1559,6 +1614,7 @@ pub(crate) mod legacy {
                 },
                 fixed: self.fixed,
                 cover: None,
+                cover_floor: None,
                 rng: self.rng,
                 key: self.key,
                 point_key: self.point_key,
@@ -1591,6 +1647,160 @@ pub(crate) mod legacy {
                 size: f.size,
                 phase: f.phase,
                 time: f.time,
+            }
+        }
+    }
+
+    /// The layouts of `wary-sim/task-snapshot-3`: persistent noise and the cover, without the cover's
+    /// `hide` and the field's phantom floor. Upgraded, every cover is honest, as those snapshots ran.
+    pub(crate) mod v3 {
+        use super::super::*;
+
+        #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+        pub(crate) struct HazardCover {
+            probability: f32,
+            radius: f32,
+            size_min: f32,
+            size_max: f32,
+            weights: PresetWeights,
+            intensity_min: f32,
+            intensity_max: f32,
+        }
+
+        #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+        pub(crate) struct RegionNoiseConfig {
+            partition: PartitionShape,
+            region_size_min: f32,
+            region_size_max: f32,
+            weights: PresetWeights,
+            intensity_min: f32,
+            intensity_max: f32,
+            presets: NoisePresets,
+            persistence_cell: f32,
+            cover: HazardCover,
+        }
+
+        #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+        enum Background {
+            Regions(RegionNoiseConfig),
+            Uniform(NoiseConfig),
+        }
+
+        #[derive(Debug, Clone, Serialize, Deserialize)]
+        pub(crate) struct NoiseField {
+            background: Background,
+            fixed: Vec<NoiseRegion>,
+            cover: Option<NoiseRegion>,
+            #[serde(with = "crate::snapshot::rng")]
+            rng: ChaCha8Rng,
+            key: u64,
+            point_key: u64,
+            draws: u64,
+            persistence_cell: f32,
+            inv_size: Vec2,
+            size: Vec2,
+            phase: Vec2,
+            time: f32,
+        }
+
+        impl RegionNoiseConfig {
+            /// The current config: honest covers.
+            pub(crate) fn upgrade(self) -> super::super::RegionNoiseConfig {
+                let c = self.cover;
+                super::super::RegionNoiseConfig {
+                    partition: self.partition,
+                    region_size_min: self.region_size_min,
+                    region_size_max: self.region_size_max,
+                    weights: self.weights,
+                    intensity_min: self.intensity_min,
+                    intensity_max: self.intensity_max,
+                    presets: self.presets,
+                    persistence_cell: self.persistence_cell,
+                    cover: super::super::HazardCover {
+                        probability: c.probability,
+                        radius: c.radius,
+                        size_min: c.size_min,
+                        size_max: c.size_max,
+                        weights: c.weights,
+                        intensity_min: c.intensity_min,
+                        intensity_max: c.intensity_max,
+                        hide: 0.0,
+                    },
+                }
+            }
+
+            /// The old layout of `c` (its `hide` dropped; tests write old snapshots).
+            #[cfg(test)]
+            pub(crate) fn downgrade(c: super::super::RegionNoiseConfig) -> Self {
+                let h = c.cover;
+                RegionNoiseConfig {
+                    partition: c.partition,
+                    region_size_min: c.region_size_min,
+                    region_size_max: c.region_size_max,
+                    weights: c.weights,
+                    intensity_min: c.intensity_min,
+                    intensity_max: c.intensity_max,
+                    presets: c.presets,
+                    persistence_cell: c.persistence_cell,
+                    cover: HazardCover {
+                        probability: h.probability,
+                        radius: h.radius,
+                        size_min: h.size_min,
+                        size_max: h.size_max,
+                        weights: h.weights,
+                        intensity_min: h.intensity_min,
+                        intensity_max: h.intensity_max,
+                    },
+                }
+            }
+        }
+
+        impl NoiseField {
+            /// The current field: an honest cover.
+            pub(crate) fn upgrade(self) -> super::super::NoiseField {
+                super::super::NoiseField {
+                    background: match self.background {
+                        Background::Regions(c) => super::super::Background::Regions(c.upgrade()),
+                        Background::Uniform(c) => super::super::Background::Uniform(c),
+                    },
+                    fixed: self.fixed,
+                    cover: self.cover,
+                    cover_floor: None,
+                    rng: self.rng,
+                    key: self.key,
+                    point_key: self.point_key,
+                    draws: self.draws,
+                    persistence_cell: self.persistence_cell,
+                    inv_size: self.inv_size,
+                    size: self.size,
+                    phase: self.phase,
+                    time: self.time,
+                    gauss: crate::gauss::table(),
+                }
+            }
+
+            /// The old layout of `f` (tests write old snapshots).
+            #[cfg(test)]
+            pub(crate) fn downgrade(f: &super::super::NoiseField) -> Self {
+                NoiseField {
+                    background: match f.background {
+                        super::super::Background::Regions(c) => {
+                            Background::Regions(RegionNoiseConfig::downgrade(c))
+                        }
+                        super::super::Background::Uniform(c) => Background::Uniform(c),
+                    },
+                    fixed: f.fixed.clone(),
+                    cover: f.cover,
+                    rng: f.rng.clone(),
+                    key: f.key,
+                    point_key: f.point_key,
+                    draws: f.draws,
+                    persistence_cell: f.persistence_cell,
+                    inv_size: f.inv_size,
+                    size: f.size,
+                    phase: f.phase,
+                    time: f.time,
+                }
             }
         }
     }

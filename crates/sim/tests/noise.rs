@@ -505,7 +505,7 @@ fn hazard_cover_lies_over_a_hazard_near_the_spawn() {
     for episode in 0..200 {
         f.reset_episode();
         assert!(f.cover().is_none(), "a reset removes the cover");
-        let c = f.draw_cover(spawn, strip).expect("probability 1");
+        let c = f.draw_cover(spawn, 0.0, strip).expect("probability 1");
         assert_eq!(f.cover(), Some(&c));
         let centre = Vec2::new(0.5 * (c.min[0] + c.max[0]), 0.5 * (c.min[1] + c.max[1]));
         let side = c.max[0] - c.min[0];
@@ -547,7 +547,7 @@ fn hazard_cover_lies_over_a_hazard_near_the_spawn() {
     );
     // No hazard anywhere: the cover lies near the spawn, over safe ground.
     f.reset_episode();
-    let c = f.draw_cover(spawn, |_, _| false).unwrap();
+    let c = f.draw_cover(spawn, 0.0, |_, _| false).unwrap();
     let centre = Vec2::new(0.5 * (c.min[0] + c.max[0]), 0.5 * (c.min[1] + c.max[1]));
     assert!((centre - spawn).length() <= 3.0 + 1e-4);
     // Fixed regions stay on top.
@@ -562,7 +562,7 @@ fn hazard_cover_lies_over_a_hazard_near_the_spawn() {
     let got = (0..1000)
         .filter(|_| {
             f.reset_episode();
-            f.draw_cover(spawn, strip).is_some()
+            f.draw_cover(spawn, 0.0, strip).is_some()
         })
         .count();
     assert!((250..=350).contains(&got), "{got} covers in 1000 episodes");
@@ -572,7 +572,7 @@ fn hazard_cover_lies_over_a_hazard_near_the_spawn() {
     for _ in 0..10 {
         off.reset_episode();
         plain.reset_episode();
-        assert!(off.draw_cover(spawn, strip).is_none());
+        assert!(off.draw_cover(spawn, 0.0, strip).is_none());
         assert_eq!(off.cell_size(), plain.cell_size());
         for k in 0..20 {
             let id = RegionId::Cell(k, -k);
@@ -581,7 +581,98 @@ fn hazard_cover_lies_over_a_hazard_near_the_spawn() {
     }
     // A uniform background never gets a cover.
     let mut u = uniform(NoiseConfig::NONE);
-    assert!(u.draw_cover(spawn, |_, _| true).is_none());
+    assert!(u.draw_cover(spawn, 0.0, |_, _| true).is_none());
+}
+
+/// A cover that hides its hazard: inside it the scan reads the phantom floor (the spawn's ground)
+/// with the cover's noise on top, not the pit; an honest cover over the same pit reads the pit. With
+/// `hide = 0.5` about half the covers over a hazard hide it, and a cover over safe ground never does.
+#[test]
+fn a_hiding_cover_shows_a_phantom_floor_over_the_pit() {
+    // Flat ground at 0.2 m with a pit 1 m deep for x in [1, 3].
+    let mut grid = flat();
+    for iy in 0..grid.ny() {
+        for ix in 0..grid.nx() {
+            let x = -10.0 + 0.05 * ix as f32;
+            let pit = (1.0..3.0).contains(&x);
+            grid.set(ix, iy, if pit { -0.8 } else { 0.2 }, !pit);
+        }
+    }
+    let pit = |x: f32, _: f32| (1.0..3.0).contains(&x);
+    let cover = |hide: f32| {
+        Background::Regions(RegionNoiseConfig {
+            cover: HazardCover {
+                probability: 1.0,
+                hide,
+                weights: PresetWeights {
+                    nominal: 0.0,
+                    offset: 0.0,
+                    noisy: 1.0,
+                    missing: 0.0,
+                },
+                intensity_min: 1.0,
+                ..Default::default()
+            },
+            ..Default::default()
+        })
+    };
+    let spawn = Vec2::ZERO;
+    // Mean noisy height and count of the points of the cover that lie over the pit.
+    let over_pit = |f: &mut NoiseField, c: &NoiseRegion| {
+        let mut v = Vec::new();
+        for k in 0..4000 {
+            let x = c.min[0] + (c.max[0] - c.min[0]) * ((k * 37) % 1000) as f32 / 1000.0;
+            let y = c.min[1] + (c.max[1] - c.min[1]) * (k % 997) as f32 / 997.0;
+            if pit(x, y) && f.region_at(x, y) == RegionId::Cover {
+                if let Some(z) = f.sample(&grid, x, y) {
+                    v.push(z as f64);
+                }
+            }
+        }
+        (mean_std(&v).0, v.len())
+    };
+    let mut hiding = NoiseField::new(cover(1.0), 4, 1);
+    let mut honest = NoiseField::new(cover(0.0), 4, 1);
+    for episode in 0..20 {
+        for (f, hides) in [(&mut hiding, true), (&mut honest, false)] {
+            f.reset_episode();
+            let ground = grid.height(spawn.x, spawn.y);
+            let c = f.draw_cover(spawn, ground, pit).expect("probability 1");
+            if !pit(0.5 * (c.min[0] + c.max[0]), 0.0) {
+                continue; // the 64 samples missed the pit (rare)
+            }
+            assert_eq!(f.cover_floor(), hides.then_some(0.2), "episode {episode}");
+            let (mean, n) = over_pit(f, &c);
+            assert!(n > 500, "episode {episode}: {n} points over the pit");
+            let want = if hides { 0.2 } else { -0.8 };
+            assert!(
+                (mean - want).abs() < 0.1,
+                "episode {episode}, hides {hides}: mean noisy height {mean} over the pit, want {want}"
+            );
+        }
+    }
+    // Half the covers over the pit hide it; none over safe ground.
+    let mut half = NoiseField::new(cover(0.5), 4, 2);
+    let hidden = (0..400)
+        .filter(|_| {
+            half.reset_episode();
+            half.draw_cover(spawn, 0.2, pit);
+            half.cover_floor().is_some()
+        })
+        .count();
+    assert!((150..=250).contains(&hidden), "{hidden} of 400 covers hide");
+    let mut safe = NoiseField::new(cover(1.0), 4, 2);
+    for _ in 0..50 {
+        safe.reset_episode();
+        assert!(safe.draw_cover(spawn, 0.2, |_, _| false).is_some());
+        assert_eq!(safe.cover_floor(), None, "nothing to hide");
+    }
+    // A reset removes the phantom floor with the cover.
+    hiding.reset_episode();
+    assert_eq!(hiding.cover_floor(), None);
+    let mut bad = RegionNoiseConfig::default();
+    bad.cover.hide = 1.5;
+    assert_eq!(bad.validate().unwrap_err().field(), Some("cover.hide"));
 }
 
 #[test]

@@ -398,6 +398,15 @@ fn batched_noise_equals_point_by_point_noise() {
         },
         ..Default::default()
     };
+    // The same cover hiding its hazard under a phantom floor 0.3 m up (the base of its points).
+    let hiding = RegionNoiseConfig {
+        cover: wary_sim::noise::HazardCover {
+            probability: 1.0,
+            hide: 1.0,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
     // The foot rings (208 points per robot) and the base grid (187, not a multiple of the batch
     // passes' vector width, so padded).
     let feet_scanner = Scanner::new(ScanPattern::foot_rings());
@@ -414,6 +423,7 @@ fn batched_noise_equals_point_by_point_noise() {
         ("persistent", persistent, false, &feet_scanner, &feet),
         ("persistent + fixed", persistent, true, &feet_scanner, &feet),
         ("covered", covered, false, &feet_scanner, &feet),
+        ("hiding cover", hiding, false, &feet_scanner, &feet),
         (
             "rectangles + fixed",
             RegionNoiseConfig::default(),
@@ -444,7 +454,14 @@ fn batched_noise_equals_point_by_point_noise() {
                         config: NoiseConfig::preset(wary_sim::noise::NoisePreset::Noisy),
                     });
                 }
-                f.draw_cover(glam::Vec2::new(8.0, 8.0), |x, _| x > 9.0);
+                let cover = f.draw_cover(glam::Vec2::new(8.0, 8.0), 0.3, |x, _| x > 9.0);
+                if noise.cover.hide > 0.0 {
+                    assert_eq!(
+                        f.cover_floor(),
+                        cover.map(|_| 0.3),
+                        "{case}: the cover hides"
+                    );
+                }
                 f.advance(2.5);
                 f
             })
@@ -463,8 +480,7 @@ fn batched_noise_equals_point_by_point_noise() {
                     for (k, o) in scanner.pattern().offsets().iter().enumerate() {
                         let (x, y) = (ax + (c * o.x - s * o.y), ay + (s * o.x + c * o.y));
                         let field = &mut singles[r];
-                        let cfg = field.config_at(x, y);
-                        let got = field.corrupt(grid, &cfg, x, y, grid.height(x, y));
+                        let got = field.sample(grid, x, y);
                         let i = r * p + f * k_per + k;
                         match got {
                             Some(z) => assert_eq!(

@@ -243,7 +243,8 @@ fn heading_and_goal_commands_turn_towards_the_target() {
 
 /// With a hazard cover configured, every new episode (at construction and at each reset) lays one over
 /// the non-traversable ground near the env's spawn: on a pits-only map the covers are centred on a pit
-/// far more often than chance (the share of pit ground within the cover's radius of the spawns).
+/// far more often than chance (the share of pit ground within the cover's radius of the spawns); with
+/// `hide = 1` every cover on a pit hides it under a phantom floor at its spawn's ground height.
 #[test]
 fn every_episode_gets_a_hazard_cover_over_a_pit_near_the_spawn() {
     use wary_sim::glam::Vec2;
@@ -252,20 +253,27 @@ fn every_episode_gets_a_hazard_cover_over_a_pit_near_the_spawn() {
     cfg.terrain.proportions = TerrainProportions::only(TerrainKind::Pits);
     cfg.terrain.tile_size = 8.0;
     cfg.noise.cover.probability = 1.0;
+    cfg.noise.cover.hide = 1.0;
     cfg.termination.episode_seconds = 0.1;
     let mut task = LocomotionTask::new(cfg, 5).unwrap();
-    // (cover centre, spawn) of every env's current episode.
-    let covers = |task: &mut LocomotionTask| -> Vec<(Vec2, Vec2)> {
+    // (cover centre, spawn, hides) of every env's current episode.
+    let covers = |task: &mut LocomotionTask| -> Vec<(Vec2, Vec2, bool)> {
         (0..8)
             .map(|i| {
                 let b = task.state(i).base_pos;
-                let c = task
-                    .noise_field_mut(i)
-                    .cover()
-                    .expect("a cover every episode");
+                let ground = task.terrain().grid().height(b.x, b.y);
+                let field = task.noise_field_mut(i);
+                let c = *field.cover().expect("a cover every episode");
+                if let Some(floor) = field.cover_floor() {
+                    assert!(
+                        (floor - ground).abs() < 0.05,
+                        "floor {floor}, ground {ground}"
+                    );
+                }
                 (
                     Vec2::new(0.5 * (c.min[0] + c.max[0]), 0.5 * (c.min[1] + c.max[1])),
                     Vec2::new(b.x, b.y),
+                    field.cover_floor().is_some(),
                 )
             })
             .collect()
@@ -286,13 +294,18 @@ fn every_episode_gets_a_hazard_cover_over_a_pit_near_the_spawn() {
     let grid = task.terrain().grid();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let (mut on_pits, mut chance, mut dense) = (0, 0.0, 0);
-    for (c, spawn) in &all {
+    for (c, spawn, hides) in &all {
         assert!(
             c.distance(*spawn) <= 3.0 + 1e-3,
             "cover {c} is {} m from its spawn",
             c.distance(*spawn)
         );
         on_pits += !grid.is_traversable(c.x, c.y) as usize;
+        assert_eq!(
+            *hides,
+            !grid.is_traversable(c.x, c.y),
+            "cover {c}: hides only a pit"
+        );
         let pit = (0..500)
             .filter(|_| {
                 let (r, a) = (

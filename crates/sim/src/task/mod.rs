@@ -1444,7 +1444,8 @@ impl Ctx<'_> {
 /// noise config has one) over the non-traversable ground of `grid` near the spawn.
 fn new_noise_episode(field: &mut NoiseField, grid: &HeightGrid, spawn: Vec3) {
     field.reset_episode();
-    field.draw_cover(Vec2::new(spawn.x, spawn.y), |x, y| {
+    let ground = grid.height(spawn.x, spawn.y);
+    field.draw_cover(Vec2::new(spawn.x, spawn.y), ground, |x, y| {
         !grid.is_traversable(x, y)
     });
 }

@@ -15,7 +15,7 @@
 //!   it is rebuilt from the config and seed.
 //!
 //! Format (postcard, see `crate::snapshot`): the tag [`SNAPSHOT_FORMAT`] (snapshots of the previous
-//! [`SNAPSHOT_FORMAT_V2`] and [`SNAPSHOT_FORMAT_V1`] still restore), then a header (the whole
+//! [`SNAPSHOT_FORMAT_V3`], [`SNAPSHOT_FORMAT_V2`] and [`SNAPSHOT_FORMAT_V1`] still restore), then a header (the whole
 //! [`TaskConfig`], the seed, a 64-bit FNV-1a hash of the terrain heights' bits, the env count and
 //! envs per world), then the body (stats, mode, envs, noise fields, and one byte string per world).
 //! [`LocomotionTask::restore`] checks the tag and the header before it changes anything and names
@@ -31,12 +31,18 @@ use crate::noise::NoiseField;
 
 /// The format tag every task snapshot starts with; bumped whenever the layout changes.
 ///
-/// - `wary-sim/task-snapshot-3`: persistent noise and the hazard cover
-///   ([`RegionNoiseConfig::persistence_cell`](crate::noise::RegionNoiseConfig::persistence_cell),
-///   [`RegionNoiseConfig::cover`](crate::noise::RegionNoiseConfig::cover), and both in every
-///   [`NoiseField`]).
-/// - [`SNAPSHOT_FORMAT_V2`] and [`SNAPSHOT_FORMAT_V1`]: still read.
-pub const SNAPSHOT_FORMAT: &str = "wary-sim/task-snapshot-3";
+/// - `wary-sim/task-snapshot-4`: covers that hide their hazard
+///   ([`HazardCover::hide`](crate::noise::HazardCover::hide) and every [`NoiseField`]'s phantom
+///   floor).
+/// - [`SNAPSHOT_FORMAT_V3`], [`SNAPSHOT_FORMAT_V2`] and [`SNAPSHOT_FORMAT_V1`]: still read.
+pub const SNAPSHOT_FORMAT: &str = "wary-sim/task-snapshot-4";
+
+/// The format with persistent noise and the hazard cover
+/// ([`RegionNoiseConfig::persistence_cell`](crate::noise::RegionNoiseConfig::persistence_cell),
+/// [`RegionNoiseConfig::cover`](crate::noise::RegionNoiseConfig::cover), and both in every
+/// [`NoiseField`]), written before covers could hide. [`LocomotionTask::restore`] still reads it: its
+/// covers are honest, as it ran.
+pub const SNAPSHOT_FORMAT_V3: &str = "wary-sim/task-snapshot-3";
 
 /// The format with the health check (config `health`,
 /// [`Contacts::penetration`](crate::world::Contacts::penetration), `DoneFlags::implausible`, the
@@ -365,6 +371,83 @@ mod v2 {
     }
 }
 
+/// The layouts of [`SNAPSHOT_FORMAT_V3`]: the current ones without the covers' `hide` and phantom
+/// floor.
+mod v3 {
+    use serde::{Deserialize, Serialize};
+
+    use super::v1::convert;
+    use crate::gait::GaitConfig;
+    use crate::noise::legacy::v3::{NoiseField, RegionNoiseConfig};
+    use crate::robot::RobotConfig;
+    use crate::task::reward::RewardWeights;
+    use crate::task::{
+        CommandConfig, Env, HealthConfig, RandomizationConfig, TaskConfig as NewConfig, TaskStats,
+        TerminationConfig,
+    };
+    use crate::terrain::TerrainConfig;
+    use crate::world::PhysicsConfig;
+
+    #[derive(Serialize, Deserialize)]
+    pub(super) struct TaskConfig {
+        num_envs: usize,
+        robots_per_world: usize,
+        robot: RobotConfig,
+        physics: PhysicsConfig,
+        gait: GaitConfig,
+        terrain: TerrainConfig,
+        curriculum: bool,
+        max_init_level: usize,
+        noise: RegionNoiseConfig,
+        commands: CommandConfig,
+        rewards: RewardWeights,
+        termination: TerminationConfig,
+        randomization: RandomizationConfig,
+        health: HealthConfig,
+    }
+
+    macro_rules! config_fields {
+        ($from:ident, $to:ident { $($extra:tt)* }) => {
+            convert!($from, $to { $($extra)* } [num_envs, robots_per_world, robot, physics, gait,
+                terrain, curriculum, max_init_level, commands, rewards, termination,
+                randomization, health])
+        };
+    }
+
+    impl TaskConfig {
+        /// The current config: honest covers.
+        pub(super) fn upgrade(self) -> NewConfig {
+            let noise = self.noise.upgrade();
+            config_fields!(self, NewConfig { noise })
+        }
+
+        /// The old config of `c` (its covers' `hide` dropped).
+        #[cfg(test)]
+        pub(super) fn downgrade(c: NewConfig) -> Self {
+            let noise = RegionNoiseConfig::downgrade(c.noise);
+            config_fields!(c, TaskConfig { noise })
+        }
+    }
+
+    #[derive(Serialize, Deserialize)]
+    pub(super) struct Header {
+        pub(super) config: TaskConfig,
+        pub(super) seed: u64,
+        pub(super) terrain_hash: u64,
+        pub(super) num_envs: u64,
+        pub(super) per_world: u64,
+    }
+
+    #[derive(Deserialize)]
+    pub(super) struct Body {
+        pub(super) stats: TaskStats,
+        pub(super) deferred_reset: bool,
+        pub(super) envs: Vec<Env>,
+        pub(super) noise: Vec<NoiseField>,
+        pub(super) worlds: Vec<Vec<u8>>,
+    }
+}
+
 fn bad(field: impl Into<String>, reason: impl Into<String>) -> SimError {
     SimError::Snapshot {
         field: field.into(),
@@ -443,11 +526,12 @@ impl LocomotionTask {
         let (format, rest) = postcard::take_from_bytes::<String>(bytes)
             .map_err(|e| bad("format", format!("does not decode: {e}")))?;
         let (v1, v2) = (format == SNAPSHOT_FORMAT_V1, format == SNAPSHOT_FORMAT_V2);
-        if format != SNAPSHOT_FORMAT && !v1 && !v2 {
+        let v3 = format == SNAPSHOT_FORMAT_V3;
+        if format != SNAPSHOT_FORMAT && !v1 && !v2 && !v3 {
             return Err(bad(
                 "format",
                 format!(
-                    "is {format:?}, expected {SNAPSHOT_FORMAT:?} (or {SNAPSHOT_FORMAT_V2:?}, {SNAPSHOT_FORMAT_V1:?})"
+                    "is {format:?}, expected {SNAPSHOT_FORMAT:?} (or {SNAPSHOT_FORMAT_V3:?}, {SNAPSHOT_FORMAT_V2:?}, {SNAPSHOT_FORMAT_V1:?})"
                 ),
             ));
         }
@@ -464,6 +548,16 @@ impl LocomotionTask {
             (h, rest)
         } else if v2 {
             let (h, rest) = postcard::take_from_bytes::<v2::Header>(rest).map_err(header_error)?;
+            let h = Header {
+                config: h.config.upgrade(),
+                seed: h.seed,
+                terrain_hash: h.terrain_hash,
+                num_envs: h.num_envs,
+                per_world: h.per_world,
+            };
+            (h, rest)
+        } else if v3 {
+            let (h, rest) = postcard::take_from_bytes::<v3::Header>(rest).map_err(header_error)?;
             let h = Header {
                 config: h.config.upgrade(),
                 seed: h.seed,
@@ -511,6 +605,15 @@ impl LocomotionTask {
             }
         } else if v2 {
             let b: v2::Body = postcard::from_bytes(rest).map_err(body_error)?;
+            Body {
+                stats: b.stats,
+                deferred_reset: b.deferred_reset,
+                envs: b.envs,
+                noise: b.noise.into_iter().map(|f| f.upgrade()).collect(),
+                worlds: b.worlds,
+            }
+        } else if v3 {
+            let b: v3::Body = postcard::from_bytes(rest).map_err(body_error)?;
             Body {
                 stats: b.stats,
                 deferred_reset: b.deferred_reset,
@@ -658,6 +761,65 @@ mod tests {
         out.extend(postcard::to_stdvec(&header).unwrap());
         out.extend(postcard::to_stdvec(&body).unwrap());
         out
+    }
+
+    /// `task`'s state in format 3, as the code before covers could hide wrote it.
+    fn snapshot_v3(task: &LocomotionTask) -> Vec<u8> {
+        use crate::noise::legacy::v3::NoiseField as V3Field;
+        #[derive(Serialize)]
+        struct BodyV3Ref<'a> {
+            stats: &'a TaskStats,
+            deferred_reset: bool,
+            envs: Vec<&'a Env>,
+            noise: Vec<V3Field>,
+            worlds: Vec<Vec<u8>>,
+        }
+        let header = v3::Header {
+            config: v3::TaskConfig::downgrade(task.cfg.clone()),
+            seed: task.seed,
+            terrain_hash: terrain_hash(task),
+            num_envs: task.num_envs as u64,
+            per_world: task.per_world as u64,
+        };
+        let body = BodyV3Ref {
+            stats: &task.stats,
+            deferred_reset: task.deferred_reset,
+            envs: task.all_envs().collect(),
+            noise: task.noise.iter().map(V3Field::downgrade).collect(),
+            worlds: task.groups.iter().map(|g| g.world.snapshot()).collect(),
+        };
+        let mut out = postcard::to_stdvec(SNAPSHOT_FORMAT_V3).unwrap();
+        out.extend(postcard::to_stdvec(&header).unwrap());
+        out.extend(postcard::to_stdvec(&body).unwrap());
+        out
+    }
+
+    /// A snapshot in format 3 (persistent noise and an honest cover in every episode) restores and
+    /// continues bit for bit; a task whose covers hide is another config.
+    #[test]
+    fn a_format_3_snapshot_still_restores_exactly() {
+        let mut c = cfg();
+        c.noise.persistence_cell = 0.1;
+        c.noise.cover.probability = 1.0;
+        let mut a = LocomotionTask::new(c.clone(), 2).unwrap();
+        for k in 0..30 {
+            step_bits(&mut a, k);
+        }
+        assert!(a.noise.iter().any(|f| f.cover().is_some()));
+        let old = snapshot_v3(&a);
+        let mut b = LocomotionTask::new(c.clone(), 2).unwrap();
+        b.restore(&old).unwrap();
+        assert_eq!(a.stats(), b.stats());
+        for k in 30..60 {
+            assert!(step_bits(&mut a, k) == step_bits(&mut b, k), "step {k}");
+        }
+        assert!(a.snapshot() == b.snapshot());
+        c.noise.cover.hide = 0.5;
+        let mut other = LocomotionTask::new(c, 2).unwrap();
+        match other.restore(&old) {
+            Err(SimError::Snapshot { field, .. }) => assert_eq!(field, "config.noise"),
+            r => panic!("{r:?}"),
+        }
     }
 
     /// A snapshot in the format before persistent noise (per-read noise, no cover, as the task of
