@@ -6,7 +6,13 @@
 //! ```sh
 //! cargo run --release --example evaluate_risk                                   # every policy found
 //! cargo run --release --example evaluate_risk -- --trials 4 --steps 300 --skip teacher
+//! cargo run --release --example evaluate_risk -- --hidden-pit 1 --out runs/hidden_pit  # beyond the paper
 //! ```
+//!
+//! `--hidden-pit D` (ours, beyond the paper): the ground under the band is a pit D m deep across the
+//! lane and the band's scan shows a flat phantom floor with the band's noise on top, as stage 3's
+//! hiding covers do (`configs/finetune.toml`). There a refusal is what keeps a student out of the pit,
+//! and a "fall" is a fall into it; the teacher, on true heights, sees the pit.
 //!
 //! Policies (each skipped with a message when its file is missing, or on `--skip NAME`):
 //! - `bc_uncertainty`: the distilled (BC-only) uncertainty-aware student, `--bc-uncertainty`;
@@ -89,6 +95,9 @@ struct Args {
     /// Band noise intensities.
     #[arg(long, value_delimiter = ',', default_value = "0,0.2,0.4,0.6,0.8,1")]
     intensities: Vec<f32>,
+    /// Depth of a pit hidden under the band (m; 0 = the paper's protocol, flat ground).
+    #[arg(long, default_value_t = 0.0)]
+    hidden_pit: f32,
 }
 
 const BC_U: &str = "bc_uncertainty";
@@ -114,6 +123,7 @@ fn main() -> anyhow::Result<()> {
         fig4_intensity,
         fig4_policies: vec![FT_U.into(), BC_U.into()],
         persistence_cell: args.persistence_cell,
+        hidden_pit: args.hidden_pit,
         ..RiskConfig::default()
     };
     let policies: Vec<PolicySpec> = [

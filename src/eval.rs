@@ -251,8 +251,8 @@ impl Controller for StudentController {
 
 /// The persistence of the students' scan noise in training (`configs/distill.toml`,
 /// `task.noise.persistence_cell`), which the evaluations use by default: a region's noise stays fixed
-/// over the episode in 10 cm world cells.
-pub const STUDENT_PERSISTENCE_CELL: f32 = 0.1;
+/// over the episode in 30 cm world cells.
+pub const STUDENT_PERSISTENCE_CELL: f32 = 0.3;
 
 /// Evaluation settings of a task config: no curriculum, no domain randomisation or pushes, `n` envs,
 /// and the rest (robot, physics, gait, rewards, terminations, noise) as trained.

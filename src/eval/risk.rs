@@ -77,6 +77,11 @@ pub struct RiskConfig {
     /// Side of the world cells the scan noise is tied to for a whole episode (m; `0`: new noise every
     /// step): the students' training noise, [`crate::eval::STUDENT_PERSISTENCE_CELL`] by default.
     pub persistence_cell: f32,
+    /// `0` (default): the paper's protocol, flat ground under the band. `d > 0`: the ground under the
+    /// band is a pit `d` m deep across the lane, and the band's scan shows a flat phantom floor at the
+    /// ground's height with the band's noise on top (the hiding cover of stage 3,
+    /// [`wary_sim::noise::HazardCover::hide`]): refusing is then what keeps a student out of the pit.
+    pub hidden_pit: f32,
 }
 
 impl Default for RiskConfig {
@@ -95,6 +100,7 @@ impl Default for RiskConfig {
             fig4_intensity: 1.0,
             fig4_policies: Vec::new(),
             fig4_env: 0,
+            hidden_pit: 0.0,
         }
     }
 }
@@ -114,6 +120,11 @@ impl RiskConfig {
             0.0 < self.band[0] && self.band[0] < self.band[1],
             "risk config `band`: need 0 < start < end, got {:?}",
             self.band
+        );
+        anyhow::ensure!(
+            self.hidden_pit >= 0.0 && self.hidden_pit.is_finite(),
+            "risk config `hidden_pit`: a depth >= 0 m, got {}",
+            self.hidden_pit
         );
         anyhow::ensure!(
             self.fig4_env < self.trials,
@@ -291,7 +302,12 @@ impl RiskReport {
                 .filter(|r| &r.policy == p)
                 .map(|r| format!("{}:{:.2}", r.intensity, r.rate))
                 .collect();
-            parts.push(format!("{p} [{}]", rs.join(" ")));
+            let (falls, n) = self
+                .rates
+                .iter()
+                .filter(|r| &r.policy == p)
+                .fold((0, 0), |(f, n), r| (f + r.falls, n + r.trials));
+            parts.push(format!("{p} [{}] falls {falls}/{n}", rs.join(" ")));
         }
         for s in &self.skipped {
             parts.push(format!("{} skipped", s.policy));
@@ -481,7 +497,7 @@ pub(crate) fn build_env(
     labels: &TeacherLabels,
     student: Option<&Student>,
     map: &wary_sim::terrain::TerrainMap,
-    regions: &[NoiseRegion],
+    (regions, cover): (&[NoiseRegion], Option<(NoiseRegion, f32)>),
     seed: u64,
 ) -> anyhow::Result<TaskEnv> {
     let spec = student.map_or_else(ObsSpec::teacher, ObsSpec::for_student);
@@ -498,6 +514,9 @@ pub(crate) fn build_env(
             f.push_fixed(*r);
         }
         f.reset_episode();
+        if let Some((region, floor)) = cover {
+            f.set_cover(region, Some(floor));
+        }
     }
     env.refresh();
     Ok(env)
@@ -531,9 +550,24 @@ pub fn evaluate(
         .termination
         .episode_seconds
         .max(cfg.steps as f32 * dt + 10.0);
-    let map = kind_map(TerrainKind::Flat, 1, 1, 8.0, 20.0, cfg.seed)?;
+    let mut map = kind_map(TerrainKind::Flat, 1, 1, 8.0, 20.0, cfg.seed)?;
     let origin = map.tile_centre(0, 0) - Vec2::new(5.0, 0.0);
     let band_x = [origin.x + cfg.band[0], origin.x + cfg.band[1]];
+    let ground = map.grid().height(origin.x, origin.y);
+    if cfg.hidden_pit > 0.0 {
+        let g = map.grid();
+        let (o, r) = (g.origin(), g.resolution());
+        let y = [o.y, o.y + r * g.ny() as f32];
+        super::paint_box(
+            &mut map,
+            band_x[0],
+            band_x[1],
+            y[0],
+            y[1],
+            ground - cfg.hidden_pit,
+            true,
+        );
+    }
     let starts = jittered_starts(
         n,
         cfg.seed,
@@ -594,7 +628,13 @@ pub fn evaluate(
                 config: noisy.scaled(i),
             };
             let s = loaded.as_ref().map(|c| &c.student);
-            let mut env = build_env(&task, &labels, s, &map, &[band], cfg.seed)?;
+            // The band: a fixed region over flat ground, or a cover hiding the pit.
+            let noise = if cfg.hidden_pit > 0.0 {
+                (&[][..], Some((band, ground)))
+            } else {
+                (std::slice::from_ref(&band), None)
+            };
+            let mut env = build_env(&task, &labels, s, &map, noise, cfg.seed)?;
             let dt = env.task().policy_dt();
             report.protocol.policy_dt = dt;
             let snap = fig4_policy == Some(&p.name) && i == cfg.fig4_intensity;
@@ -786,15 +826,20 @@ pub fn plot_refusal(
     let root = BitMapBackend::new(path, (1400, 560)).into_drawing_area();
     root.fill(&WHITE)?;
     let areas = root.split_evenly((1, 2));
+    let ground = if report.protocol.config.hidden_pit > 0.0 {
+        ", pit hidden under the band"
+    } else {
+        ""
+    };
     draw_rates(
         &areas[0],
-        "(a) effect of fine-tuning: refusal rate",
+        &format!("(a) effect of fine-tuning: refusal rate{ground}"),
         report,
         panel_a,
     )?;
     draw_rates(
         &areas[1],
-        "(b) effect of the variance input: refusal rate",
+        &format!("(b) effect of the variance input: refusal rate{ground}"),
         report,
         panel_b,
     )?;

@@ -151,5 +151,38 @@ fn risk_evaluation_on_tiny_policies() {
     .unwrap();
     plot_fig4(&root.join("fig4.png"), snap).unwrap();
     assert!(root.join("refusal_rate.png").is_file() && root.join("fig4.png").is_file());
+    // On flat ground the noise-free band reads the true heights.
+    let gap = |s: &wary::eval::risk::HeightsSnapshot| {
+        s.heights_noisy
+            .iter()
+            .zip(&s.heights_true)
+            .filter(|(n, t)| *n - *t > 0.9)
+            .count()
+    };
+    let clean = RiskConfig {
+        intensities: vec![0.0],
+        fig4_intensity: 0.0,
+        trials: 1,
+        ..cfg.clone()
+    };
+    let unc_only = &policies[..1];
+    let flat = evaluate(&clean, &tdir, unc_only, &mut |_, _| {}).unwrap();
+    assert_eq!(gap(flat.fig4.as_ref().unwrap()), 0);
+    // A pit hidden under the band: the true heights of the points over it lie 1 m down, the scan
+    // shows the phantom floor where they are.
+    let hidden = RiskConfig {
+        hidden_pit: 1.0,
+        ..clean.clone()
+    };
+    let pit = evaluate(&hidden, &tdir, unc_only, &mut |_, _| {}).unwrap();
+    assert_eq!(pit.protocol.config.hidden_pit, 1.0);
+    let snap = pit.fig4.as_ref().unwrap();
+    assert!(gap(snap) > 10, "{} points over the hidden pit", gap(snap));
+    let bad = RiskConfig {
+        hidden_pit: -1.0,
+        ..clean
+    };
+    let err = evaluate(&bad, &tdir, unc_only, &mut |_, _| {}).unwrap_err();
+    assert!(err.to_string().contains("hidden_pit"), "{err}");
     std::fs::remove_dir_all(&root).ok();
 }

@@ -115,3 +115,20 @@ fn distil_and_finetune_tiny_students() {
     );
     std::fs::remove_dir_all(&root).ok();
 }
+
+/// The shipped stage-2 and stage-3 configs load and validate, and stage 3's hazard cover is the one
+/// its comments describe: in every episode, hiding what lies under it.
+#[test]
+fn the_shipped_student_configs_load() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let d = DistillStage::load(&root.join("configs/distill.toml")).unwrap();
+    let f = FinetuneStage::load(&root.join("configs/finetune.toml")).unwrap();
+    assert_eq!(d.task.noise.cover.probability, 0.0, "stage 2 has no cover");
+    assert_eq!(d.task.noise.persistence_cell, f.task.noise.persistence_cell);
+    assert_eq!(
+        d.task.noise.presets, f.task.noise.presets,
+        "same noise presets"
+    );
+    assert_eq!(f.task.noise.cover.probability, 1.0);
+    assert_eq!(f.task.noise.cover.hide, 1.0);
+}

@@ -1110,6 +1110,14 @@ impl NoiseField {
         self.cover_floor
     }
 
+    /// Lay this episode's cover by hand (evaluation scenarios): `region`, hiding what lies under it
+    /// under a phantom floor at height `floor` if that is given. Like a drawn cover it lies below the
+    /// fixed regions and is removed by the next [`NoiseField::reset_episode`]; draws no random numbers.
+    pub fn set_cover(&mut self, region: NoiseRegion, floor: Option<f32>) {
+        self.cover = Some(region);
+        self.cover_floor = floor;
+    }
+
     /// Remove all fixed regions.
     pub fn clear_fixed(&mut self) {
         self.fixed.clear();

@@ -670,6 +670,24 @@ fn a_hiding_cover_shows_a_phantom_floor_over_the_pit() {
     // A reset removes the phantom floor with the cover.
     hiding.reset_episode();
     assert_eq!(hiding.cover_floor(), None);
+    // A cover laid by hand over the pit hides it the same way, and a reset removes it too.
+    let by_hand = NoiseRegion {
+        min: [1.0, -5.0],
+        max: [3.0, 5.0],
+        config: NoiseConfig::preset(NoisePreset::Noisy),
+    };
+    hiding.set_cover(by_hand, Some(0.2));
+    assert_eq!(
+        (hiding.cover(), hiding.cover_floor()),
+        (Some(&by_hand), Some(0.2))
+    );
+    let (mean, n) = over_pit(&mut hiding, &by_hand);
+    assert!(
+        n > 2000 && (mean - 0.2).abs() < 0.1,
+        "{n} points, mean {mean}"
+    );
+    hiding.reset_episode();
+    assert_eq!((hiding.cover(), hiding.cover_floor()), (None, None));
     let mut bad = RegionNoiseConfig::default();
     bad.cover.hide = 1.5;
     assert_eq!(bad.validate().unwrap_err().field(), Some("cover.hide"));
