@@ -370,6 +370,21 @@ pub fn run_trials(
     starts: &[(Vec2, f32)],
     commands: &[Command],
     steps: usize,
+    on_step: impl FnMut(usize, &mut TaskEnv, &dyn Controller),
+) -> Vec<TrialRecord> {
+    run_trials_prepared(env, ctrl, starts, commands, steps, |_| {}, on_step)
+}
+
+/// [`run_trials`] with `prepare(env)` called once after the envs are placed (which starts new noise
+/// episodes) and before the first observation: for what a placement would undo, such as a noise
+/// field's cover.
+pub fn run_trials_prepared(
+    env: &mut TaskEnv,
+    ctrl: &mut dyn Controller,
+    starts: &[(Vec2, f32)],
+    commands: &[Command],
+    steps: usize,
+    prepare: impl FnOnce(&mut TaskEnv),
     mut on_step: impl FnMut(usize, &mut TaskEnv, &dyn Controller),
 ) -> Vec<TrialRecord> {
     let n = env.num_envs();
@@ -387,6 +402,7 @@ pub fn run_trials(
             Command::Goal { at, speed } => t.set_goal(i, Vec2::from(at), speed),
         }
     }
+    prepare(env);
     env.refresh();
     ctrl.reset(&vec![true; n]);
     let mut rec: Vec<TrialRecord> = (0..n)

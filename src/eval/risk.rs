@@ -41,7 +41,8 @@ use wary_sim::task::TaskConfig;
 use wary_sim::terrain::TerrainKind;
 
 use super::{
-    Command, Controller, StudentController, TrialRecord, eval_task, kind_map, run_trials, wilson,
+    Command, Controller, StudentController, TrialRecord, eval_task, kind_map, run_trials_prepared,
+    wilson,
 };
 use crate::env::{HEIGHTS_NOISY, HEIGHTS_TRUE, ObsSpec, TaskEnv};
 use crate::plot::{PALETTE, Panel, Series, init_fonts, panel_chart, tick};
@@ -497,7 +498,7 @@ pub(crate) fn build_env(
     labels: &TeacherLabels,
     student: Option<&Student>,
     map: &wary_sim::terrain::TerrainMap,
-    (regions, cover): (&[NoiseRegion], Option<(NoiseRegion, f32)>),
+    regions: &[NoiseRegion],
     seed: u64,
 ) -> anyhow::Result<TaskEnv> {
     let spec = student.map_or_else(ObsSpec::teacher, ObsSpec::for_student);
@@ -514,9 +515,6 @@ pub(crate) fn build_env(
             f.push_fixed(*r);
         }
         f.reset_episode();
-        if let Some((region, floor)) = cover {
-            f.set_cover(region, Some(floor));
-        }
     }
     env.refresh();
     Ok(env)
@@ -628,13 +626,23 @@ pub fn evaluate(
                 config: noisy.scaled(i),
             };
             let s = loaded.as_ref().map(|c| &c.student);
-            // The band: a fixed region over flat ground, or a cover hiding the pit.
-            let noise = if cfg.hidden_pit > 0.0 {
-                (&[][..], Some((band, ground)))
+            // The band: a fixed region over flat ground, or a cover hiding the pit (laid after the
+            // trials' placement, which starts new noise episodes and so removes covers).
+            let fixed = if cfg.hidden_pit > 0.0 {
+                &[][..]
             } else {
-                (std::slice::from_ref(&band), None)
+                std::slice::from_ref(&band)
             };
-            let mut env = build_env(&task, &labels, s, &map, noise, cfg.seed)?;
+            let mut env = build_env(&task, &labels, s, &map, fixed, cfg.seed)?;
+            let hide = |env: &mut TaskEnv| {
+                if cfg.hidden_pit > 0.0 {
+                    for k in 0..env.num_envs() {
+                        env.task_mut()
+                            .noise_field_mut(k)
+                            .set_cover(band, Some(ground));
+                    }
+                }
+            };
             let dt = env.task().policy_dt();
             report.protocol.policy_dt = dt;
             let snap = fig4_policy == Some(&p.name) && i == cfg.fig4_intensity;
@@ -654,12 +662,13 @@ pub fn evaluate(
                     };
                     let k = cfg.fig4_env;
                     let mut frames = Vec::new();
-                    let recs = run_trials(
+                    let recs = run_trials_prepared(
                         &mut env,
                         &mut rec,
                         &starts,
                         &commands,
                         cfg.steps,
+                        hide,
                         |step, env, c| {
                             let v = c
                                 .variance()
@@ -676,16 +685,25 @@ pub fn evaluate(
                     (recs, rec.shots)
                 }
                 Some(s) => (
-                    run_trials(&mut env, s, &starts, &commands, cfg.steps, |_, _, _| {}),
+                    run_trials_prepared(
+                        &mut env,
+                        s,
+                        &starts,
+                        &commands,
+                        cfg.steps,
+                        hide,
+                        |_, _, _| {},
+                    ),
                     Vec::new(),
                 ),
                 None => (
-                    run_trials(
+                    run_trials_prepared(
                         &mut env,
                         &mut labels.ctrl,
                         &starts,
                         &commands,
                         cfg.steps,
+                        hide,
                         |_, _, _| {},
                     ),
                     Vec::new(),

@@ -372,7 +372,7 @@ pub fn evaluate(
             &labels,
             loaded.as_ref().map(|c| &c.student),
             &box_map,
-            (&beyond, None),
+            &beyond,
             cfg.seed,
         )?;
         let cmds = vec![Command::Velocity([cfg.speed, 0.0, 0.0]); n];
@@ -447,7 +447,7 @@ pub fn evaluate(
             &labels,
             loaded.as_ref().map(|c| &c.student),
             &flat,
-            (&[cover_at(start_x)], None),
+            &[cover_at(start_x)],
             cfg.seed,
         )?;
         let cmds: Vec<Command> = cam_starts

@@ -177,7 +177,19 @@ fn risk_evaluation_on_tiny_policies() {
     let pit = evaluate(&hidden, &tdir, unc_only, &mut |_, _| {}).unwrap();
     assert_eq!(pit.protocol.config.hidden_pit, 1.0);
     let snap = pit.fig4.as_ref().unwrap();
-    assert!(gap(snap) > 10, "{} points over the hidden pit", gap(snap));
+    let most = snap
+        .heights_noisy
+        .iter()
+        .zip(&snap.heights_true)
+        .map(|(n, t)| n - t)
+        .fold(f32::MIN, f32::max);
+    assert!(
+        gap(snap) > 10,
+        "{} points over the hidden pit (largest noisy - true {most}; x {} band {})",
+        gap(snap),
+        snap.base_x,
+        snap.band_start_x
+    );
     let bad = RiskConfig {
         hidden_pit: -1.0,
         ..clean
