@@ -623,10 +623,11 @@ fn a_hiding_cover_shows_a_phantom_floor_over_the_pit() {
         for k in 0..4000 {
             let x = c.min[0] + (c.max[0] - c.min[0]) * ((k * 37) % 1000) as f32 / 1000.0;
             let y = c.min[1] + (c.max[1] - c.min[1]) * (k % 997) as f32 / 997.0;
-            if pit(x, y) && f.region_at(x, y) == RegionId::Cover {
-                if let Some(z) = f.sample(&grid, x, y) {
-                    v.push(z as f64);
-                }
+            if pit(x, y)
+                && f.region_at(x, y) == RegionId::Cover
+                && let Some(z) = f.sample(&grid, x, y)
+            {
+                v.push(z as f64);
             }
         }
         (mean_std(&v).0, v.len())
