@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{Env, LocomotionTask, TaskConfig, TaskStats};
 use crate::SimError;
-use crate::noise::NoiseField;
+use crate::noise::{NoiseField, RegionNoiseConfig, legacy};
 
 /// The format tag every task snapshot starts with; bumped whenever the layout changes.
 ///
@@ -295,13 +295,15 @@ struct BodyV1 {
     worlds: Vec<Vec<u8>>,
 }
 
-/// The layouts of [`SNAPSHOT_FORMAT_V2`]: the current ones without persistent noise and the cover.
-mod v2 {
+/// The layouts of [`SNAPSHOT_FORMAT_V2`] and [`SNAPSHOT_FORMAT_V3`]: the current ones with an older
+/// noise layout, `N` for the config and `F` for the fields (`crate::noise::legacy` before persistent
+/// noise and the cover, `crate::noise::legacy::v3` before covers could hide).
+mod old_noise {
     use serde::{Deserialize, Serialize};
 
     use super::v1::convert;
     use crate::gait::GaitConfig;
-    use crate::noise::legacy::{NoiseField, RegionNoiseConfig};
+    use crate::noise::RegionNoiseConfig;
     use crate::robot::RobotConfig;
     use crate::task::reward::RewardWeights;
     use crate::task::{
@@ -312,7 +314,7 @@ mod v2 {
     use crate::world::PhysicsConfig;
 
     #[derive(Serialize, Deserialize)]
-    pub(super) struct TaskConfig {
+    pub(super) struct TaskConfig<N> {
         num_envs: usize,
         robots_per_world: usize,
         robot: RobotConfig,
@@ -321,7 +323,7 @@ mod v2 {
         terrain: TerrainConfig,
         curriculum: bool,
         max_init_level: usize,
-        noise: RegionNoiseConfig,
+        noise: N,
         commands: CommandConfig,
         rewards: RewardWeights,
         termination: TerminationConfig,
@@ -337,24 +339,27 @@ mod v2 {
         };
     }
 
-    impl TaskConfig {
-        /// The current config: per-read noise, no cover.
-        pub(super) fn upgrade(self) -> NewConfig {
-            let noise = self.noise.upgrade();
+    impl<N> TaskConfig<N> {
+        /// The current config, its noise config upgraded by `upgrade`.
+        pub(super) fn upgrade(self, upgrade: impl FnOnce(N) -> RegionNoiseConfig) -> NewConfig {
+            let noise = upgrade(self.noise);
             config_fields!(self, NewConfig { noise })
         }
 
-        /// The old config of `c` (its persistence and cover dropped).
+        /// The old config of `c`, its noise config downgraded by `downgrade`.
         #[cfg(test)]
-        pub(super) fn downgrade(c: NewConfig) -> Self {
-            let noise = RegionNoiseConfig::downgrade(c.noise);
+        pub(super) fn downgrade(
+            c: NewConfig,
+            downgrade: impl FnOnce(RegionNoiseConfig) -> N,
+        ) -> Self {
+            let noise = downgrade(c.noise);
             config_fields!(c, TaskConfig { noise })
         }
     }
 
     #[derive(Serialize, Deserialize)]
-    pub(super) struct Header {
-        pub(super) config: TaskConfig,
+    pub(super) struct Header<N> {
+        pub(super) config: TaskConfig<N>,
         pub(super) seed: u64,
         pub(super) terrain_hash: u64,
         pub(super) num_envs: u64,
@@ -362,90 +367,54 @@ mod v2 {
     }
 
     #[derive(Deserialize)]
-    pub(super) struct Body {
+    pub(super) struct Body<F> {
         pub(super) stats: TaskStats,
         pub(super) deferred_reset: bool,
         pub(super) envs: Vec<Env>,
-        pub(super) noise: Vec<NoiseField>,
+        pub(super) noise: Vec<F>,
         pub(super) worlds: Vec<Vec<u8>>,
     }
 }
 
-/// The layouts of [`SNAPSHOT_FORMAT_V3`]: the current ones without the covers' `hide` and phantom
-/// floor.
-mod v3 {
-    use serde::{Deserialize, Serialize};
+fn header_error(e: postcard::Error) -> SimError {
+    bad("header", format!("does not decode: {e}"))
+}
 
-    use super::v1::convert;
-    use crate::gait::GaitConfig;
-    use crate::noise::legacy::v3::{NoiseField, RegionNoiseConfig};
-    use crate::robot::RobotConfig;
-    use crate::task::reward::RewardWeights;
-    use crate::task::{
-        CommandConfig, Env, HealthConfig, RandomizationConfig, TaskConfig as NewConfig, TaskStats,
-        TerminationConfig,
+fn body_error(e: postcard::Error) -> SimError {
+    bad("body", format!("does not decode: {e}"))
+}
+
+/// The header of an [`old_noise`] format, its noise config upgraded by `upgrade`, and the bytes after
+/// it.
+fn old_noise_header<N: serde::de::DeserializeOwned>(
+    bytes: &[u8],
+    upgrade: impl FnOnce(N) -> RegionNoiseConfig,
+) -> Result<(Header, &[u8]), SimError> {
+    let (h, rest) =
+        postcard::take_from_bytes::<old_noise::Header<N>>(bytes).map_err(header_error)?;
+    let h = Header {
+        config: h.config.upgrade(upgrade),
+        seed: h.seed,
+        terrain_hash: h.terrain_hash,
+        num_envs: h.num_envs,
+        per_world: h.per_world,
     };
-    use crate::terrain::TerrainConfig;
-    use crate::world::PhysicsConfig;
+    Ok((h, rest))
+}
 
-    #[derive(Serialize, Deserialize)]
-    pub(super) struct TaskConfig {
-        num_envs: usize,
-        robots_per_world: usize,
-        robot: RobotConfig,
-        physics: PhysicsConfig,
-        gait: GaitConfig,
-        terrain: TerrainConfig,
-        curriculum: bool,
-        max_init_level: usize,
-        noise: RegionNoiseConfig,
-        commands: CommandConfig,
-        rewards: RewardWeights,
-        termination: TerminationConfig,
-        randomization: RandomizationConfig,
-        health: HealthConfig,
-    }
-
-    macro_rules! config_fields {
-        ($from:ident, $to:ident { $($extra:tt)* }) => {
-            convert!($from, $to { $($extra)* } [num_envs, robots_per_world, robot, physics, gait,
-                terrain, curriculum, max_init_level, commands, rewards, termination,
-                randomization, health])
-        };
-    }
-
-    impl TaskConfig {
-        /// The current config: honest covers.
-        pub(super) fn upgrade(self) -> NewConfig {
-            let noise = self.noise.upgrade();
-            config_fields!(self, NewConfig { noise })
-        }
-
-        /// The old config of `c` (its covers' `hide` dropped).
-        #[cfg(test)]
-        pub(super) fn downgrade(c: NewConfig) -> Self {
-            let noise = RegionNoiseConfig::downgrade(c.noise);
-            config_fields!(c, TaskConfig { noise })
-        }
-    }
-
-    #[derive(Serialize, Deserialize)]
-    pub(super) struct Header {
-        pub(super) config: TaskConfig,
-        pub(super) seed: u64,
-        pub(super) terrain_hash: u64,
-        pub(super) num_envs: u64,
-        pub(super) per_world: u64,
-    }
-
-    #[derive(Deserialize)]
-    pub(super) struct Body {
-        pub(super) stats: TaskStats,
-        pub(super) deferred_reset: bool,
-        pub(super) envs: Vec<Env>,
-        pub(super) noise: Vec<NoiseField>,
-        pub(super) worlds: Vec<Vec<u8>>,
-    }
+/// The body of an [`old_noise`] format, its noise fields upgraded by `upgrade`.
+fn old_noise_body<F: serde::de::DeserializeOwned>(
+    bytes: &[u8],
+    upgrade: impl FnMut(F) -> NoiseField,
+) -> Result<Body, SimError> {
+    let b: old_noise::Body<F> = postcard::from_bytes(bytes).map_err(body_error)?;
+    Ok(Body {
+        stats: b.stats,
+        deferred_reset: b.deferred_reset,
+        envs: b.envs,
+        noise: b.noise.into_iter().map(upgrade).collect(),
+        worlds: b.worlds,
+    })
 }
 
 fn bad(field: impl Into<String>, reason: impl Into<String>) -> SimError {
@@ -535,7 +504,6 @@ impl LocomotionTask {
                 ),
             ));
         }
-        let header_error = |e: postcard::Error| bad("header", format!("does not decode: {e}"));
         let (h, rest) = if v1 {
             let (h, rest) = postcard::take_from_bytes::<v1::Header>(rest).map_err(header_error)?;
             let h = Header {
@@ -547,25 +515,9 @@ impl LocomotionTask {
             };
             (h, rest)
         } else if v2 {
-            let (h, rest) = postcard::take_from_bytes::<v2::Header>(rest).map_err(header_error)?;
-            let h = Header {
-                config: h.config.upgrade(),
-                seed: h.seed,
-                terrain_hash: h.terrain_hash,
-                num_envs: h.num_envs,
-                per_world: h.per_world,
-            };
-            (h, rest)
+            old_noise_header(rest, legacy::RegionNoiseConfig::upgrade)?
         } else if v3 {
-            let (h, rest) = postcard::take_from_bytes::<v3::Header>(rest).map_err(header_error)?;
-            let h = Header {
-                config: h.config.upgrade(),
-                seed: h.seed,
-                terrain_hash: h.terrain_hash,
-                num_envs: h.num_envs,
-                per_world: h.per_world,
-            };
-            (h, rest)
+            old_noise_header(rest, legacy::v3::RegionNoiseConfig::upgrade)?
         } else {
             postcard::take_from_bytes::<Header>(rest).map_err(header_error)?
         };
@@ -593,7 +545,6 @@ impl LocomotionTask {
         if h.terrain_hash != terrain_hash(self) {
             return Err(bad("terrain", "heights differ from this task's terrain"));
         }
-        let body_error = |e: postcard::Error| bad("body", format!("does not decode: {e}"));
         let body: Body = if v1 {
             let b: BodyV1 = postcard::from_bytes(rest).map_err(body_error)?;
             Body {
@@ -604,23 +555,9 @@ impl LocomotionTask {
                 worlds: b.worlds,
             }
         } else if v2 {
-            let b: v2::Body = postcard::from_bytes(rest).map_err(body_error)?;
-            Body {
-                stats: b.stats,
-                deferred_reset: b.deferred_reset,
-                envs: b.envs,
-                noise: b.noise.into_iter().map(|f| f.upgrade()).collect(),
-                worlds: b.worlds,
-            }
+            old_noise_body(rest, legacy::NoiseField::upgrade)?
         } else if v3 {
-            let b: v3::Body = postcard::from_bytes(rest).map_err(body_error)?;
-            Body {
-                stats: b.stats,
-                deferred_reset: b.deferred_reset,
-                envs: b.envs,
-                noise: b.noise.into_iter().map(|f| f.upgrade()).collect(),
-                worlds: b.worlds,
-            }
+            old_noise_body(rest, legacy::v3::NoiseField::upgrade)?
         } else {
             postcard::from_bytes(rest).map_err(body_error)?
         };
@@ -729,69 +666,60 @@ mod tests {
         out
     }
 
-    /// `task`'s state in format 2, as the code before persistent noise wrote it.
-    fn snapshot_v2(task: &LocomotionTask) -> Vec<u8> {
+    /// `task`'s state in an [`old_noise`] format tagged `format`, its noise downgraded by `config`
+    /// and `field`, as the code of that format wrote it.
+    fn snapshot_old_noise<N: Serialize, F: Serialize>(
+        task: &LocomotionTask,
+        format: &str,
+        config: impl FnOnce(RegionNoiseConfig) -> N,
+        field: impl FnMut(&NoiseField) -> F,
+    ) -> Vec<u8> {
         #[derive(Serialize)]
-        struct BodyV2Ref<'a> {
+        struct BodyRef<'a, F> {
             stats: &'a TaskStats,
             deferred_reset: bool,
             envs: Vec<&'a Env>,
-            noise: Vec<crate::noise::legacy::NoiseField>,
+            noise: Vec<F>,
             worlds: Vec<Vec<u8>>,
         }
-        let header = v2::Header {
-            config: v2::TaskConfig::downgrade(task.cfg.clone()),
+        let header = old_noise::Header {
+            config: old_noise::TaskConfig::downgrade(task.cfg.clone(), config),
             seed: task.seed,
             terrain_hash: terrain_hash(task),
             num_envs: task.num_envs as u64,
             per_world: task.per_world as u64,
         };
-        let body = BodyV2Ref {
+        let body = BodyRef {
             stats: &task.stats,
             deferred_reset: task.deferred_reset,
             envs: task.all_envs().collect(),
-            noise: task
-                .noise
-                .iter()
-                .map(crate::noise::legacy::NoiseField::downgrade)
-                .collect(),
+            noise: task.noise.iter().map(field).collect(),
             worlds: task.groups.iter().map(|g| g.world.snapshot()).collect(),
         };
-        let mut out = postcard::to_stdvec(SNAPSHOT_FORMAT_V2).unwrap();
+        let mut out = postcard::to_stdvec(format).unwrap();
         out.extend(postcard::to_stdvec(&header).unwrap());
         out.extend(postcard::to_stdvec(&body).unwrap());
         out
     }
 
+    /// `task`'s state in the format before persistent noise, as the code of that time wrote it.
+    fn snapshot_v2(task: &LocomotionTask) -> Vec<u8> {
+        snapshot_old_noise(
+            task,
+            SNAPSHOT_FORMAT_V2,
+            legacy::RegionNoiseConfig::downgrade,
+            legacy::NoiseField::downgrade,
+        )
+    }
+
     /// `task`'s state in format 3, as the code before covers could hide wrote it.
     fn snapshot_v3(task: &LocomotionTask) -> Vec<u8> {
-        use crate::noise::legacy::v3::NoiseField as V3Field;
-        #[derive(Serialize)]
-        struct BodyV3Ref<'a> {
-            stats: &'a TaskStats,
-            deferred_reset: bool,
-            envs: Vec<&'a Env>,
-            noise: Vec<V3Field>,
-            worlds: Vec<Vec<u8>>,
-        }
-        let header = v3::Header {
-            config: v3::TaskConfig::downgrade(task.cfg.clone()),
-            seed: task.seed,
-            terrain_hash: terrain_hash(task),
-            num_envs: task.num_envs as u64,
-            per_world: task.per_world as u64,
-        };
-        let body = BodyV3Ref {
-            stats: &task.stats,
-            deferred_reset: task.deferred_reset,
-            envs: task.all_envs().collect(),
-            noise: task.noise.iter().map(V3Field::downgrade).collect(),
-            worlds: task.groups.iter().map(|g| g.world.snapshot()).collect(),
-        };
-        let mut out = postcard::to_stdvec(SNAPSHOT_FORMAT_V3).unwrap();
-        out.extend(postcard::to_stdvec(&header).unwrap());
-        out.extend(postcard::to_stdvec(&body).unwrap());
-        out
+        snapshot_old_noise(
+            task,
+            SNAPSHOT_FORMAT_V3,
+            legacy::v3::RegionNoiseConfig::downgrade,
+            legacy::v3::NoiseField::downgrade,
+        )
     }
 
     /// A snapshot in format 3 (persistent noise and an honest cover in every episode) restores and
