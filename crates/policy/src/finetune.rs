@@ -223,7 +223,7 @@ impl Policy for FinetunePolicy {
 
 /// The frozen belief encoder/decoder of the rollout: turns raw observations `(o_p, noisy heights)`
 /// and the GRU states into the fine-tuning actor observation `[o_p | b̄ | Var]` (`[o_p | b̄]` for the
-/// baseline).
+/// baseline), `Var` as the action net reads it ([`crate::StudentConfig::variance_encoding`]).
 pub struct BeliefObserver {
     student: Student,
     state: StudentState,
@@ -296,14 +296,16 @@ impl BeliefObserver {
             self.mode,
             &mut self.rng,
         )?;
+        let enc = self.student.config().variance_encoding;
         for e in 0..n {
             let row = &mut out[e * dim..(e + 1) * dim];
             row[..PROPRIO_DIM].copy_from_slice(&proprio[e * PROPRIO_DIM..(e + 1) * PROPRIO_DIM]);
             row[PROPRIO_DIM..PROPRIO_DIM + bd]
                 .copy_from_slice(&o.belief_mean[e * bd..(e + 1) * bd]);
             if dim > PROPRIO_DIM + bd {
-                row[PROPRIO_DIM + bd..]
-                    .copy_from_slice(&o.total_variance[e * HEIGHTS_DIM..(e + 1) * HEIGHTS_DIM]);
+                let var = &mut row[PROPRIO_DIM + bd..];
+                var.copy_from_slice(&o.total_variance[e * HEIGHTS_DIM..(e + 1) * HEIGHTS_DIM]);
+                enc.encode_slice(var);
             }
         }
         Ok(())

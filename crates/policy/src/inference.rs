@@ -553,8 +553,9 @@ pub fn naive_step(
         row[..PROPRIO_DIM].copy_from_slice(&proprio[e * PROPRIO_DIM..(e + 1) * PROPRIO_DIM]);
         row[PROPRIO_DIM..PROPRIO_DIM + bd].copy_from_slice(&belief_mean[e * bd..(e + 1) * bd]);
         if c.variance_input {
-            row[PROPRIO_DIM + bd..]
-                .copy_from_slice(&pred.total.data()[e * HEIGHTS_DIM..(e + 1) * HEIGHTS_DIM]);
+            let var = &mut row[PROPRIO_DIM + bd..];
+            var.copy_from_slice(&pred.total.data()[e * HEIGHTS_DIM..(e + 1) * HEIGHTS_DIM]);
+            c.variance_encoding.encode_slice(var);
         }
     }
     let actions = mlp(student, "action", c.action_hidden.len() + 1, &ax, n);

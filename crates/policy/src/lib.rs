@@ -102,7 +102,7 @@ pub use distill::{DistillBatch, DistillConfig, DistillLosses, Distiller};
 pub use error::{Error, Result};
 pub use finetune::{BeliefEnv, BeliefObserver, FinetuneConfig, FinetunePolicy, UnfrozenPolicy};
 pub use inference::{InferenceMode, StepOutput, StudentInference, StudentState, naive_step};
-pub use student::{Student, StudentConfig};
+pub use student::{Student, StudentConfig, VarianceEncoding};
 pub use teacher::{Teacher, TeacherConfig};
 
 /// The [`wary_nn::Par`] of a thread count (`0` and `1`: sequential).

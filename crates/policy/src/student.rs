@@ -20,7 +20,7 @@
 //!     (ŝ_m, s'_m) = P2_k(elu(P1_k h'_k) ⊙ mask'') [K,D·B,50+50]    (training only)
 //!   moments over M = K·D passes (wary-uncertainty, eq. 3):
 //!     b̄ = mean_m b_m, Var(ĥ) = Var_m(ĥ_m) + mean_m e^{s_m}
-//!   action net [o_p | b̄ | Var(ĥ)] 581→256→160→128→16                 eq. 4
+//!   action net [o_p | b̄ | ln(Var(ĥ)/σ_ref²)] 581→256→160→128→16       eq. 4 (VarianceEncoding)
 //!   (baseline: [o_p | b̄] 373→256→160→128→16: the variance input is removed, not zeroed)
 //! ```
 //!
@@ -90,6 +90,9 @@ pub struct StudentConfig {
     /// Feed the per-point total variance of the height reconstruction to the action network (the
     /// uncertainty-aware student); `false` is the baseline, whose action network has no such input.
     pub variance_input: bool,
+    /// How the action network reads that variance: `"log"` by default. A checkpoint saved without
+    /// the field (before it existed) loads as `"raw"`, as it was trained.
+    pub variance_encoding: VarianceEncoding,
     /// Range of the decoders' log-variances `s = log σ²` (clamped before use, eq. 1 and 3).
     pub log_var: LogVarRange,
     /// The per-foot encoder also reads the scan's missing mask (1 = missing), so that a missing
@@ -98,6 +101,56 @@ pub struct StudentConfig {
     /// `2 × 208` values per env, and the encoder `104 → 80 → 60` per foot. `false` (the reference
     /// architecture of the benches): `h~` only.
     pub missing_input: bool,
+}
+
+/// The reference variance `σ_ref² = (5 cm)²` of [`VarianceEncoding::Log`]: about the total
+/// variance of a clean reconstruction, so that input reads near 0 on a clean map.
+pub const VARIANCE_REFERENCE: f32 = 0.05 * 0.05;
+
+/// How the action network reads the per-point total variance `σ²` (m²) of the height
+/// reconstruction (eq. 4).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VarianceEncoding {
+    /// `σ²` itself, in m². It is some 0.002 m² on a clean map and 0.008 m² under strong noise,
+    /// while the action net's other inputs are of order 1: a network initialised and trained on
+    /// them moves its pre-activations by about 1 % of their spread when the variance quadruples
+    /// (`checkpoints/students/PROVENANCE.md`, session 11). The students before this field.
+    Raw,
+    /// `ln(σ² / σ_ref²)` with `σ_ref²` = [`VARIANCE_REFERENCE`]: about 0 on a clean map, +1.4 where
+    /// the variance quadruples; of the order of the other inputs.
+    Log,
+}
+
+impl VarianceEncoding {
+    /// The action net's input for a total variance `v` (m², > 0).
+    pub fn encode(self, v: f32) -> f32 {
+        match self {
+            Self::Raw => v,
+            Self::Log => (v.max(f32::MIN_POSITIVE) / VARIANCE_REFERENCE).ln(),
+        }
+    }
+
+    /// [`VarianceEncoding::encode`] on every value.
+    pub fn encode_slice(self, v: &mut [f32]) {
+        if self != Self::Raw {
+            for x in v {
+                *x = self.encode(*x);
+            }
+        }
+    }
+
+    /// [`VarianceEncoding::encode`] in the graph.
+    pub fn encode_var(self, g: &mut Graph, v: Var) -> Var {
+        match self {
+            Self::Raw => v,
+            Self::Log => {
+                let v = g.clamp(v, f32::MIN_POSITIVE, f32::INFINITY);
+                let l = g.log(v);
+                g.add_scalar(l, -VARIANCE_REFERENCE.ln())
+            }
+        }
+    }
 }
 
 impl Default for StudentConfig {
@@ -114,6 +167,7 @@ impl Default for StudentConfig {
             action_hidden: vec![256, 160, 128],
             activation: Activation::Elu,
             variance_input: true,
+            variance_encoding: VarianceEncoding::Log,
             log_var: LogVarRange::default(),
             missing_input: false,
         }
@@ -645,13 +699,18 @@ impl Student {
     }
 
     /// The action network (eq. 4): `[o_p | b̄ | Var]` (or `[o_p | b̄]` for the baseline) → `[B, 16]`.
+    /// `variance` is the total variance in m²; the net reads it through
+    /// [`StudentConfig::variance_encoding`].
     ///
     /// # Panics
     /// If `variance` is given to a baseline student or missing for an uncertainty-aware one.
     #[track_caller]
     pub fn act(&self, g: &mut Graph, proprio: Var, belief_mean: Var, variance: Option<Var>) -> Var {
         let x = match (self.cfg.variance_input, variance) {
-            (true, Some(v)) => g.concat(&[proprio, belief_mean, v]),
+            (true, Some(v)) => {
+                let v = self.cfg.variance_encoding.encode_var(g, v);
+                g.concat(&[proprio, belief_mean, v])
+            }
             (false, None) => g.concat(&[proprio, belief_mean]),
             (want, got) => panic!(
                 "Student::act: variance_input = {want} but a variance was {}given",
@@ -743,8 +802,15 @@ impl Student {
         let text = ckpt
             .meta("config")
             .ok_or_else(|| file_err("no `config` metadata".into()))?;
-        let cfg: StudentConfig =
+        let mut json: serde_json::Value =
             serde_json::from_str(text).map_err(|e| file_err(format!("config: {e}")))?;
+        // a student saved before `variance_encoding` existed read its variance raw
+        if let Some(obj) = json.as_object_mut() {
+            obj.entry("variance_encoding")
+                .or_insert_with(|| serde_json::Value::from("raw"));
+        }
+        let cfg: StudentConfig =
+            serde_json::from_value(json).map_err(|e| file_err(format!("config: {e}")))?;
         // the weights are overwritten below: any seed will do
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
         let Some(rel) = ckpt.meta("parent") else {

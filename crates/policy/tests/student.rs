@@ -13,7 +13,8 @@ use wary_policy::inference::MaskBuffers;
 use wary_policy::obs::{HEIGHTS_DIM, PROPRIO_DIM};
 use wary_policy::student::{Dropout, PassMasks, tile_indices};
 use wary_policy::{
-    InferenceMode, Student, StudentConfig, StudentInference, StudentState, naive_step,
+    InferenceMode, Student, StudentConfig, StudentInference, StudentState, VarianceEncoding,
+    naive_step,
 };
 
 fn tiny() -> StudentConfig {
@@ -517,4 +518,87 @@ fn gradients_through_the_gated_belief_head_and_one_gru_step() {
             g.add(l, l4)
         },
     );
+}
+
+#[test]
+fn the_log_encoding_reads_zero_at_the_reference_and_ln_4_where_the_variance_quadruples() {
+    use wary_policy::student::VARIANCE_REFERENCE;
+    let log = VarianceEncoding::Log;
+    assert_eq!(log.encode(VARIANCE_REFERENCE), 0.0);
+    assert!((log.encode(4.0 * VARIANCE_REFERENCE) - 4f32.ln()).abs() < 1e-6);
+    assert!(log.encode(0.0).is_finite(), "a zero variance must not reach the net as -inf");
+    assert_eq!(VarianceEncoding::Raw.encode(0.007), 0.007);
+    let v = [0.0007f32, 0.0025, 0.01, 0.3];
+    let mut s = v;
+    log.encode_slice(&mut s);
+    let params = wary_nn::ParamStore::new();
+    let mut tape = wary_nn::Tape::new();
+    let mut g = tape.no_grad(&params);
+    let x = g.input_slice(&v, [1, v.len()]);
+    let y = log.encode_var(&mut g, x);
+    assert!(max_diff(g.value(y), &s) < 1e-6, "{:?} vs {s:?}", g.value(y));
+}
+
+/// The action net reads `encode(Var)`: a log-encoding student's actions on a variance `v` are the
+/// same network's actions, read raw, on `ln(v / σ_ref²)`; and they move when only the variance does.
+#[test]
+fn the_action_net_reads_the_encoded_variance() {
+    let mut r = ChaCha8Rng::seed_from_u64(8);
+    let s = Student::new(&tiny(), &mut r).unwrap();
+    assert_eq!(s.config().variance_encoding, VarianceEncoding::Log);
+    let mut raw_cfg = tiny();
+    raw_cfg.variance_encoding = VarianceEncoding::Raw;
+    let mut raw = Student::new(&raw_cfg, &mut r).unwrap();
+    *raw.params_mut() = s.params().clone();
+    let n = 3;
+    let (p, _) = inputs(n, 9);
+    let b = Tensor::randn([n, s.config().belief_dim()], &mut r).into_vec();
+    let var: Vec<f32> = (0..n * HEIGHTS_DIM)
+        .map(|i| 0.001 * (1 + i % 17) as f32)
+        .collect();
+    let act = |st: &Student, v: &[f32]| {
+        let mut tape = wary_nn::Tape::new();
+        let mut g = tape.no_grad(st.params());
+        let op = g.input_slice(&p, [n, PROPRIO_DIM]);
+        let bm = g.input_slice(&b, [n, st.config().belief_dim()]);
+        let vv = g.input_slice(v, [n, HEIGHTS_DIM]);
+        let a = st.act(&mut g, op, bm, Some(vv));
+        g.value(a).to_vec()
+    };
+    let mut enc = var.clone();
+    VarianceEncoding::Log.encode_slice(&mut enc);
+    let (a_log, a_raw) = (act(&s, &var), act(&raw, &enc));
+    assert!(max_diff(&a_log, &a_raw) < 1e-5);
+    let quadrupled: Vec<f32> = var.iter().map(|v| 4.0 * v).collect();
+    assert!(max_diff(&act(&s, &quadrupled), &a_log) > 1e-3);
+}
+
+#[test]
+fn a_student_saved_before_the_variance_encoding_existed_loads_raw() {
+    let dir = std::env::temp_dir().join(format!("wary-student-enc-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("student.safetensors");
+    let mut r = ChaCha8Rng::seed_from_u64(10);
+    let s = Student::new(&tiny(), &mut r).unwrap();
+    s.save(&path).unwrap();
+    assert_eq!(
+        Student::load(&path).unwrap().config().variance_encoding,
+        VarianceEncoding::Log
+    );
+    // the config as a student of session 11 stored it: no `variance_encoding`
+    let mut ckpt = wary_nn::Checkpoint::load(&path).unwrap();
+    let mut json: serde_json::Value = serde_json::from_str(ckpt.meta("config").unwrap()).unwrap();
+    json.as_object_mut().unwrap().remove("variance_encoding");
+    ckpt.set_meta("config", json.to_string());
+    ckpt.save(&path).unwrap();
+    let old = Student::load(&path).unwrap();
+    assert_eq!(old.config().variance_encoding, VarianceEncoding::Raw);
+    assert_eq!(old.params().iter().count(), s.params().iter().count());
+    // a bad value is named
+    json["variance_encoding"] = "sqrt".into();
+    ckpt.set_meta("config", json.to_string());
+    ckpt.save(&path).unwrap();
+    let e = Student::load(&path).unwrap_err().to_string();
+    assert!(e.contains("student.safetensors") && e.contains("sqrt"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
 }
