@@ -526,7 +526,10 @@ fn the_log_encoding_reads_zero_at_the_reference_and_ln_4_where_the_variance_quad
     let log = VarianceEncoding::Log;
     assert_eq!(log.encode(VARIANCE_REFERENCE), 0.0);
     assert!((log.encode(4.0 * VARIANCE_REFERENCE) - 4f32.ln()).abs() < 1e-6);
-    assert!(log.encode(0.0).is_finite(), "a zero variance must not reach the net as -inf");
+    assert!(
+        log.encode(0.0).is_finite(),
+        "a zero variance must not reach the net as -inf"
+    );
     assert_eq!(VarianceEncoding::Raw.encode(0.007), 0.007);
     let v = [0.0007f32, 0.0025, 0.01, 0.3];
     let mut s = v;
@@ -599,6 +602,9 @@ fn a_student_saved_before_the_variance_encoding_existed_loads_raw() {
     ckpt.set_meta("config", json.to_string());
     ckpt.save(&path).unwrap();
     let e = Student::load(&path).unwrap_err().to_string();
-    assert!(e.contains("student.safetensors") && e.contains("sqrt"), "{e}");
+    assert!(
+        e.contains("student.safetensors") && e.contains("sqrt"),
+        "{e}"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }

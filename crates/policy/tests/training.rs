@@ -22,7 +22,7 @@ use wary_policy::obs::{ACTION_DIM, HEIGHTS_DIM, PRIVILEGED_DIM, PROPRIO_DIM, TEA
 use wary_policy::{
     BeliefEnv, BeliefObserver, DistillBatch, DistillConfig, Distiller, FinetuneConfig,
     FinetunePolicy, InferenceMode, Student, StudentConfig, StudentInference, StudentState,
-    UnfrozenPolicy,
+    UnfrozenPolicy, VarianceEncoding,
 };
 use wary_rl::actor_critic::Policy;
 use wary_rl::config::RunnerConfig;
@@ -713,4 +713,63 @@ fn the_missing_mask_lets_the_variance_flag_missing_points() {
         "mean total variance: observed feet {seen:.4}, missing foot {unseen:.4} (summed over rows)"
     );
     assert!(unseen >= 5.0 * seen, "missing {unseen} vs observed {seen}");
+}
+
+/// Deployment reads what fine-tuning trained on: the stage-3 actor on the [`BeliefObserver`]'s
+/// observation (variance encoded as the student's config says) gives the actions of the student's
+/// own control step once the tuned action net is written back, over several recurrent steps.
+#[test]
+fn the_finetuning_actor_on_the_observer_acts_as_the_student_does() {
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    for enc in [VarianceEncoding::Log, VarianceEncoding::Raw] {
+        let cfg = StudentConfig {
+            variance_encoding: enc,
+            ..tiny()
+        };
+        let mut student = Student::new(&cfg, &mut rng).unwrap();
+        let n = 3;
+        let mode = InferenceMode::Deterministic;
+        let mut observer =
+            BeliefObserver::new(student.clone(), n, mode, ChaCha8Rng::seed_from_u64(7));
+        let mut policy =
+            FinetunePolicy::new(&student, &FinetuneConfig::default(), &mut rng).unwrap();
+        // a tuned actor: move every actor weight so a stale copy would show
+        let actor: Vec<_> = policy
+            .params()
+            .iter()
+            .filter(|(_, n, _)| n.starts_with("actor."))
+            .map(|(id, _, _)| id)
+            .collect();
+        for id in actor {
+            for v in policy.params_mut().get_mut(id).data_mut() {
+                *v += 0.05 * rng.random::<f32>();
+            }
+        }
+        policy.write_action_net(&mut student).unwrap();
+        let mut infer = StudentInference::new();
+        let mut state = StudentState::new(&student, n);
+        let dim = observer.obs_dim();
+        let mut obs = vec![0.0; n * dim];
+        for step in 0..3 {
+            let p = Tensor::randn([n, PROPRIO_DIM], &mut rng).into_vec();
+            let h: Vec<f32> = (0..n * HEIGHTS_DIM)
+                .map(|_| 0.3 * rng.random::<f32>())
+                .collect();
+            observer.observe(&p, &h, &mut obs).unwrap();
+            let mut tape = wary_nn::Tape::new();
+            let mut g = tape.no_grad(policy.params());
+            let x = g.input_slice(&obs, [n, dim]);
+            let a = policy.actor(&mut g, x, None).mean;
+            let tuned = g.value(a).to_vec();
+            let own = infer
+                .step(&student, &mut state, &p, &h, mode, &mut rng)
+                .unwrap();
+            let d = tuned
+                .iter()
+                .zip(&own.actions)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0f32, f32::max);
+            assert!(d < 1e-4, "{enc:?}, step {step}: actions differ by {d}");
+        }
+    }
 }
