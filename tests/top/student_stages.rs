@@ -123,12 +123,17 @@ fn the_shipped_student_configs_load() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let d = DistillStage::load(&root.join("configs/distill.toml")).unwrap();
     let f = FinetuneStage::load(&root.join("configs/finetune.toml")).unwrap();
-    assert_eq!(d.task.noise.cover.probability, 0.0, "stage 2 has no cover");
-    assert_eq!(d.task.noise.persistence_cell, f.task.noise.persistence_cell);
+    // the students' noise is the same in both stages: background, presets and the hiding cover
+    let (dn, fn_) = (&d.task.noise, &f.task.noise);
+    assert_eq!(dn.persistence_cell, fn_.persistence_cell);
+    assert_eq!(dn.presets, fn_.presets, "same noise presets");
+    assert_eq!(dn.cover, fn_.cover, "same cover");
     assert_eq!(
-        d.task.noise.presets, f.task.noise.presets,
-        "same noise presets"
+        (dn.intensity_min, dn.intensity_max),
+        (fn_.intensity_min, fn_.intensity_max)
     );
-    assert_eq!(f.task.noise.cover.probability, 1.0);
-    assert_eq!(f.task.noise.cover.hide, 1.0);
+    assert_eq!(fn_.cover.probability, 1.0);
+    assert_eq!(fn_.cover.hide, 1.0);
+    // i = 1 of the evaluation is the strongest noise of training: the cover's
+    assert_eq!(fn_.cover.intensity_max.max(fn_.intensity_max), 1.0);
 }
