@@ -67,6 +67,13 @@ fn inputs_for(cfg: &StudentConfig, n: usize, seed: u64) -> (Vec<f32>, Vec<f32>) 
     (p, h)
 }
 
+/// A directory for one test's files under the system's temp dir, created.
+fn scratch_dir(tag: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("wary-student-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
 fn max_diff(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
     a.iter()
@@ -310,8 +317,7 @@ fn reset_zeroes_only_the_flagged_envs() {
 
 #[test]
 fn checkpoints_round_trip_and_reject_other_shapes() {
-    let dir = std::env::temp_dir().join(format!("wary-student-ckpt-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch_dir("ckpt");
     let path = dir.join("student.safetensors");
     let mut r = ChaCha8Rng::seed_from_u64(4);
     let s = Student::new(&tiny(), &mut r).unwrap();
@@ -380,7 +386,7 @@ fn checkpoints_round_trip_and_reject_other_shapes() {
 
 #[test]
 fn an_overlay_stores_the_trained_tensors_and_takes_the_rest_from_its_parent() {
-    let dir = std::env::temp_dir().join(format!("wary-student-overlay-{}", std::process::id()));
+    let dir = scratch_dir("overlay");
     let (pdir, cdir) = (dir.join("distill"), dir.join("finetune"));
     std::fs::create_dir_all(&pdir).unwrap();
     std::fs::create_dir_all(&cdir).unwrap();
@@ -390,12 +396,7 @@ fn an_overlay_stores_the_trained_tensors_and_takes_the_rest_from_its_parent() {
     s.save_as(&parent, wary_nn::Storage::I8Rows).unwrap();
     // stage 3: only the action net changes
     let mut tuned = s.clone();
-    let ids: Vec<_> = tuned
-        .params()
-        .iter()
-        .filter(|(_, n, _)| n.starts_with("action."))
-        .map(|(id, _, _)| id)
-        .collect();
+    let ids = tuned.params().ids_with_prefix("action.");
     assert!(!ids.is_empty());
     for id in ids {
         for x in tuned.params_mut().get_mut(id).data_mut() {
@@ -578,8 +579,7 @@ fn the_action_net_reads_the_encoded_variance() {
 
 #[test]
 fn a_student_saved_before_the_variance_encoding_existed_loads_raw() {
-    let dir = std::env::temp_dir().join(format!("wary-student-enc-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch_dir("enc");
     let path = dir.join("student.safetensors");
     let mut r = ChaCha8Rng::seed_from_u64(10);
     let s = Student::new(&tiny(), &mut r).unwrap();

@@ -734,13 +734,7 @@ fn the_finetuning_actor_on_the_observer_acts_as_the_student_does() {
         let mut policy =
             FinetunePolicy::new(&student, &FinetuneConfig::default(), &mut rng).unwrap();
         // a tuned actor: move every actor weight so a stale copy would show
-        let actor: Vec<_> = policy
-            .params()
-            .iter()
-            .filter(|(_, n, _)| n.starts_with("actor."))
-            .map(|(id, _, _)| id)
-            .collect();
-        for id in actor {
+        for id in policy.params().ids_with_prefix("actor.") {
             for v in policy.params_mut().get_mut(id).data_mut() {
                 *v += 0.05 * rng.random::<f32>();
             }
