@@ -48,6 +48,9 @@ iteration_log! {
     mean_episode_length => "Train/mean_episode_length",
     /// Episodes completed.
     episodes => "Train/episodes",
+    /// Of the episodes that ended in this rollout, the share that ended in a termination (a fall)
+    /// rather than a time-out (NaN if none ended).
+    termination_share => "Train/termination_share",
     /// Mean reward per step of this rollout.
     mean_step_reward => "Train/mean_step_reward",
     /// Mean value loss.

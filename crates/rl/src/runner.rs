@@ -86,6 +86,8 @@ pub struct Runner<E, P> {
     buf: Scratch,
     /// Seconds of the last collection spent in `env.step` and in policy inference.
     times: (f64, f64),
+    /// Episodes that ended in the last rollout, and of them those that ended in a termination.
+    rollout_ends: (usize, usize),
 }
 
 #[derive(Default)]
@@ -179,6 +181,7 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
             tape: Tape::new(),
             buf: Scratch::default(),
             times: (0.0, 0.0),
+            rollout_ends: (0, 0),
             env,
             policy,
             ppo,
@@ -269,6 +272,7 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
         let gamma = self.ppo.cfg.gamma;
         let par = self.ppo.cfg.par();
         let (mut env_s, mut inference_s) = (0.0f64, 0.0f64);
+        let (mut ended, mut fell) = (0usize, 0usize);
         for _ in 0..self.cfg.num_steps_per_env {
             let ti = Instant::now();
             let rows = self.storage.current_rows();
@@ -369,6 +373,8 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
                 self.ep_return[i] += r as f64;
                 self.ep_len[i] += 1.0;
                 if term || trunc {
+                    ended += 1;
+                    fell += usize::from(term);
                     if self.recent.len() == self.cfg.episode_window {
                         self.recent.pop_front();
                     }
@@ -424,6 +430,7 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
         self.storage
             .compute_returns(&last, cfg.gamma, cfg.lam, cfg.normalize_advantage);
         self.times = (env_s, inference_s);
+        self.rollout_ends = (ended, fell);
         Ok(())
     }
 
@@ -515,6 +522,10 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
             mean_return: ret,
             mean_episode_length: len,
             episodes: self.episodes as f64,
+            termination_share: match self.rollout_ends {
+                (0, _) => f64::NAN,
+                (ended, fell) => fell as f64 / ended as f64,
+            },
             mean_step_reward: s.rewards.iter().map(|&x| x as f64).sum::<f64>() / steps,
             value_loss: stats.value_loss as f64,
             surrogate_loss: stats.surrogate_loss as f64,

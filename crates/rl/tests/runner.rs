@@ -67,7 +67,8 @@ fn smoke_4_envs_8_steps() {
     assert_eq!(r.storage().actions.len(), 64);
     assert_eq!(log.skipped_updates, 0.0);
     for (name, v) in wary_rl::log::IterationLog::COLUMNS.iter().zip(log.values()) {
-        if *name != "mean_return" && *name != "mean_episode_length" {
+        // No episode of 200 steps ends in 8: the episode metrics are NaN until one does.
+        if !["mean_return", "mean_episode_length", "termination_share"].contains(name) {
             assert!(v.is_finite(), "{name} = {v}");
         }
     }

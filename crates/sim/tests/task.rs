@@ -244,9 +244,22 @@ fn heading_and_goal_commands_turn_towards_the_target() {
 /// With a hazard cover configured, every new episode (at construction and at each reset) lays one over
 /// the non-traversable ground near the env's spawn: on a pits-only map the covers are centred on a pit
 /// far more often than chance (the share of pit ground within the cover's radius of the spawns); with
-/// `hide = 1` every cover on a pit hides it under a phantom floor at its spawn's ground height.
+/// `hide = 1` every cover on a pit hides it under a phantom floor at its spawn's ground height. The
+/// same with deferred resets (the RL adapter's mode), where [`LocomotionTask::reset_done`] starts the
+/// new episodes: until session 13 it reset the robots but kept every env's first noise episode, so the
+/// students of stages 2 and 3 trained with one partition and one cover per env, left where that env
+/// first spawned.
 #[test]
 fn every_episode_gets_a_hazard_cover_over_a_pit_near_the_spawn() {
+    covers_follow_the_spawns(false);
+}
+
+#[test]
+fn every_episode_gets_a_hazard_cover_over_a_pit_near_the_spawn_with_deferred_resets() {
+    covers_follow_the_spawns(true);
+}
+
+fn covers_follow_the_spawns(deferred: bool) {
     use wary_sim::glam::Vec2;
     use wary_sim::terrain::{TerrainKind, TerrainProportions};
     let mut cfg = small(8);
@@ -256,6 +269,7 @@ fn every_episode_gets_a_hazard_cover_over_a_pit_near_the_spawn() {
     cfg.noise.cover.hide = 1.0;
     cfg.termination.episode_seconds = 0.1;
     let mut task = LocomotionTask::new(cfg, 5).unwrap();
+    task.set_deferred_reset(deferred);
     // (cover centre, spawn, hides) of every env's current episode.
     let covers = |task: &mut LocomotionTask| -> Vec<(Vec2, Vec2, bool)> {
         (0..8)
@@ -283,6 +297,10 @@ fn every_episode_gets_a_hazard_cover_over_a_pit_near_the_spawn() {
     let actions = vec![0.0; 8 * 16];
     for _ in 0..5 {
         b.step(&mut task, &actions);
+        if deferred {
+            task.reset_done();
+            b.observe(&mut task);
+        }
     }
     assert_eq!(task.stats().timeouts, 8, "every env was reset once");
     let second = covers(&mut task);
@@ -329,4 +347,75 @@ fn every_episode_gets_a_hazard_cover_over_a_pit_near_the_spawn() {
         dense >= 4 && on_pits as f64 / 16.0 > 2.0 * chance,
         "{on_pits} of 16 covers centred on a pit; chance {chance:.3}"
     );
+}
+
+/// `commands.toward_cover = 1`: every episode with a cover (at construction, at auto and deferred
+/// resets) turns the robot to face the cover's centre within 0.3 rad and walks it to a goal beyond the
+/// cover on the line from the spawn through its centre, at a speed in `toward_cover_speed`; the
+/// command stays for the episode (no resampling). `place` (the evaluations) leaves commands alone.
+#[test]
+fn toward_cover_sends_the_robot_through_the_cover() {
+    use wary_sim::glam::Vec2;
+    use wary_sim::terrain::{TerrainKind, TerrainProportions};
+    for deferred in [false, true] {
+        let mut cfg = small(8);
+        cfg.terrain.proportions = TerrainProportions::only(TerrainKind::Pits);
+        cfg.terrain.tile_size = 8.0;
+        cfg.noise.cover.probability = 1.0;
+        cfg.commands.toward_cover = 1.0;
+        cfg.commands.toward_cover_speed = [0.5, 0.7];
+        cfg.commands.resample_seconds = 0.04;
+        cfg.termination.episode_seconds = 0.2;
+        let mut task = LocomotionTask::new(cfg, 8).unwrap();
+        task.set_deferred_reset(deferred);
+        let mut b = Buffers::new(8);
+        let actions = vec![0.0; 8 * 16];
+        let mut checked = 0;
+        for step in 0..25 {
+            for i in 0..8 {
+                let s = *task.state(i);
+                let p = Vec2::new(s.base_pos.x, s.base_pos.y);
+                let c = *task
+                    .noise_field_mut(i)
+                    .cover()
+                    .expect("a cover every episode");
+                let centre = Vec2::new(0.5 * (c.min[0] + c.max[0]), 0.5 * (c.min[1] + c.max[1]));
+                let fwd = s.base_rot * Vec3::X;
+                let to = centre - p;
+                // At an episode's start (step 0 and right after the resets at steps 10 and 20).
+                if step % 10 == 0 && to.length() > 0.5 {
+                    let off = fwd.y.atan2(fwd.x) - to.y.atan2(to.x);
+                    let off = off.sin().atan2(off.cos()).abs();
+                    assert!(
+                        off < 0.3 + 0.02,
+                        "env {i}, step {step}: {off} rad off the cover"
+                    );
+                    checked += 1;
+                }
+                // The goal lies ahead, beyond the cover: the command walks forward at 0.5-0.7 m/s
+                // at most, turning towards it.
+                let cmd = task.command(i);
+                if step % 10 != 0 {
+                    assert!(
+                        (0.0..=0.7 + 1e-4).contains(&cmd[0]) && cmd[0] > 0.3,
+                        "env {i}, step {step}: command {cmd:?}"
+                    );
+                }
+            }
+            b.step(&mut task, &actions);
+            if deferred {
+                task.reset_done();
+                b.observe(&mut task);
+            }
+        }
+        assert_eq!(task.stats().timeouts, 16, "two resets per env");
+        assert!(
+            checked >= 12,
+            "only {checked} episodes started outside their cover"
+        );
+        // `place` keeps the robot's heading.
+        task.place(0, Vec2::new(20.0, 20.0), 1.0);
+        let fwd = task.state(0).base_rot * Vec3::X;
+        assert!((fwd.y.atan2(fwd.x) - 1.0).abs() < 1e-3);
+    }
 }

@@ -34,7 +34,7 @@ use serde::{Deserialize, Serialize};
 use crate::SimError;
 use crate::config::Validate;
 use crate::gait::{ActionMode, Ftg, GaitConfig, action_to_targets};
-use crate::noise::{Background, NoiseField, RegionNoiseConfig};
+use crate::noise::{Background, NoiseField, NoiseRegion, RegionNoiseConfig};
 use crate::robot::{NUM_JOINTS, NUM_LEGS, RobotConfig, RobotModel};
 use crate::scan::{ScanInput, ScanOutput, ScanPattern, Scanner};
 use crate::terrain::{HeightGrid, TerrainConfig, TerrainMap, next_level, next_level_by_survival};
@@ -61,6 +61,14 @@ pub struct CommandConfig {
     pub heading_gain: f32,
     /// Commands with `|v_xy|` below this are zeroed (stand still).
     pub zero_below: f32,
+    /// Probability that an episode with a hazard cover ([`crate::noise::HazardCover`]) commands the
+    /// robot through it (ours, for stage 3): the robot is turned at its spawn to face the cover's
+    /// centre (±0.3 rad) and given a goal beyond the cover's far corner on the line through its centre,
+    /// to walk to at a speed drawn from `toward_cover_speed`, for the whole episode. With random
+    /// commands the robot walks into a cover 3 m away only now and then. 0 (default) draws nothing.
+    pub toward_cover: f32,
+    /// Range of the speed towards the goal behind a cover (m/s, uniform).
+    pub toward_cover_speed: [f32; 2],
 }
 
 impl Default for CommandConfig {
@@ -73,6 +81,8 @@ impl Default for CommandConfig {
             heading_probability: 0.5,
             heading_gain: 0.5,
             zero_below: 0.2,
+            toward_cover: 0.0,
+            toward_cover_speed: [0.4, 1.0],
         }
     }
 }
@@ -331,6 +341,19 @@ impl Validate for TaskConfig {
             return Err(SimError::invalid(
                 "commands.heading_probability",
                 "must be in [0, 1]",
+            ));
+        }
+        if !(0.0..=1.0).contains(&c.toward_cover) {
+            return Err(SimError::invalid(
+                "commands.toward_cover",
+                "must be in [0, 1]",
+            ));
+        }
+        range_ok("commands.toward_cover_speed", c.toward_cover_speed)?;
+        if c.toward_cover_speed[0] < 0.0 {
+            return Err(SimError::invalid(
+                "commands.toward_cover_speed",
+                "must be >= 0",
             ));
         }
         let r = &self.randomization;
@@ -836,13 +859,22 @@ impl LocomotionTask {
                 ctx.reset(e, &mut g.world, r, false);
             }
         });
-        let grid = self.terrain.grid();
-        for (f, e) in self
-            .noise
-            .iter_mut()
-            .zip(self.groups.iter().flat_map(|g| g.envs.iter()))
+        for i in 0..self.num_envs {
+            self.start_noise_episode(i, true);
+        }
+    }
+
+    /// A new noise episode for env `i` ([`new_noise_episode`]); with `aim`, then the command through
+    /// the hazard cover if [`CommandConfig::toward_cover`] draws it.
+    fn start_noise_episode(&mut self, i: usize, aim: bool) {
+        let per = self.per_world;
+        let g = &mut self.groups[i / per];
+        let (e, slot) = (&mut g.envs[i % per], i % per);
+        let cover = new_noise_episode(&mut self.noise[i], self.terrain.grid(), e.spawn);
+        if let Some(cover) = cover
+            && aim
         {
-            new_noise_episode(f, grid, e.spawn);
+            aim_at_cover(&self.cfg.commands, e, &mut g.world, slot, &cover);
         }
     }
 
@@ -876,6 +908,7 @@ impl LocomotionTask {
             .zip(actions.par_chunks(a * per))
             .for_each(|(g, act)| ctx.step_group(g, act, auto_reset));
         let dt = ctx.policy_dt();
+        let mut restarted = Vec::new();
         for (i, e) in self.groups.iter().flat_map(|g| g.envs.iter()).enumerate() {
             out.reward[i] = e.reward;
             out.terminated[i] = e.done.terminated();
@@ -899,8 +932,11 @@ impl LocomotionTask {
             if !ended {
                 self.noise[i].advance(dt);
             } else if auto_reset || e.done.unhealthy() {
-                new_noise_episode(&mut self.noise[i], self.terrain.grid(), e.spawn);
+                restarted.push(i);
             }
+        }
+        for i in restarted {
+            self.start_noise_episode(i, true);
         }
         self.stats.steps += 1;
     }
@@ -924,6 +960,14 @@ impl LocomotionTask {
         if !self.deferred_reset {
             return 0;
         }
+        // Which envs restart, read before `Ctx::reset` clears their flags.
+        let pending: Vec<usize> = self
+            .groups
+            .iter()
+            .flat_map(|g| g.envs.iter())
+            .enumerate()
+            .filter_map(|(i, e)| e.pending_reset.then_some(i))
+            .collect();
         let ctx = ctx!(self);
         let count = self
             .groups
@@ -939,16 +983,8 @@ impl LocomotionTask {
                 k
             })
             .sum();
-        for (i, e) in self
-            .groups
-            .iter_mut()
-            .flat_map(|g| g.envs.iter_mut())
-            .enumerate()
-        {
-            if e.pending_reset {
-                e.pending_reset = false;
-                new_noise_episode(&mut self.noise[i], self.terrain.grid(), e.spawn);
-            }
+        for i in pending {
+            self.start_noise_episode(i, true);
         }
         count
     }
@@ -975,7 +1011,7 @@ impl LocomotionTask {
         g.world.state(slot, &mut e.state);
         e.done = DoneFlags::default();
         e.pending_reset = false;
-        new_noise_episode(&mut self.noise[i], self.terrain.grid(), e.spawn);
+        self.start_noise_episode(i, false);
     }
 
     /// Start a new episode in env `i` now, without a curriculum update (e.g. to quarantine an env whose
@@ -1441,11 +1477,47 @@ impl Ctx<'_> {
 }
 
 /// A new noise episode for an env spawned at `spawn`: a new partition, then the hazard cover (if the
-/// noise config has one) over the non-traversable ground of `grid` near the spawn.
-fn new_noise_episode(field: &mut NoiseField, grid: &HeightGrid, spawn: Vec3) {
+/// noise config has one) over the non-traversable ground of `grid` near the spawn, returned.
+fn new_noise_episode(
+    field: &mut NoiseField,
+    grid: &HeightGrid,
+    spawn: Vec3,
+) -> Option<NoiseRegion> {
     field.reset_episode();
     let ground = grid.height(spawn.x, spawn.y);
     field.draw_cover(Vec2::new(spawn.x, spawn.y), ground, |x, y| {
         !grid.is_traversable(x, y)
-    });
+    })
+}
+
+/// [`CommandConfig::toward_cover`]: with that probability (drawn from the env's stream only if it is
+/// above 0), turn the just-spawned robot of env `e` (slot `slot` of `w`) to face `cover` and command
+/// it to a goal beyond the cover.
+fn aim_at_cover(
+    c: &CommandConfig,
+    e: &mut Env,
+    w: &mut RobotWorld,
+    slot: usize,
+    cover: &NoiseRegion,
+) {
+    if c.toward_cover <= 0.0 || e.rng.random::<f32>() >= c.toward_cover {
+        return;
+    }
+    let spawn = Vec2::new(e.spawn.x, e.spawn.y);
+    let (lo, hi) = (Vec2::from(cover.min), Vec2::from(cover.max));
+    let centre = 0.5 * (lo + hi);
+    let to_centre = centre - spawn;
+    // A spawn inside the cover keeps its random heading and walks out through the cover's far side.
+    let line = if to_centre.length() > 0.3 {
+        to_centre.y.atan2(to_centre.x)
+    } else {
+        yaw_of(e.state.base_rot)
+    };
+    let yaw = line + e.rng.random_range(-0.3..0.3f32);
+    let goal = centre + Vec2::from_angle(line) * (0.5 * (hi - lo).length() + 1.0);
+    w.reset(slot, e.spawn, Quat::from_rotation_z(yaw), &e.targets);
+    w.state(slot, &mut e.state);
+    e.kind = CommandKind::Goal(goal);
+    e.goal_speed = uniform(&mut e.rng, c.toward_cover_speed);
+    e.next_resample = f32::INFINITY;
 }
