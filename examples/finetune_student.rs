@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 
 use clap::Parser;
 use wary::cli::RunArgs;
-use wary::plot::{PALETTE, Series, line_chart};
+use wary::plot::{PALETTE, Panel, Series, panel_chart};
 use wary::stages::finetune::{FinetuneStage, finetune};
 use wary::stages::student::Variant;
 
@@ -47,7 +47,9 @@ struct Args {
     threads: Option<usize>,
 }
 
-fn returns(dir: &Path) -> Vec<(f64, f64)> {
+/// `(global_step, column)` of every row of `dir/metrics.csv`, read by the column's name (empty if the
+/// file or the column is missing).
+fn column(dir: &Path, name: &str) -> Vec<(f64, f64)> {
     let Ok(text) = std::fs::read_to_string(dir.join("metrics.csv")) else {
         return Vec::new();
     };
@@ -55,7 +57,7 @@ fn returns(dir: &Path) -> Vec<(f64, f64)> {
     let head: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
     let (Some(x), Some(y)) = (
         head.iter().position(|h| *h == "global_step"),
-        head.iter().position(|h| *h == "mean_return"),
+        head.iter().position(|h| *h == name),
     ) else {
         return Vec::new();
     };
@@ -63,6 +65,26 @@ fn returns(dir: &Path) -> Vec<(f64, f64)> {
         .filter_map(|l| {
             let f: Vec<&str> = l.split(',').collect();
             Some((f.get(x)?.parse().ok()?, f.get(y)?.parse().ok()?))
+        })
+        .collect()
+}
+
+/// The mean of the finite values among the last `window` points, at each point (a rollout ends only
+/// about ten episodes, so one iteration's share of falls is noisy).
+fn trailing_mean(points: &[(f64, f64)], window: usize) -> Vec<(f64, f64)> {
+    (0..points.len())
+        .map(|k| {
+            let w: Vec<f64> = points[k.saturating_sub(window - 1)..=k]
+                .iter()
+                .map(|p| p.1)
+                .filter(|v| v.is_finite())
+                .collect();
+            let mean = if w.is_empty() {
+                f64::NAN
+            } else {
+                w.iter().sum::<f64>() / w.len() as f64
+            };
+            (points[k].0, mean)
         })
         .collect()
 }
@@ -101,34 +123,50 @@ fn main() -> anyhow::Result<()> {
             .unwrap_or(Path::new("."))
             .join(format!("finetune_{}", other.name()))
     });
-    let (mine, theirs) = (returns(&out), returns(&other_dir));
-    if !theirs.is_empty() {
+    let runs = [(args.variant, out.as_path()), (other, other_dir.as_path())];
+    let curves: Vec<_> = runs
+        .iter()
+        .map(|&(v, dir)| {
+            let falls = trailing_mean(&column(dir, "termination_share"), 20);
+            (v, column(dir, "mean_return"), falls)
+        })
+        .filter(|c| !c.1.is_empty())
+        .collect();
+    if curves.len() > 1 {
         eprintln!(
-            "finetune_curves.png: the {} curve is {}",
+            "finetune_curves.png: the {} curves are {}",
             other.name(),
             other_dir.join("metrics.csv").display()
         );
     }
-    let mut series = vec![Series {
-        label: args.variant.name(),
-        points: &mine,
-        color: PALETTE[0],
-    }];
-    if !theirs.is_empty() {
-        series.push(Series {
-            label: other.name(),
-            points: &theirs,
-            color: PALETTE[1],
-        });
-    }
-    if let Err(e) = line_chart(
-        &out.join("finetune_curves.png"),
-        "stage 3: PPO fine-tuning of the students",
-        "env steps (samples)",
-        "mean episode return (last 100 episodes)",
-        &series,
-        false,
-    ) {
+    let series = |pick: fn(&(Variant, Vec<(f64, f64)>, Vec<(f64, f64)>)) -> &Vec<(f64, f64)>| {
+        curves
+            .iter()
+            .zip(PALETTE)
+            .map(|(c, color)| Series {
+                label: c.0.name(),
+                points: pick(c),
+                color,
+            })
+            .collect::<Vec<_>>()
+    };
+    let panels = [
+        Panel {
+            title: "stage 3: PPO fine-tuning of the students",
+            x_label: "env steps (samples)",
+            y_label: "mean episode return (last 100 episodes)",
+            series: series(|c| &c.1),
+            log_y: false,
+        },
+        Panel {
+            title: "episodes ending in a fall (not a time-out)",
+            x_label: "env steps (samples)",
+            y_label: "share of the rollout's ended episodes, mean of 20 iterations",
+            series: series(|c| &c.2),
+            log_y: false,
+        },
+    ];
+    if let Err(e) = panel_chart(&out.join("finetune_curves.png"), (1400, 560), 2, &panels) {
         eprintln!("finetune_curves.png not drawn: {e}");
     }
     let last = runner.history().last().cloned().unwrap_or_default();
