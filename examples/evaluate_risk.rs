@@ -98,6 +98,9 @@ struct Args {
     /// Depth of a pit hidden under the band (m; 0 = the paper's protocol, flat ground).
     #[arg(long, default_value_t = 0.0)]
     hidden_pit: f32,
+    /// Intensity of the nominal noise everywhere outside the band (the protocol: 1).
+    #[arg(long, default_value_t = 1.0)]
+    background_intensity: f32,
 }
 
 const BC_U: &str = "bc_uncertainty";
@@ -124,6 +127,7 @@ fn main() -> anyhow::Result<()> {
         fig4_policies: vec![FT_U.into(), BC_U.into()],
         persistence_cell: args.persistence_cell,
         hidden_pit: args.hidden_pit,
+        background_intensity: args.background_intensity,
         ..RiskConfig::default()
     };
     let policies: Vec<PolicySpec> = [

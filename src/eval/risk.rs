@@ -83,6 +83,8 @@ pub struct RiskConfig {
     /// ground's height with the band's noise on top (the hiding cover of stage 3,
     /// [`wary_sim::noise::HazardCover::hide`]): refusing is then what keeps a student out of the pit.
     pub hidden_pit: f32,
+    /// Intensity of the nominal preset that covers everything outside the band (default 1).
+    pub background_intensity: f32,
 }
 
 impl Default for RiskConfig {
@@ -102,6 +104,7 @@ impl Default for RiskConfig {
             fig4_policies: Vec::new(),
             fig4_env: 0,
             hidden_pit: 0.0,
+            background_intensity: 1.0,
         }
     }
 }
@@ -126,6 +129,11 @@ impl RiskConfig {
             self.hidden_pit >= 0.0 && self.hidden_pit.is_finite(),
             "risk config `hidden_pit`: a depth >= 0 m, got {}",
             self.hidden_pit
+        );
+        anyhow::ensure!(
+            (0.0..=1.0).contains(&self.background_intensity),
+            "risk config `background_intensity`: in [0, 1], got {}",
+            self.background_intensity
         );
         anyhow::ensure!(
             self.fig4_env < self.trials,
@@ -588,8 +596,10 @@ pub fn evaluate(
             config: cfg.clone(),
             band_preset: "noisy",
             band_full_intensity: noisy,
-            background: "the task's nominal preset at intensity 1, everywhere outside the band"
-                .into(),
+            background: format!(
+                "the task's nominal preset at intensity {}, everywhere outside the band",
+                cfg.background_intensity
+            ),
             band_world_x: band_x,
             policy_dt: 0.0,
             refusal: "the base never reaches the band's start x within the trial and the robot did not terminate",
@@ -634,6 +644,14 @@ pub fn evaluate(
                 std::slice::from_ref(&band)
             };
             let mut env = build_env(&task, &labels, s, &map, fixed, cfg.seed)?;
+            if cfg.background_intensity != 1.0 {
+                let bg = Background::Uniform(
+                    task.noise.presets.nominal.scaled(cfg.background_intensity),
+                );
+                for k in 0..env.num_envs() {
+                    env.task_mut().noise_field_mut(k).set_background(bg);
+                }
+            }
             let hide = |env: &mut TaskEnv| {
                 if cfg.hidden_pit > 0.0 {
                     for k in 0..env.num_envs() {

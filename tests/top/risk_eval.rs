@@ -192,9 +192,15 @@ fn risk_evaluation_on_tiny_policies() {
     );
     let bad = RiskConfig {
         hidden_pit: -1.0,
-        ..clean
+        ..clean.clone()
     };
     let err = evaluate(&bad, &tdir, unc_only, &mut |_, _| {}).unwrap_err();
     assert!(err.to_string().contains("hidden_pit"), "{err}");
+    let bad = RiskConfig {
+        background_intensity: 1.5,
+        ..clean
+    };
+    let err = evaluate(&bad, &tdir, unc_only, &mut |_, _| {}).unwrap_err();
+    assert!(err.to_string().contains("background_intensity"), "{err}");
     std::fs::remove_dir_all(&root).ok();
 }

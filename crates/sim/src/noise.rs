@@ -378,6 +378,10 @@ pub struct HazardCover {
     pub intensity_max: f32,
     /// Chance that a cover laid over a hazard hides it under a phantom floor (see the type's docs).
     pub hide: f32,
+    /// Chance that the cover looks for safe ground instead of a hazard: its centre is then the first
+    /// traversable sample (so that a tile with hazards also gets covers a robot may cross, and the
+    /// kind of tile does not tell whether the cover hides one). 0 (default) draws nothing.
+    pub safe: f32,
 }
 
 impl Default for HazardCover {
@@ -398,6 +402,7 @@ impl Default for HazardCover {
             intensity_min: 0.5,
             intensity_max: 1.0,
             hide: 0.0,
+            safe: 0.0,
         }
     }
 }
@@ -422,7 +427,8 @@ impl HazardCover {
             ("cover.intensity_min", self.intensity_min),
             ("cover.intensity_max", self.intensity_max),
         )?;
-        probability("cover.hide", self.hide)
+        probability("cover.hide", self.hide)?;
+        probability("cover.safe", self.safe)
     }
 }
 
@@ -1062,15 +1068,22 @@ impl NoiseField {
         if self.rng.random::<f32>() >= c.probability {
             return None;
         }
+        // Drawn only where it can apply, so that `safe = 0` leaves the stream as without it.
+        let seek_hazard = !(c.safe > 0.0 && self.rng.random::<f32>() < c.safe);
         let (mut at, mut on_hazard) = (None, false);
         for _ in 0..HazardCover::SAMPLES {
             let (u, a) = (self.rng.random::<f32>(), self.rng.random::<f32>());
             let (s, co) = (std::f32::consts::TAU * a).sin_cos();
             let p = centre + c.radius * u.sqrt() * Vec2::new(co, s);
+            let first = at.is_none();
             at.get_or_insert(p);
-            if is_hazard(p.x, p.y) {
-                (at, on_hazard) = (Some(p), true);
+            let hazard = is_hazard(p.x, p.y);
+            if hazard == seek_hazard {
+                (at, on_hazard) = (Some(p), hazard);
                 break;
+            }
+            if first {
+                on_hazard = hazard;
             }
         }
         let at = at.unwrap_or(centre);
@@ -1733,6 +1746,7 @@ pub(crate) mod legacy {
                         intensity_min: c.intensity_min,
                         intensity_max: c.intensity_max,
                         hide: 0.0,
+                        safe: 0.0,
                     },
                 }
             }

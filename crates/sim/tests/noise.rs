@@ -761,3 +761,36 @@ fn bad_noise_configs_name_the_field() {
     );
     assert_eq!(c.presets, RegionNoiseConfig::default().presets);
 }
+
+/// `cover.safe`: with probability `safe` the cover looks for safe ground rather than a hazard, so a
+/// tile with hazards also gets covers over ground a robot may cross; a cover over safe ground never
+/// hides anything. `safe = 1`: every cover over safe ground; `safe = 0.5`: about half.
+#[test]
+fn a_safe_cover_lies_over_safe_ground_even_near_a_hazard() {
+    let spawn = Vec2::new(10.0, -3.0);
+    // Hazard east of x = 11: most of the 3 m disc around the spawn.
+    let east = |x: f32, _: f32| x > 9.5;
+    for (safe, lo, hi) in [(1.0, 0, 0), (0.5, 70, 130), (0.0, 200, 200)] {
+        let mut cfg = covered(1.0);
+        cfg.cover.safe = safe;
+        cfg.cover.hide = 1.0;
+        let mut f = NoiseField::new(Background::Regions(cfg), 4, 1);
+        let mut on_hazard = 0;
+        for _ in 0..200 {
+            f.reset_episode();
+            let c = f.draw_cover(spawn, 0.0, east).expect("probability 1");
+            let centre = Vec2::new(0.5 * (c.min[0] + c.max[0]), 0.5 * (c.min[1] + c.max[1]));
+            let hazard = east(centre.x, centre.y);
+            assert_eq!(
+                f.cover_floor().is_some(),
+                hazard,
+                "only a cover over the hazard hides it"
+            );
+            on_hazard += usize::from(hazard);
+        }
+        assert!(
+            (lo..=hi).contains(&on_hazard),
+            "safe {safe}: {on_hazard} of 200 covers over the hazard"
+        );
+    }
+}
