@@ -47,6 +47,9 @@ struct Args {
     threads: Option<usize>,
 }
 
+/// A run's variant, its returns and its share of falls against env steps.
+type Curves = (Variant, Vec<(f64, f64)>, Vec<(f64, f64)>);
+
 /// `(global_step, column)` of every row of `dir/metrics.csv`, read by the column's name (empty if the
 /// file or the column is missing).
 fn column(dir: &Path, name: &str) -> Vec<(f64, f64)> {
@@ -139,7 +142,7 @@ fn main() -> anyhow::Result<()> {
             other_dir.join("metrics.csv").display()
         );
     }
-    let series = |pick: fn(&(Variant, Vec<(f64, f64)>, Vec<(f64, f64)>)) -> &Vec<(f64, f64)>| {
+    let series = |pick: fn(&Curves) -> &Vec<(f64, f64)>| {
         curves
             .iter()
             .zip(PALETTE)
