@@ -50,26 +50,32 @@ struct Args {
 /// A run's variant, its returns and its share of falls against env steps.
 type Curves = (Variant, Vec<(f64, f64)>, Vec<(f64, f64)>);
 
-/// `(global_step, column)` of every row of `dir/metrics.csv`, read by the column's name (empty if the
-/// file or the column is missing).
-fn column(dir: &Path, name: &str) -> Vec<(f64, f64)> {
+/// `(global_step, column)` of every row of `dir/metrics.csv` for each of `names`, read by the
+/// columns' names (empty where the file or a column is missing).
+fn columns<const N: usize>(dir: &Path, names: [&str; N]) -> [Vec<(f64, f64)>; N] {
+    let mut out = std::array::from_fn(|_| Vec::new());
     let Ok(text) = std::fs::read_to_string(dir.join("metrics.csv")) else {
-        return Vec::new();
+        return out;
     };
     let mut lines = text.lines();
     let head: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
-    let (Some(x), Some(y)) = (
-        head.iter().position(|h| *h == "global_step"),
-        head.iter().position(|h| *h == name),
-    ) else {
-        return Vec::new();
+    let at = |name: &str| head.iter().position(|h| *h == name);
+    let Some(x) = at("global_step") else {
+        return out;
     };
-    lines
-        .filter_map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            Some((f.get(x)?.parse().ok()?, f.get(y)?.parse().ok()?))
-        })
-        .collect()
+    let ys = names.map(at);
+    for l in lines {
+        let f: Vec<&str> = l.split(',').collect();
+        let Some(step) = f.get(x).and_then(|v| v.parse().ok()) else {
+            continue;
+        };
+        for (points, y) in out.iter_mut().zip(ys) {
+            if let Some(v) = y.and_then(|y| f.get(y)?.parse().ok()) {
+                points.push((step, v));
+            }
+        }
+    }
+    out
 }
 
 /// The mean of the finite values among the last `window` points, at each point (a rollout ends only
@@ -130,8 +136,8 @@ fn main() -> anyhow::Result<()> {
     let curves: Vec<_> = runs
         .iter()
         .map(|&(v, dir)| {
-            let falls = trailing_mean(&column(dir, "termination_share"), 20);
-            (v, column(dir, "mean_return"), falls)
+            let [ret, falls] = columns(dir, ["mean_return", "termination_share"]);
+            (v, ret, trailing_mean(&falls, 20))
         })
         .filter(|c| !c.1.is_empty())
         .collect();

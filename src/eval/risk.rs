@@ -500,13 +500,15 @@ pub(crate) fn load_policy(
 }
 
 /// The env of one (policy, intensity): the flat map, the students' or the teacher's observation
-/// groups, the nominal background and the band as a fixed region of every env's noise field.
+/// groups, the nominal background at `background_intensity` and the band as a fixed region of every
+/// env's noise field.
 pub(crate) fn build_env(
     task: &TaskConfig,
     labels: &TeacherLabels,
     student: Option<&Student>,
     map: &wary_sim::terrain::TerrainMap,
     regions: &[NoiseRegion],
+    background_intensity: f32,
     seed: u64,
 ) -> anyhow::Result<TaskEnv> {
     let spec = student.map_or_else(ObsSpec::teacher, ObsSpec::for_student);
@@ -514,7 +516,7 @@ pub(crate) fn build_env(
     if student.is_some() {
         labels.normalize_student_env(&mut env);
     }
-    let bg = Background::Uniform(task.noise.presets.nominal);
+    let bg = Background::Uniform(task.noise.presets.nominal.scaled(background_intensity));
     for i in 0..env.num_envs() {
         let f = env.task_mut().noise_field_mut(i);
         f.set_background(bg);
@@ -643,15 +645,15 @@ pub fn evaluate(
             } else {
                 std::slice::from_ref(&band)
             };
-            let mut env = build_env(&task, &labels, s, &map, fixed, cfg.seed)?;
-            if cfg.background_intensity != 1.0 {
-                let bg = Background::Uniform(
-                    task.noise.presets.nominal.scaled(cfg.background_intensity),
-                );
-                for k in 0..env.num_envs() {
-                    env.task_mut().noise_field_mut(k).set_background(bg);
-                }
-            }
+            let mut env = build_env(
+                &task,
+                &labels,
+                s,
+                &map,
+                fixed,
+                cfg.background_intensity,
+                cfg.seed,
+            )?;
             let hide = |env: &mut TaskEnv| {
                 if cfg.hidden_pit > 0.0 {
                     for k in 0..env.num_envs() {

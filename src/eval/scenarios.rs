@@ -373,6 +373,7 @@ pub fn evaluate(
             loaded.as_ref().map(|c| &c.student),
             &box_map,
             &beyond,
+            1.0,
             cfg.seed,
         )?;
         let cmds = vec![Command::Velocity([cfg.speed, 0.0, 0.0]); n];
@@ -448,6 +449,7 @@ pub fn evaluate(
             loaded.as_ref().map(|c| &c.student),
             &flat,
             &[cover_at(start_x)],
+            1.0,
             cfg.seed,
         )?;
         let cmds: Vec<Command> = cam_starts

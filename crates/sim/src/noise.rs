@@ -1070,23 +1070,20 @@ impl NoiseField {
         }
         // Drawn only where it can apply, so that `safe = 0` leaves the stream as without it.
         let seek_hazard = !(c.safe > 0.0 && self.rng.random::<f32>() < c.safe);
-        let (mut at, mut on_hazard) = (None, false);
+        // The first sample of the sought kind, else the first sample; each with whether it is a hazard.
+        let (mut first, mut found) = (None, None);
         for _ in 0..HazardCover::SAMPLES {
             let (u, a) = (self.rng.random::<f32>(), self.rng.random::<f32>());
             let (s, co) = (std::f32::consts::TAU * a).sin_cos();
             let p = centre + c.radius * u.sqrt() * Vec2::new(co, s);
-            let first = at.is_none();
-            at.get_or_insert(p);
             let hazard = is_hazard(p.x, p.y);
+            first.get_or_insert((p, hazard));
             if hazard == seek_hazard {
-                (at, on_hazard) = (Some(p), hazard);
+                found = Some((p, hazard));
                 break;
             }
-            if first {
-                on_hazard = hazard;
-            }
         }
-        let at = at.unwrap_or(centre);
+        let (at, on_hazard) = found.or(first).unwrap_or((centre, false));
         let side = c.size_min + (c.size_max - c.size_min) * self.rng.random::<f32>();
         let i = c.intensity_min + (c.intensity_max - c.intensity_min) * self.rng.random::<f32>();
         let preset = c.weights.pick(self.rng.random::<f32>());
