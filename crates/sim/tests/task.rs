@@ -354,6 +354,50 @@ fn covers_follow_the_spawns(deferred: bool) {
 /// cover on the line from the spawn through its centre, at a speed in `toward_cover_speed`; the
 /// command stays for the episode (no resampling). `place` (the evaluations) leaves commands alone.
 #[test]
+fn toward_cover_without_a_cover_sends_the_robot_straight_ahead() {
+    for deferred in [false, true] {
+        let mut cfg = small(8);
+        cfg.noise.cover.probability = 0.0;
+        cfg.commands.toward_cover = 1.0;
+        cfg.commands.toward_cover_speed = [0.5, 0.7];
+        cfg.commands.resample_seconds = 0.04;
+        cfg.termination.episode_seconds = 0.2;
+        let mut task = LocomotionTask::new(cfg, 8).unwrap();
+        task.set_deferred_reset(deferred);
+        let mut b = Buffers::new(8);
+        let actions = vec![0.0; 8 * 16];
+        let mut start_yaw = [0.0f32; 8];
+        for step in 0..25 {
+            for i in 0..8 {
+                assert!(task.noise_field_mut(i).cover().is_none());
+                let fwd = task.state(i).base_rot * Vec3::X;
+                let yaw = fwd.y.atan2(fwd.x);
+                if step % 10 == 0 {
+                    start_yaw[i] = yaw;
+                } else {
+                    // A goal 2-8 m ahead at 0.5-0.7 m/s, not a random velocity command (whose
+                    // resampling every 2 steps would draw backward and sideways ones too), and the
+                    // robot keeps its heading.
+                    let cmd = task.command(i);
+                    assert!(
+                        cmd[0] > 0.3 && cmd[0] <= 0.7 + 1e-4 && cmd[1].abs() < 0.2,
+                        "env {i}, step {step}: command {cmd:?}"
+                    );
+                    let off = yaw - start_yaw[i];
+                    assert!(off.sin().atan2(off.cos()).abs() < 0.3, "env {i} turned");
+                }
+            }
+            b.step(&mut task, &actions);
+            if deferred {
+                task.reset_done();
+                b.observe(&mut task);
+            }
+        }
+        assert_eq!(task.stats().timeouts, 16, "two resets per env");
+    }
+}
+
+#[test]
 fn toward_cover_sends_the_robot_through_the_cover() {
     use wary_sim::glam::Vec2;
     use wary_sim::terrain::{TerrainKind, TerrainProportions};

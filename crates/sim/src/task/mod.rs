@@ -61,11 +61,13 @@ pub struct CommandConfig {
     pub heading_gain: f32,
     /// Commands with `|v_xy|` below this are zeroed (stand still).
     pub zero_below: f32,
-    /// Probability that an episode with a hazard cover ([`crate::noise::HazardCover`]) commands the
-    /// robot through it (ours, for stage 3): the robot is turned at its spawn to face the cover's
+    /// Probability that an episode is a walk to a goal (ours, for stage 3). With a hazard cover
+    /// ([`crate::noise::HazardCover`]) the goal lies behind it: the robot is turned at its spawn to face the cover's
     /// centre (±0.3 rad) and given a goal beyond the cover's far corner on the line through its centre,
-    /// to walk to at a speed drawn from `toward_cover_speed`, for the whole episode. With random
-    /// commands the robot walks into a cover 3 m away only now and then. 0 (default) draws nothing.
+    /// to walk to at a speed drawn from `toward_cover_speed`, for the whole episode. An episode
+    /// without a cover (`noise.cover.probability` < 1) draws the same and gets a goal 2-8 m straight
+    /// ahead, so the command does not tell whether a cover lies on the way. With random commands the
+    /// robot walks into a cover 3 m away only now and then. 0 (default) draws nothing.
     pub toward_cover: f32,
     /// Range of the speed towards the goal behind a cover (m/s, uniform).
     pub toward_cover_speed: [f32; 2],
@@ -871,10 +873,8 @@ impl LocomotionTask {
         let g = &mut self.groups[i / per];
         let (e, slot) = (&mut g.envs[i % per], i % per);
         let cover = new_noise_episode(&mut self.noise[i], self.terrain.grid(), e.spawn);
-        if let Some(cover) = cover
-            && aim
-        {
-            aim_at_cover(&self.cfg.commands, e, &mut g.world, slot, &cover);
+        if aim {
+            aim_at_cover(&self.cfg.commands, e, &mut g.world, slot, cover.as_ref());
         }
     }
 
@@ -1492,31 +1492,41 @@ fn new_noise_episode(
 
 /// [`CommandConfig::toward_cover`]: with that probability (drawn from the env's stream only if it is
 /// above 0), turn the just-spawned robot of env `e` (slot `slot` of `w`) to face `cover` and command
-/// it to a goal beyond the cover.
+/// it to a goal beyond the cover. An episode without a cover gets a goal 2-8 m straight ahead instead,
+/// so that the kind of command does not tell whether a cover lies on the way.
 fn aim_at_cover(
     c: &CommandConfig,
     e: &mut Env,
     w: &mut RobotWorld,
     slot: usize,
-    cover: &NoiseRegion,
+    cover: Option<&NoiseRegion>,
 ) {
     if c.toward_cover <= 0.0 || e.rng.random::<f32>() >= c.toward_cover {
         return;
     }
     let spawn = Vec2::new(e.spawn.x, e.spawn.y);
-    let (lo, hi) = (Vec2::from(cover.min), Vec2::from(cover.max));
-    let centre = 0.5 * (lo + hi);
-    let to_centre = centre - spawn;
-    // A spawn inside the cover keeps its random heading and walks out through the cover's far side.
-    let line = if to_centre.length() > 0.3 {
-        to_centre.y.atan2(to_centre.x)
-    } else {
-        yaw_of(e.state.base_rot)
+    let goal = match cover {
+        Some(cover) => {
+            let (lo, hi) = (Vec2::from(cover.min), Vec2::from(cover.max));
+            let centre = 0.5 * (lo + hi);
+            let to_centre = centre - spawn;
+            // A spawn inside the cover keeps its random heading and walks out through the cover's
+            // far side.
+            let line = if to_centre.length() > 0.3 {
+                to_centre.y.atan2(to_centre.x)
+            } else {
+                yaw_of(e.state.base_rot)
+            };
+            let yaw = line + e.rng.random_range(-0.3..0.3f32);
+            w.reset(slot, e.spawn, Quat::from_rotation_z(yaw), &e.targets);
+            w.state(slot, &mut e.state);
+            centre + Vec2::from_angle(line) * (0.5 * (hi - lo).length() + 1.0)
+        }
+        None => {
+            let ahead = Vec2::from_angle(yaw_of(e.state.base_rot));
+            spawn + ahead * e.rng.random_range(2.0..8.0f32)
+        }
     };
-    let yaw = line + e.rng.random_range(-0.3..0.3f32);
-    let goal = centre + Vec2::from_angle(line) * (0.5 * (hi - lo).length() + 1.0);
-    w.reset(slot, e.spawn, Quat::from_rotation_z(yaw), &e.targets);
-    w.state(slot, &mut e.state);
     e.kind = CommandKind::Goal(goal);
     e.goal_speed = uniform(&mut e.rng, c.toward_cover_speed);
     e.next_resample = f32::INFINITY;
