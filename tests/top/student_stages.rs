@@ -117,23 +117,31 @@ fn distil_and_finetune_tiny_students() {
 }
 
 /// The shipped stage-2 and stage-3 configs load and validate, and stage 3's hazard cover is the one
-/// its comments describe: in every episode, hiding what lies under it.
+/// its comments describe: in half of the episodes, hiding what lies under it, on the robot's way.
 #[test]
 fn the_shipped_student_configs_load() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let d = DistillStage::load(&root.join("configs/distill.toml")).unwrap();
     let f = FinetuneStage::load(&root.join("configs/finetune.toml")).unwrap();
-    // the students' noise is the same in both stages: background, presets and the hiding cover
+    // the students' noise is the same in both stages: background, presets and the kind of cover
     let (dn, fn_) = (&d.task.noise, &f.task.noise);
     assert_eq!(dn.persistence_cell, fn_.persistence_cell);
     assert_eq!(dn.presets, fn_.presets, "same noise presets");
-    assert_eq!(dn.cover, fn_.cover, "same cover");
+    assert_eq!(dn.cover.weights, fn_.cover.weights, "same cover presets");
+    assert_eq!(
+        (dn.cover.intensity_min, dn.cover.intensity_max),
+        (fn_.cover.intensity_min, fn_.cover.intensity_max)
+    );
     assert_eq!(
         (dn.intensity_min, dn.intensity_max),
         (fn_.intensity_min, fn_.intensity_max)
     );
-    assert_eq!(fn_.cover.probability, 1.0);
+    assert_eq!(dn.cover.probability, 1.0);
+    assert_eq!((fn_.cover.probability, fn_.cover.safe), (0.5, 0.3));
     assert_eq!(fn_.cover.hide, 1.0);
+    // every stage-3 episode is a walk to a goal, through the cover if there is one
+    assert_eq!(f.task.commands.toward_cover, 1.0);
+    assert_eq!(d.task.commands.toward_cover, 0.0);
     // i = 1 of the evaluation is the strongest noise of training: the cover's
     assert_eq!(fn_.cover.intensity_max.max(fn_.intensity_max), 1.0);
 }
