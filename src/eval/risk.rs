@@ -104,7 +104,7 @@ impl Default for RiskConfig {
             fig4_policies: Vec::new(),
             fig4_env: 0,
             hidden_pit: 0.0,
-            background_intensity: 1.0,
+            background_intensity: PROTOCOL_BACKGROUND,
         }
     }
 }
@@ -498,6 +498,10 @@ pub(crate) fn load_policy(
         ))),
     }
 }
+
+/// The intensity of the nominal background noise outside the band in the protocol (and in the
+/// scenarios): the task's nominal preset as it is.
+pub(crate) const PROTOCOL_BACKGROUND: f32 = 1.0;
 
 /// The env of one (policy, intensity): the flat map, the students' or the teacher's observation
 /// groups, the nominal background at `background_intensity` and the band as a fixed region of every

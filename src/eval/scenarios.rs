@@ -23,7 +23,9 @@ use wary_sim::glam::Vec2;
 use wary_sim::noise::{NoiseConfig, NoiseRegion};
 use wary_sim::terrain::{TerrainKind, TerrainMap};
 
-use super::risk::{PolicySpec, Skipped, build_env, jittered_starts, load_policy};
+use super::risk::{
+    PROTOCOL_BACKGROUND, PolicySpec, Skipped, build_env, jittered_starts, load_policy,
+};
 use super::{
     Command, Controller, StudentController, eval_task, kind_map, paint_box, run_trials, wilson,
 };
@@ -373,7 +375,7 @@ pub fn evaluate(
             loaded.as_ref().map(|c| &c.student),
             &box_map,
             &beyond,
-            1.0,
+            PROTOCOL_BACKGROUND,
             cfg.seed,
         )?;
         let cmds = vec![Command::Velocity([cfg.speed, 0.0, 0.0]); n];
@@ -449,7 +451,7 @@ pub fn evaluate(
             loaded.as_ref().map(|c| &c.student),
             &flat,
             &[cover_at(start_x)],
-            1.0,
+            PROTOCOL_BACKGROUND,
             cfg.seed,
         )?;
         let cmds: Vec<Command> = cam_starts

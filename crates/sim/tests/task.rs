@@ -349,21 +349,32 @@ fn covers_follow_the_spawns(deferred: bool) {
     );
 }
 
-/// `commands.toward_cover = 1`: every episode with a cover (at construction, at auto and deferred
-/// resets) turns the robot to face the cover's centre within 0.3 rad and walks it to a goal beyond the
-/// cover on the line from the spawn through its centre, at a speed in `toward_cover_speed`; the
-/// command stays for the episode (no resampling). `place` (the evaluations) leaves commands alone.
+/// 8 robots sent to a goal every episode (`toward_cover = 1`) at 0.5-0.7 m/s, with a hazard cover in
+/// each episode with probability `cover`; commands would resample every 2 steps and episodes last
+/// 10 steps, so a test sees resets and any command that is not the goal's.
+fn toward_cover_task(
+    cover: f32,
+    deferred: bool,
+    adjust: impl FnOnce(&mut TaskConfig),
+) -> LocomotionTask {
+    let mut cfg = small(8);
+    cfg.noise.cover.probability = cover;
+    cfg.commands.toward_cover = 1.0;
+    cfg.commands.toward_cover_speed = [0.5, 0.7];
+    cfg.commands.resample_seconds = 0.04;
+    cfg.termination.episode_seconds = 0.2;
+    adjust(&mut cfg);
+    let mut task = LocomotionTask::new(cfg, 8).unwrap();
+    task.set_deferred_reset(deferred);
+    task
+}
+
+/// `commands.toward_cover = 1` in an episode without a cover: a goal 2-8 m straight ahead at a speed
+/// in `toward_cover_speed`, the robot keeping its spawn heading, for the whole episode.
 #[test]
 fn toward_cover_without_a_cover_sends_the_robot_straight_ahead() {
     for deferred in [false, true] {
-        let mut cfg = small(8);
-        cfg.noise.cover.probability = 0.0;
-        cfg.commands.toward_cover = 1.0;
-        cfg.commands.toward_cover_speed = [0.5, 0.7];
-        cfg.commands.resample_seconds = 0.04;
-        cfg.termination.episode_seconds = 0.2;
-        let mut task = LocomotionTask::new(cfg, 8).unwrap();
-        task.set_deferred_reset(deferred);
+        let mut task = toward_cover_task(0.0, deferred, |_| {});
         let mut b = Buffers::new(8);
         let actions = vec![0.0; 8 * 16];
         let mut start_yaw = [0.0f32; 8];
@@ -397,21 +408,19 @@ fn toward_cover_without_a_cover_sends_the_robot_straight_ahead() {
     }
 }
 
+/// `commands.toward_cover = 1`: every episode with a cover (at construction, at auto and deferred
+/// resets) turns the robot to face the cover's centre within 0.3 rad and walks it to a goal beyond the
+/// cover on the line from the spawn through its centre, at a speed in `toward_cover_speed`; the
+/// command stays for the episode (no resampling). `place` (the evaluations) leaves commands alone.
 #[test]
 fn toward_cover_sends_the_robot_through_the_cover() {
     use wary_sim::glam::Vec2;
     use wary_sim::terrain::{TerrainKind, TerrainProportions};
     for deferred in [false, true] {
-        let mut cfg = small(8);
-        cfg.terrain.proportions = TerrainProportions::only(TerrainKind::Pits);
-        cfg.terrain.tile_size = 8.0;
-        cfg.noise.cover.probability = 1.0;
-        cfg.commands.toward_cover = 1.0;
-        cfg.commands.toward_cover_speed = [0.5, 0.7];
-        cfg.commands.resample_seconds = 0.04;
-        cfg.termination.episode_seconds = 0.2;
-        let mut task = LocomotionTask::new(cfg, 8).unwrap();
-        task.set_deferred_reset(deferred);
+        let mut task = toward_cover_task(1.0, deferred, |cfg| {
+            cfg.terrain.proportions = TerrainProportions::only(TerrainKind::Pits);
+            cfg.terrain.tile_size = 8.0;
+        });
         let mut b = Buffers::new(8);
         let actions = vec![0.0; 8 * 16];
         let mut checked = 0;

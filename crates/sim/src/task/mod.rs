@@ -62,14 +62,15 @@ pub struct CommandConfig {
     /// Commands with `|v_xy|` below this are zeroed (stand still).
     pub zero_below: f32,
     /// Probability that an episode is a walk to a goal (ours, for stage 3). With a hazard cover
-    /// ([`crate::noise::HazardCover`]) the goal lies behind it: the robot is turned at its spawn to face the cover's
-    /// centre (±0.3 rad) and given a goal beyond the cover's far corner on the line through its centre,
-    /// to walk to at a speed drawn from `toward_cover_speed`, for the whole episode. An episode
-    /// without a cover (`noise.cover.probability` < 1) draws the same and gets a goal 2-8 m straight
-    /// ahead, so the command does not tell whether a cover lies on the way. With random commands the
-    /// robot walks into a cover 3 m away only now and then. 0 (default) draws nothing.
+    /// ([`crate::noise::HazardCover`]) the goal lies behind it: the robot is turned at its spawn to
+    /// face the cover's centre (±0.3 rad) and given a goal beyond the cover's far corner on the line
+    /// through its centre, to walk to at a speed drawn from `toward_cover_speed`, for the whole
+    /// episode. An episode without a cover (`noise.cover.probability` < 1) draws the same and gets a
+    /// goal 2-8 m straight ahead, so the command does not tell whether a cover lies on the way. With
+    /// random commands the robot walks into a cover 3 m away only now and then. 0 (default) draws
+    /// nothing.
     pub toward_cover: f32,
-    /// Range of the speed towards the goal behind a cover (m/s, uniform).
+    /// Range of the speed towards the goal (m/s, uniform).
     pub toward_cover_speed: [f32; 2],
 }
 
