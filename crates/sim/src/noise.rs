@@ -382,6 +382,12 @@ pub struct HazardCover {
     /// traversable sample (so that a tile with hazards also gets covers a robot may cross, and the
     /// kind of tile does not tell whether the cover hides one). 0 (default) draws nothing.
     pub safe: f32,
+    /// Lay a cover found over a hazard so that, on the line from the spawn through the hazard
+    /// sample, the cover begins 0 to [`HazardCover::EDGE_MARGIN`] before the hazard's near edge, as
+    /// the shadow of an occlusion begins at the edge that casts it. `false` (default): the cover is
+    /// centred on the hazard sample, so a robot may walk up to a metre and a half into it before the
+    /// hazard, and the random stream is as without the setting.
+    pub at_edge: bool,
 }
 
 impl Default for HazardCover {
@@ -403,6 +409,7 @@ impl Default for HazardCover {
             intensity_max: 1.0,
             hide: 0.0,
             safe: 0.0,
+            at_edge: false,
         }
     }
 }
@@ -410,6 +417,13 @@ impl Default for HazardCover {
 impl HazardCover {
     /// Points drawn around the spawn when looking for a hazard.
     pub const SAMPLES: usize = 64;
+
+    /// Largest distance between the near side of a cover laid [`HazardCover::at_edge`] and the
+    /// hazard's edge behind it (m); the distance is uniform in `[0, EDGE_MARGIN]`.
+    pub const EDGE_MARGIN: f32 = 0.3;
+
+    /// Step of the march from the spawn to the hazard sample that finds the hazard's near edge (m).
+    const EDGE_STEP: f32 = 0.02;
 
     fn validate(&self) -> Result<(), SimError> {
         probability("cover.probability", self.probability)?;
@@ -1096,6 +1110,11 @@ impl NoiseField {
             config.drift_rate = -config.drift_rate;
         }
         let h = 0.5 * side;
+        let at = if c.at_edge && on_hazard {
+            Self::shift_to_edge(centre, at, h, &is_hazard, &mut self.rng)
+        } else {
+            at
+        };
         let region = NoiseRegion {
             min: [at.x - h, at.y - h],
             max: [at.x + h, at.y + h],
@@ -1107,6 +1126,37 @@ impl NoiseField {
         }
         self.cover = Some(region);
         Some(region)
+    }
+
+    /// The centre of a square cover of half side `h` whose side, on the line from `spawn` through the
+    /// hazard sample `at`, lies 0 to [`HazardCover::EDGE_MARGIN`] before the first hazard on that line.
+    fn shift_to_edge(
+        spawn: Vec2,
+        at: Vec2,
+        h: f32,
+        is_hazard: &impl Fn(f32, f32) -> bool,
+        rng: &mut ChaCha8Rng,
+    ) -> Vec2 {
+        let to = at - spawn;
+        let length = to.length();
+        if length < HazardCover::EDGE_STEP {
+            return at;
+        }
+        let dir = to / length;
+        let mut edge = length;
+        let mut s = 0.0;
+        while s < length {
+            let p = spawn + s * dir;
+            if is_hazard(p.x, p.y) {
+                edge = s;
+                break;
+            }
+            s += HazardCover::EDGE_STEP;
+        }
+        let margin = HazardCover::EDGE_MARGIN * rng.random::<f32>();
+        // From the centre of the square to its side along `dir`.
+        let reach = h / dir.x.abs().max(dir.y.abs());
+        spawn + (edge - margin + reach) * dir
     }
 
     /// This episode's hazard cover, if any.
@@ -1554,8 +1604,8 @@ impl NoiseField {
 
 /// The noise layouts of task snapshots written before persistent noise and the hazard cover
 /// (`wary-sim/task-snapshot-1` and `-2`): the same fields without `persistence_cell` and `cover`.
-/// Upgraded, they are per-read noise without a cover, as those snapshots ran. [`legacy::v3`]: the
-/// layouts of `-3`.
+/// Upgraded, they are per-read noise without a cover, as those snapshots ran. [`legacy::v3`] and
+/// [`legacy::v4`]: the layouts of `-3` and `-4`.
 pub(crate) mod legacy {
     use super::*;
 
@@ -1744,6 +1794,7 @@ pub(crate) mod legacy {
                         intensity_max: c.intensity_max,
                         hide: 0.0,
                         safe: 0.0,
+                        at_edge: false,
                     },
                 }
             }
@@ -1810,6 +1861,169 @@ pub(crate) mod legacy {
                     },
                     fixed: f.fixed.clone(),
                     cover: f.cover,
+                    rng: f.rng.clone(),
+                    key: f.key,
+                    point_key: f.point_key,
+                    draws: f.draws,
+                    persistence_cell: f.persistence_cell,
+                    inv_size: f.inv_size,
+                    size: f.size,
+                    phase: f.phase,
+                    time: f.time,
+                }
+            }
+        }
+    }
+
+    /// The layouts of `wary-sim/task-snapshot-4`: covers that could hide and look for safe ground,
+    /// but not be laid at a hazard's edge. Upgraded, their covers are centred on the hazard, as
+    /// those snapshots ran.
+    pub(crate) mod v4 {
+        use super::super::*;
+
+        #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+        struct HazardCover {
+            probability: f32,
+            radius: f32,
+            size_min: f32,
+            size_max: f32,
+            weights: PresetWeights,
+            intensity_min: f32,
+            intensity_max: f32,
+            hide: f32,
+            safe: f32,
+        }
+
+        #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+        pub(crate) struct RegionNoiseConfig {
+            partition: PartitionShape,
+            region_size_min: f32,
+            region_size_max: f32,
+            weights: PresetWeights,
+            intensity_min: f32,
+            intensity_max: f32,
+            presets: NoisePresets,
+            persistence_cell: f32,
+            cover: HazardCover,
+        }
+
+        #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+        enum Background {
+            Regions(RegionNoiseConfig),
+            Uniform(NoiseConfig),
+        }
+
+        #[derive(Debug, Clone, Serialize, Deserialize)]
+        pub(crate) struct NoiseField {
+            background: Background,
+            fixed: Vec<NoiseRegion>,
+            cover: Option<NoiseRegion>,
+            cover_floor: Option<f32>,
+            #[serde(with = "crate::snapshot::rng")]
+            rng: ChaCha8Rng,
+            key: u64,
+            point_key: u64,
+            draws: u64,
+            persistence_cell: f32,
+            inv_size: Vec2,
+            size: Vec2,
+            phase: Vec2,
+            time: f32,
+        }
+
+        impl RegionNoiseConfig {
+            /// The current config: covers centred on their hazard.
+            pub(crate) fn upgrade(self) -> super::super::RegionNoiseConfig {
+                let c = self.cover;
+                super::super::RegionNoiseConfig {
+                    partition: self.partition,
+                    region_size_min: self.region_size_min,
+                    region_size_max: self.region_size_max,
+                    weights: self.weights,
+                    intensity_min: self.intensity_min,
+                    intensity_max: self.intensity_max,
+                    presets: self.presets,
+                    persistence_cell: self.persistence_cell,
+                    cover: super::super::HazardCover {
+                        probability: c.probability,
+                        radius: c.radius,
+                        size_min: c.size_min,
+                        size_max: c.size_max,
+                        weights: c.weights,
+                        intensity_min: c.intensity_min,
+                        intensity_max: c.intensity_max,
+                        hide: c.hide,
+                        safe: c.safe,
+                        at_edge: false,
+                    },
+                }
+            }
+
+            /// The old layout of `c` (its `at_edge` dropped; tests write old snapshots).
+            #[cfg(test)]
+            pub(crate) fn downgrade(c: super::super::RegionNoiseConfig) -> Self {
+                let h = c.cover;
+                RegionNoiseConfig {
+                    partition: c.partition,
+                    region_size_min: c.region_size_min,
+                    region_size_max: c.region_size_max,
+                    weights: c.weights,
+                    intensity_min: c.intensity_min,
+                    intensity_max: c.intensity_max,
+                    presets: c.presets,
+                    persistence_cell: c.persistence_cell,
+                    cover: HazardCover {
+                        probability: h.probability,
+                        radius: h.radius,
+                        size_min: h.size_min,
+                        size_max: h.size_max,
+                        weights: h.weights,
+                        intensity_min: h.intensity_min,
+                        intensity_max: h.intensity_max,
+                        hide: h.hide,
+                        safe: h.safe,
+                    },
+                }
+            }
+        }
+
+        impl NoiseField {
+            /// The current field.
+            pub(crate) fn upgrade(self) -> super::super::NoiseField {
+                super::super::NoiseField {
+                    background: match self.background {
+                        Background::Regions(c) => super::super::Background::Regions(c.upgrade()),
+                        Background::Uniform(c) => super::super::Background::Uniform(c),
+                    },
+                    fixed: self.fixed,
+                    cover: self.cover,
+                    cover_floor: self.cover_floor,
+                    rng: self.rng,
+                    key: self.key,
+                    point_key: self.point_key,
+                    draws: self.draws,
+                    persistence_cell: self.persistence_cell,
+                    inv_size: self.inv_size,
+                    size: self.size,
+                    phase: self.phase,
+                    time: self.time,
+                    gauss: crate::gauss::table(),
+                }
+            }
+
+            /// The old layout of `f` (tests write old snapshots).
+            #[cfg(test)]
+            pub(crate) fn downgrade(f: &super::super::NoiseField) -> Self {
+                NoiseField {
+                    background: match f.background {
+                        super::super::Background::Regions(c) => {
+                            Background::Regions(RegionNoiseConfig::downgrade(c))
+                        }
+                        super::super::Background::Uniform(c) => Background::Uniform(c),
+                    },
+                    fixed: f.fixed.clone(),
+                    cover: f.cover,
+                    cover_floor: f.cover_floor,
                     rng: f.rng.clone(),
                     key: f.key,
                     point_key: f.point_key,

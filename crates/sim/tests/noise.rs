@@ -584,6 +584,83 @@ fn hazard_cover_lies_over_a_hazard_near_the_spawn() {
     assert!(u.draw_cover(spawn, 0.0, |_, _| true).is_none());
 }
 
+/// A cover laid `at_edge` begins, on the line from the spawn through its centre, 0-0.3 m before the
+/// hazard's near edge (so a robot that enters it meets the hazard at once); over safe ground it is
+/// the cover of `at_edge = false`, drawn from the same stream.
+#[test]
+fn a_cover_at_the_edge_begins_just_before_the_hazard() {
+    let spawn = Vec2::new(10.0, -3.0);
+    // A pit for x in [12, 20], 2 m east of the spawn: 64 samples in a 3 m disc miss it with
+    // probability about 1e-4, and a cover laid at its edge has its centre in it.
+    let pit = |x: f32, _: f32| (12.0..20.0).contains(&x);
+    let cfg = |at_edge: bool| {
+        Background::Regions(RegionNoiseConfig {
+            cover: HazardCover {
+                probability: 1.0,
+                at_edge,
+                ..Default::default()
+            },
+            ..Default::default()
+        })
+    };
+    let mut f = NoiseField::new(cfg(true), 9, 3);
+    let mut margins = Vec::new();
+    for episode in 0..200 {
+        f.reset_episode();
+        let c = f.draw_cover(spawn, 0.0, pit).expect("probability 1");
+        let (lo, hi) = (Vec2::from(c.min), Vec2::from(c.max));
+        let side = hi.x - lo.x;
+        assert!(
+            (1.5..=3.0).contains(&side),
+            "episode {episode}: side {side}"
+        );
+        let centre = 0.5 * (lo + hi);
+        assert!(
+            pit(centre.x, centre.y),
+            "episode {episode}: centre {centre}"
+        );
+        let d = (centre - spawn).normalize();
+        // Where the line from the spawn through the centre meets the pit, and enters the square.
+        let edge = (12.0 - spawn.x) / d.x;
+        let slab = |s: f32, d: f32, lo: f32, hi: f32| {
+            let (a, b) = ((lo - s) / d, (hi - s) / d);
+            a.min(b)
+        };
+        let enter = slab(spawn.x, d.x, lo.x, hi.x).max(slab(spawn.y, d.y, lo.y, hi.y));
+        let margin = edge - enter;
+        assert!(
+            (-0.03..=HazardCover::EDGE_MARGIN + 0.03).contains(&margin),
+            "episode {episode}: the cover begins {margin} m before the pit's edge"
+        );
+        let inside = spawn + (edge + 0.05) * d;
+        assert_eq!(
+            f.region_at(inside.x, inside.y),
+            RegionId::Cover,
+            "episode {episode}: the pit's edge lies in the cover"
+        );
+        margins.push(margin);
+    }
+    let near = margins.iter().filter(|&&m| m < 0.1).count();
+    let far = margins.iter().filter(|&&m| m > 0.2).count();
+    assert!(
+        near > 20 && far > 20,
+        "margins spread over [0, 0.3]: {near} below 0.1, {far} above 0.2"
+    );
+    // Over safe ground: the same covers as without the setting.
+    let (mut f, mut plain) = (
+        NoiseField::new(cfg(true), 9, 3),
+        NoiseField::new(cfg(false), 9, 3),
+    );
+    for _ in 0..50 {
+        f.reset_episode();
+        plain.reset_episode();
+        assert_eq!(
+            f.draw_cover(spawn, 0.0, |_, _| false),
+            plain.draw_cover(spawn, 0.0, |_, _| false)
+        );
+    }
+}
+
 /// A cover that hides its hazard: inside it the scan reads the phantom floor (the spawn's ground)
 /// with the cover's noise on top, not the pit; an honest cover over the same pit reads the pit. With
 /// `hide = 0.5` about half the covers over a hazard hide it, and a cover over safe ground never does.

@@ -15,7 +15,8 @@
 //!   it is rebuilt from the config and seed.
 //!
 //! Format (postcard, see `crate::snapshot`): the tag [`SNAPSHOT_FORMAT`] (snapshots of the previous
-//! [`SNAPSHOT_FORMAT_V3`], [`SNAPSHOT_FORMAT_V2`] and [`SNAPSHOT_FORMAT_V1`] still restore), then a header (the whole
+//! [`SNAPSHOT_FORMAT_V4`], [`SNAPSHOT_FORMAT_V3`], [`SNAPSHOT_FORMAT_V2`] and [`SNAPSHOT_FORMAT_V1`]
+//! still restore), then a header (the whole
 //! [`TaskConfig`], the seed, a 64-bit FNV-1a hash of the terrain heights' bits, the env count and
 //! envs per world), then the body (stats, mode, envs, noise fields, and one byte string per world).
 //! [`LocomotionTask::restore`] checks the tag and the header before it changes anything and names
@@ -31,11 +32,18 @@ use crate::noise::{NoiseField, RegionNoiseConfig, legacy};
 
 /// The format tag every task snapshot starts with; bumped whenever the layout changes.
 ///
-/// - `wary-sim/task-snapshot-4`: covers that hide their hazard
-///   ([`HazardCover::hide`](crate::noise::HazardCover::hide) and every [`NoiseField`]'s phantom
-///   floor).
-/// - [`SNAPSHOT_FORMAT_V3`], [`SNAPSHOT_FORMAT_V2`] and [`SNAPSHOT_FORMAT_V1`]: still read.
-pub const SNAPSHOT_FORMAT: &str = "wary-sim/task-snapshot-4";
+/// - `wary-sim/task-snapshot-5`: covers laid at their hazard's edge
+///   ([`HazardCover::at_edge`](crate::noise::HazardCover::at_edge)).
+/// - [`SNAPSHOT_FORMAT_V4`], [`SNAPSHOT_FORMAT_V3`], [`SNAPSHOT_FORMAT_V2`] and
+///   [`SNAPSHOT_FORMAT_V1`]: still read.
+pub const SNAPSHOT_FORMAT: &str = "wary-sim/task-snapshot-5";
+
+/// The format with covers that hide their hazard
+/// ([`HazardCover::hide`](crate::noise::HazardCover::hide) and every [`NoiseField`]'s phantom floor)
+/// or look for safe ground ([`HazardCover::safe`](crate::noise::HazardCover::safe)), written before
+/// covers could be laid at a hazard's edge. [`LocomotionTask::restore`] still reads it: its covers are
+/// centred on their hazard, as it ran.
+pub const SNAPSHOT_FORMAT_V4: &str = "wary-sim/task-snapshot-4";
 
 /// The format with persistent noise and the hazard cover
 /// ([`RegionNoiseConfig::persistence_cell`](crate::noise::RegionNoiseConfig::persistence_cell),
@@ -295,9 +303,10 @@ struct BodyV1 {
     worlds: Vec<Vec<u8>>,
 }
 
-/// The layouts of [`SNAPSHOT_FORMAT_V2`] and [`SNAPSHOT_FORMAT_V3`]: the current ones with an older
-/// noise layout, `N` for the config and `F` for the fields (`crate::noise::legacy` before persistent
-/// noise and the cover, `crate::noise::legacy::v3` before covers could hide).
+/// The layouts of [`SNAPSHOT_FORMAT_V2`], [`SNAPSHOT_FORMAT_V3`] and [`SNAPSHOT_FORMAT_V4`]: the
+/// current ones with an older noise layout, `N` for the config and `F` for the fields
+/// (`crate::noise::legacy` before persistent noise and the cover, `crate::noise::legacy::v3` before
+/// covers could hide, `crate::noise::legacy::v4` before they could be laid at a hazard's edge).
 mod old_noise {
     use serde::{Deserialize, Serialize};
 
@@ -495,12 +504,12 @@ impl LocomotionTask {
         let (format, rest) = postcard::take_from_bytes::<String>(bytes)
             .map_err(|e| bad("format", format!("does not decode: {e}")))?;
         let (v1, v2) = (format == SNAPSHOT_FORMAT_V1, format == SNAPSHOT_FORMAT_V2);
-        let v3 = format == SNAPSHOT_FORMAT_V3;
-        if format != SNAPSHOT_FORMAT && !v1 && !v2 && !v3 {
+        let (v3, v4) = (format == SNAPSHOT_FORMAT_V3, format == SNAPSHOT_FORMAT_V4);
+        if format != SNAPSHOT_FORMAT && !v1 && !v2 && !v3 && !v4 {
             return Err(bad(
                 "format",
                 format!(
-                    "is {format:?}, expected {SNAPSHOT_FORMAT:?} (or {SNAPSHOT_FORMAT_V3:?}, {SNAPSHOT_FORMAT_V2:?}, {SNAPSHOT_FORMAT_V1:?})"
+                    "is {format:?}, expected {SNAPSHOT_FORMAT:?} (or {SNAPSHOT_FORMAT_V4:?}, {SNAPSHOT_FORMAT_V3:?}, {SNAPSHOT_FORMAT_V2:?}, {SNAPSHOT_FORMAT_V1:?})"
                 ),
             ));
         }
@@ -518,6 +527,8 @@ impl LocomotionTask {
             old_noise_header(rest, legacy::RegionNoiseConfig::upgrade)?
         } else if v3 {
             old_noise_header(rest, legacy::v3::RegionNoiseConfig::upgrade)?
+        } else if v4 {
+            old_noise_header(rest, legacy::v4::RegionNoiseConfig::upgrade)?
         } else {
             postcard::take_from_bytes::<Header>(rest).map_err(header_error)?
         };
@@ -558,6 +569,8 @@ impl LocomotionTask {
             old_noise_body(rest, legacy::NoiseField::upgrade)?
         } else if v3 {
             old_noise_body(rest, legacy::v3::NoiseField::upgrade)?
+        } else if v4 {
+            old_noise_body(rest, legacy::v4::NoiseField::upgrade)?
         } else {
             postcard::from_bytes(rest).map_err(body_error)?
         };
@@ -720,6 +733,47 @@ mod tests {
             legacy::v3::RegionNoiseConfig::downgrade,
             legacy::v3::NoiseField::downgrade,
         )
+    }
+
+    /// `task`'s state in format 4, as the code before covers could be laid at a hazard's edge wrote
+    /// it.
+    fn snapshot_v4(task: &LocomotionTask) -> Vec<u8> {
+        snapshot_old_noise(
+            task,
+            SNAPSHOT_FORMAT_V4,
+            legacy::v4::RegionNoiseConfig::downgrade,
+            legacy::v4::NoiseField::downgrade,
+        )
+    }
+
+    /// A snapshot in format 4 (covers that hide and look for safe ground) restores and continues bit
+    /// for bit; a task whose covers are laid at the hazard's edge is another config.
+    #[test]
+    fn a_format_4_snapshot_still_restores_exactly() {
+        let mut c = cfg();
+        c.noise.persistence_cell = 0.1;
+        c.noise.cover.probability = 1.0;
+        c.noise.cover.hide = 0.5;
+        c.noise.cover.safe = 0.3;
+        let mut a = LocomotionTask::new(c.clone(), 2).unwrap();
+        for k in 0..30 {
+            step_bits(&mut a, k);
+        }
+        assert!(a.noise.iter().any(|f| f.cover().is_some()));
+        let old = snapshot_v4(&a);
+        let mut b = LocomotionTask::new(c.clone(), 2).unwrap();
+        b.restore(&old).unwrap();
+        assert_eq!(a.stats(), b.stats());
+        for k in 30..60 {
+            assert!(step_bits(&mut a, k) == step_bits(&mut b, k), "step {k}");
+        }
+        assert!(a.snapshot() == b.snapshot());
+        c.noise.cover.at_edge = true;
+        let mut other = LocomotionTask::new(c, 2).unwrap();
+        match other.restore(&old) {
+            Err(SimError::Snapshot { field, .. }) => assert_eq!(field, "config.noise"),
+            r => panic!("{r:?}"),
+        }
     }
 
     /// A snapshot in format 3 (persistent noise and an honest cover in every episode) restores and
