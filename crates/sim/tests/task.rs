@@ -408,6 +408,53 @@ fn toward_cover_without_a_cover_sends_the_robot_straight_ahead() {
     }
 }
 
+/// `commands.clear_path`: an episode without a cover turns the robot at its spawn to a heading along
+/// which the ground is traversable for at least the 2.5 m of the nearest goal, on tiles full of pits,
+/// where the spawn's random heading often is not.
+#[test]
+fn clear_path_turns_a_robot_without_a_cover_away_from_the_pits() {
+    use wary_sim::glam::Vec2;
+    use wary_sim::terrain::{TerrainKind, TerrainProportions};
+    let clear_episodes = |clear_path: bool| {
+        let mut task = toward_cover_task(0.0, true, |cfg| {
+            cfg.terrain.proportions = TerrainProportions::only(TerrainKind::Pits);
+            cfg.terrain.tile_size = 8.0;
+            cfg.terrain.levels = 10;
+            cfg.max_init_level = 9;
+            cfg.commands.clear_path = clear_path;
+        });
+        let mut b = Buffers::new(8);
+        let actions = vec![0.0; 8 * 16];
+        let (mut clear, mut episodes) = (0, 0);
+        for step in 0..30 {
+            if step % 10 == 0 {
+                for i in 0..8 {
+                    let s = *task.state(i);
+                    let fwd = s.base_rot * Vec3::X;
+                    let dir = Vec2::new(fwd.x, fwd.y).normalize();
+                    let p = Vec2::new(s.base_pos.x, s.base_pos.y);
+                    let grid = task.terrain().grid();
+                    episodes += 1;
+                    if (0..=50).all(|k| {
+                        let q = p + dir * (0.05 * k as f32);
+                        grid.is_traversable(q.x, q.y)
+                    }) {
+                        clear += 1;
+                    }
+                }
+            }
+            b.step(&mut task, &actions);
+            task.reset_done();
+            b.observe(&mut task);
+        }
+        (clear, episodes)
+    };
+    let (clear, n) = clear_episodes(true);
+    assert!(clear >= n - 1, "{clear} of {n} episodes on a clear path");
+    let (plain, n) = clear_episodes(false);
+    assert!(plain + 4 <= clear, "{plain} of {n} straight-ahead paths were clear too");
+}
+
 /// `commands.toward_cover = 1`: every episode with a cover (at construction, at auto and deferred
 /// resets) turns the robot to face the cover's centre within 0.3 rad and walks it to a goal beyond the
 /// cover on the line from the spawn through its centre, at a speed in `toward_cover_speed`; the

@@ -72,6 +72,17 @@ pub struct CommandConfig {
     pub toward_cover: f32,
     /// Range of the speed towards the goal (m/s, uniform).
     pub toward_cover_speed: [f32; 2],
+    /// With `toward_cover`, give an episode without a cover a *clear* path: the robot is turned at
+    /// its spawn to the first of [`CommandConfig::CLEAR_PATH_TRIES`] random headings along which the
+    /// ground is traversable from the spawn to 0.5 m past the goal (else the last one tried), so
+    /// that such an episode holds no hazard on the way and only a cover marks one. `false`
+    /// (default): straight ahead of the spawn's random heading, and the stream is as without it.
+    pub clear_path: bool,
+}
+
+impl CommandConfig {
+    /// Headings tried for a [`CommandConfig::clear_path`].
+    pub const CLEAR_PATH_TRIES: usize = 16;
 }
 
 impl Default for CommandConfig {
@@ -86,6 +97,7 @@ impl Default for CommandConfig {
             zero_below: 0.2,
             toward_cover: 0.0,
             toward_cover_speed: [0.4, 1.0],
+            clear_path: false,
         }
     }
 }
@@ -875,7 +887,8 @@ impl LocomotionTask {
         let (e, slot) = (&mut g.envs[i % per], i % per);
         let cover = new_noise_episode(&mut self.noise[i], self.terrain.grid(), e.spawn);
         if aim {
-            aim_at_cover(&self.cfg.commands, e, &mut g.world, slot, cover.as_ref());
+            let grid = self.terrain.grid();
+            aim_at_cover(&self.cfg.commands, e, &mut g.world, slot, cover.as_ref(), grid);
         }
     }
 
@@ -1501,6 +1514,7 @@ fn aim_at_cover(
     w: &mut RobotWorld,
     slot: usize,
     cover: Option<&NoiseRegion>,
+    grid: &HeightGrid,
 ) {
     if c.toward_cover <= 0.0 || e.rng.random::<f32>() >= c.toward_cover {
         return;
@@ -1522,6 +1536,27 @@ fn aim_at_cover(
             w.reset(slot, e.spawn, Quat::from_rotation_z(yaw), &e.targets);
             w.state(slot, &mut e.state);
             centre + Vec2::from_angle(line) * (0.5 * (hi - lo).length() + 1.0)
+        }
+        None if c.clear_path => {
+            let distance = e.rng.random_range(2.0..8.0f32);
+            let clear = |yaw: f32| {
+                let dir = Vec2::from_angle(yaw);
+                let steps = ((distance + 0.5) / 0.05).ceil() as usize;
+                (0..=steps).all(|k| {
+                    let p = spawn + dir * (0.05 * k as f32);
+                    grid.is_traversable(p.x, p.y)
+                })
+            };
+            let mut yaw = 0.0;
+            for _ in 0..CommandConfig::CLEAR_PATH_TRIES {
+                yaw = e.rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
+                if clear(yaw) {
+                    break;
+                }
+            }
+            w.reset(slot, e.spawn, Quat::from_rotation_z(yaw), &e.targets);
+            w.state(slot, &mut e.state);
+            spawn + Vec2::from_angle(yaw) * distance
         }
         None => {
             let ahead = Vec2::from_angle(yaw_of(e.state.base_rot));

@@ -33,7 +33,8 @@ use crate::noise::{NoiseField, RegionNoiseConfig, legacy};
 /// The format tag every task snapshot starts with; bumped whenever the layout changes.
 ///
 /// - `wary-sim/task-snapshot-5`: covers laid at their hazard's edge
-///   ([`HazardCover::at_edge`](crate::noise::HazardCover::at_edge)).
+///   ([`HazardCover::at_edge`](crate::noise::HazardCover::at_edge)) and a clear path for an episode
+///   without a cover ([`CommandConfig::clear_path`](crate::task::CommandConfig::clear_path)).
 /// - [`SNAPSHOT_FORMAT_V4`], [`SNAPSHOT_FORMAT_V3`], [`SNAPSHOT_FORMAT_V2`] and
 ///   [`SNAPSHOT_FORMAT_V1`]: still read.
 pub const SNAPSHOT_FORMAT: &str = "wary-sim/task-snapshot-5";
@@ -41,8 +42,9 @@ pub const SNAPSHOT_FORMAT: &str = "wary-sim/task-snapshot-5";
 /// The format with covers that hide their hazard
 /// ([`HazardCover::hide`](crate::noise::HazardCover::hide) and every [`NoiseField`]'s phantom floor)
 /// or look for safe ground ([`HazardCover::safe`](crate::noise::HazardCover::safe)), written before
-/// covers could be laid at a hazard's edge. [`LocomotionTask::restore`] still reads it: its covers are
-/// centred on their hazard, as it ran.
+/// covers could be laid at a hazard's edge and before clear paths. [`LocomotionTask::restore`] still
+/// reads it: its covers are centred on their hazard and an episode without one walks straight ahead,
+/// as it ran.
 pub const SNAPSHOT_FORMAT_V4: &str = "wary-sim/task-snapshot-4";
 
 /// The format with persistent noise and the hazard cover
@@ -101,9 +103,8 @@ mod v1 {
     use crate::noise::legacy::RegionNoiseConfig;
     use crate::robot::{NUM_JOINTS, NUM_LEGS, RobotConfig};
     use crate::task::reward::{RewardTerms, RewardWeights};
-    use crate::task::{
-        CommandConfig, CommandKind, HealthConfig, RandomizationConfig, TerminationConfig,
-    };
+    use super::old_commands::CommandConfig;
+    use crate::task::{CommandKind, HealthConfig, RandomizationConfig, TerminationConfig};
     use crate::task::{
         DoneFlags as NewDone, Env as NewEnv, TaskConfig as NewConfig, TaskStats as NewStats,
     };
@@ -210,8 +211,7 @@ mod v1 {
     macro_rules! config_fields {
         ($from:ident, $to:ident { $($extra:tt)* }) => {
             convert!($from, $to { $($extra)* } [num_envs, robots_per_world, robot, physics, gait,
-                terrain, curriculum, max_init_level, commands, rewards, termination,
-                randomization])
+                terrain, curriculum, max_init_level, rewards, termination, randomization])
         };
     }
 
@@ -227,8 +227,8 @@ mod v1 {
     impl TaskConfig {
         /// The current config, with the health check of `health`.
         pub(super) fn upgrade(self, health: HealthConfig) -> crate::task::TaskConfig {
-            let noise = self.noise.upgrade();
-            config_fields!(self, NewConfig { health, noise })
+            let (noise, commands) = (self.noise.upgrade(), self.commands.upgrade());
+            config_fields!(self, NewConfig { health, noise, commands })
         }
     }
 
@@ -261,7 +261,8 @@ mod v1 {
         /// The old config of `c` (its health config dropped).
         pub(super) fn downgrade(c: crate::task::TaskConfig) -> Self {
             let noise = RegionNoiseConfig::downgrade(c.noise);
-            config_fields!(c, TaskConfig { noise })
+            let commands = CommandConfig::downgrade(c.commands);
+            config_fields!(c, TaskConfig { noise, commands })
         }
     }
 
@@ -303,6 +304,50 @@ struct BodyV1 {
     worlds: Vec<Vec<u8>>,
 }
 
+/// The command config of formats 1-4, before
+/// [`CommandConfig::clear_path`](crate::task::CommandConfig::clear_path). Upgraded, an episode
+/// without a cover walks straight ahead, as those snapshots ran.
+mod old_commands {
+    use serde::{Deserialize, Serialize};
+
+    use super::v1::convert;
+    use crate::task::CommandConfig as NewCommands;
+
+    #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+    pub(super) struct CommandConfig {
+        resample_seconds: f32,
+        lin_vel_x: [f32; 2],
+        lin_vel_y: [f32; 2],
+        ang_vel_yaw: [f32; 2],
+        heading_probability: f32,
+        heading_gain: f32,
+        zero_below: f32,
+        toward_cover: f32,
+        toward_cover_speed: [f32; 2],
+    }
+
+    macro_rules! command_fields {
+        ($from:ident, $to:ident { $($extra:tt)* }) => {
+            convert!($from, $to { $($extra)* } [resample_seconds, lin_vel_x, lin_vel_y,
+                ang_vel_yaw, heading_probability, heading_gain, zero_below, toward_cover,
+                toward_cover_speed])
+        };
+    }
+
+    impl CommandConfig {
+        /// The current config: no clear path.
+        pub(super) fn upgrade(self) -> NewCommands {
+            command_fields!(self, NewCommands { clear_path: false })
+        }
+
+        /// The old layout of `c` (its `clear_path` dropped; tests write old snapshots).
+        #[cfg(test)]
+        pub(super) fn downgrade(c: NewCommands) -> Self {
+            command_fields!(c, CommandConfig {})
+        }
+    }
+}
+
 /// The layouts of [`SNAPSHOT_FORMAT_V2`], [`SNAPSHOT_FORMAT_V3`] and [`SNAPSHOT_FORMAT_V4`]: the
 /// current ones with an older noise layout, `N` for the config and `F` for the fields
 /// (`crate::noise::legacy` before persistent noise and the cover, `crate::noise::legacy::v3` before
@@ -310,13 +355,14 @@ struct BodyV1 {
 mod old_noise {
     use serde::{Deserialize, Serialize};
 
+    use super::old_commands::CommandConfig;
     use super::v1::convert;
     use crate::gait::GaitConfig;
     use crate::noise::RegionNoiseConfig;
     use crate::robot::RobotConfig;
     use crate::task::reward::RewardWeights;
     use crate::task::{
-        CommandConfig, Env, HealthConfig, RandomizationConfig, TaskConfig as NewConfig, TaskStats,
+        Env, HealthConfig, RandomizationConfig, TaskConfig as NewConfig, TaskStats,
         TerminationConfig,
     };
     use crate::terrain::TerrainConfig;
@@ -343,16 +389,16 @@ mod old_noise {
     macro_rules! config_fields {
         ($from:ident, $to:ident { $($extra:tt)* }) => {
             convert!($from, $to { $($extra)* } [num_envs, robots_per_world, robot, physics, gait,
-                terrain, curriculum, max_init_level, commands, rewards, termination,
-                randomization, health])
+                terrain, curriculum, max_init_level, rewards, termination, randomization,
+                health])
         };
     }
 
     impl<N> TaskConfig<N> {
         /// The current config, its noise config upgraded by `upgrade`.
         pub(super) fn upgrade(self, upgrade: impl FnOnce(N) -> RegionNoiseConfig) -> NewConfig {
-            let noise = upgrade(self.noise);
-            config_fields!(self, NewConfig { noise })
+            let (noise, commands) = (upgrade(self.noise), self.commands.upgrade());
+            config_fields!(self, NewConfig { noise, commands })
         }
 
         /// The old config of `c`, its noise config downgraded by `downgrade`.
@@ -361,8 +407,8 @@ mod old_noise {
             c: NewConfig,
             downgrade: impl FnOnce(RegionNoiseConfig) -> N,
         ) -> Self {
-            let noise = downgrade(c.noise);
-            config_fields!(c, TaskConfig { noise })
+            let (noise, commands) = (downgrade(c.noise), CommandConfig::downgrade(c.commands));
+            config_fields!(c, TaskConfig { noise, commands })
         }
     }
 
