@@ -452,7 +452,10 @@ fn clear_path_turns_a_robot_without_a_cover_away_from_the_pits() {
     let (clear, n) = clear_episodes(true);
     assert!(clear >= n - 1, "{clear} of {n} episodes on a clear path");
     let (plain, n) = clear_episodes(false);
-    assert!(plain + 4 <= clear, "{plain} of {n} straight-ahead paths were clear too");
+    assert!(
+        plain + 4 <= clear,
+        "{plain} of {n} straight-ahead paths were clear too"
+    );
 }
 
 /// `commands.toward_cover = 1`: every episode with a cover (at construction, at auto and deferred

@@ -888,7 +888,14 @@ impl LocomotionTask {
         let cover = new_noise_episode(&mut self.noise[i], self.terrain.grid(), e.spawn);
         if aim {
             let grid = self.terrain.grid();
-            aim_at_cover(&self.cfg.commands, e, &mut g.world, slot, cover.as_ref(), grid);
+            aim_at_cover(
+                &self.cfg.commands,
+                e,
+                &mut g.world,
+                slot,
+                cover.as_ref(),
+                grid,
+            );
         }
     }
 
@@ -1549,7 +1556,9 @@ fn aim_at_cover(
             };
             let mut yaw = 0.0;
             for _ in 0..CommandConfig::CLEAR_PATH_TRIES {
-                yaw = e.rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
+                yaw = e
+                    .rng
+                    .random_range(-std::f32::consts::PI..std::f32::consts::PI);
                 if clear(yaw) {
                     break;
                 }

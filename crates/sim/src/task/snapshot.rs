@@ -99,11 +99,11 @@ mod v1 {
     use rand_chacha::ChaCha8Rng;
     use serde::{Deserialize, Serialize};
 
+    use super::old_commands::CommandConfig;
     use crate::gait::{Ftg, GaitConfig};
     use crate::noise::legacy::RegionNoiseConfig;
     use crate::robot::{NUM_JOINTS, NUM_LEGS, RobotConfig};
     use crate::task::reward::{RewardTerms, RewardWeights};
-    use super::old_commands::CommandConfig;
     use crate::task::{CommandKind, HealthConfig, RandomizationConfig, TerminationConfig};
     use crate::task::{
         DoneFlags as NewDone, Env as NewEnv, TaskConfig as NewConfig, TaskStats as NewStats,
@@ -228,7 +228,14 @@ mod v1 {
         /// The current config, with the health check of `health`.
         pub(super) fn upgrade(self, health: HealthConfig) -> crate::task::TaskConfig {
             let (noise, commands) = (self.noise.upgrade(), self.commands.upgrade());
-            config_fields!(self, NewConfig { health, noise, commands })
+            config_fields!(
+                self,
+                NewConfig {
+                    health,
+                    noise,
+                    commands
+                }
+            )
         }
     }
 
