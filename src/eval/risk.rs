@@ -193,6 +193,39 @@ pub struct RiskTrial {
     /// Steps at which the student's input held non-finite values (zeroed; a diverging robot),
     /// counted over the whole block of steps; 0 for the teacher and for a healthy run.
     pub non_finite_input_steps: usize,
+    /// What the student saw ahead as it came to the band: the mean σ (m) of its reconstructed
+    /// heights over the front feet's scan points (LF, RF), averaged over the steps its base spent
+    /// in the last [`APPROACH_M`] before the band. `None` for the teacher and for a trial that ended
+    /// or turned back before coming that close.
+    pub approach_sigma_m: Option<f32>,
+}
+
+/// The stretch before the band over which [`RiskTrial::approach_sigma_m`] is averaged (m): the
+/// front feet's scans (radius 0.48 m, 0.35 m ahead of the base) then reach into the band.
+pub const APPROACH_M: f32 = 1.0;
+
+/// The mean σ (m) over the front feet's scan points (LF, RF: the first half of the 208) of env `k`
+/// in the per-point total variances `var` `[N, 208]` (feet in the order LF, RF, LH, RH).
+fn front_sigma(var: &[f32], k: usize) -> f32 {
+    let row = &var[k * HEIGHTS_DIM..k * HEIGHTS_DIM + 2 * POINTS_PER_FOOT];
+    row.iter().map(|v| v.max(0.0).sqrt()).sum::<f32>() / row.len() as f32
+}
+
+/// The mean of `sigma[s]` over the steps `s` of a trial's record whose base x lies in the last
+/// [`APPROACH_M`] before `band_x`, before the base first reaches the band.
+fn approach_sigma(r: &TrialRecord, sigma: &[f32], band_x: f32) -> Option<f32> {
+    let mut sum = 0.0f64;
+    let mut count = 0usize;
+    for (p, &sd) in r.path.iter().zip(sigma) {
+        if p[0] >= band_x {
+            break;
+        }
+        if p[0] >= band_x - APPROACH_M {
+            sum += sd as f64;
+            count += 1;
+        }
+    }
+    (count > 0).then(|| (sum / count as f64) as f32)
 }
 
 /// The refusal rate of one policy at one intensity.
@@ -451,6 +484,7 @@ fn outcome(
         mean_speed_before_band: mean_speed,
         final_xy: last,
         non_finite_input_steps: 0,
+        approach_sigma_m: None,
     }
 }
 
@@ -674,6 +708,15 @@ pub fn evaluate(
             let mut student = loaded
                 .as_ref()
                 .map(|s| StudentController::new(s.student.clone(), n, cfg.seed, &p.name));
+            // σ ahead of the front feet at every step, per env (students only).
+            let mut front: Vec<Vec<f32>> = vec![Vec::new(); n];
+            let mut record_front = |c: &dyn Controller| {
+                if let Some(v) = c.variance() {
+                    for (k, f) in front.iter_mut().enumerate() {
+                        f.push(front_sigma(v, k));
+                    }
+                }
+            };
             let (recs, shots) = match student.as_mut() {
                 Some(s) if snap => {
                     let mut rec = EdgeRecorder {
@@ -694,6 +737,7 @@ pub fn evaluate(
                         cfg.steps,
                         hide,
                         |step, env, c| {
+                            record_front(c);
                             let v = c
                                 .variance()
                                 .map(|v| &v[k * HEIGHTS_DIM..(k + 1) * HEIGHTS_DIM]);
@@ -716,7 +760,7 @@ pub fn evaluate(
                         &commands,
                         cfg.steps,
                         hide,
-                        |_, _, _| {},
+                        |_, _, c| record_front(c),
                     ),
                     Vec::new(),
                 ),
@@ -762,6 +806,7 @@ pub fn evaluate(
             for ((r, s), nf) in recs.iter().zip(&starts).zip(non_finite) {
                 let mut t = outcome(&p.name, i, cfg.seed, *s, band_x[0], dt, r);
                 t.non_finite_input_steps = nf;
+                t.approach_sigma_m = approach_sigma(r, &front[r.env], band_x[0]);
                 report.trials.push(t);
             }
             progress(&p.name, i);
@@ -995,4 +1040,28 @@ pub fn write_refusal_gif(path: &Path, report: &RiskReport) -> anyhow::Result<()>
         variance_max: 0.05,
     };
     crate::render::write_gif(path, &report.fig4_frames, &spec)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Only the steps in the last metre before the band count, and none after the base first
+    /// reached it.
+    #[test]
+    fn the_approach_sigma_averages_the_last_metre_before_the_band() {
+        let xs = [-2.0, -0.5, -0.2, 0.1, -0.3];
+        let r = TrialRecord {
+            path: xs.iter().map(|&x| [x, 0.0, 0.5]).collect(),
+            ..Default::default()
+        };
+        let sigma = [9.0, 1.0, 3.0, 100.0, 100.0];
+        assert_eq!(approach_sigma(&r, &sigma, 0.0), Some(2.0));
+        assert_eq!(approach_sigma(&r, &sigma, -1.5), None);
+        let mut var = vec![0.0f32; 2 * HEIGHTS_DIM];
+        var[HEIGHTS_DIM..HEIGHTS_DIM + HEIGHTS_DIM / 2].fill(0.04);
+        var[HEIGHTS_DIM + HEIGHTS_DIM / 2..].fill(1.0);
+        assert_eq!(front_sigma(&var, 0), 0.0);
+        assert!((front_sigma(&var, 1) - 0.2).abs() < 1e-6);
+    }
 }

@@ -101,7 +101,22 @@ fn risk_evaluation_on_tiny_policies() {
         // A refusal never entered the band and never fell.
         assert_eq!(t.refused, t.entered_at_s.is_none() && !t.fell, "{t:?}");
         assert!(t.distance_m.is_finite() && t.mean_speed_before_band.is_finite());
+        // What the student saw on its way to the band; the teacher has no variance.
+        match (t.policy.as_str(), t.approach_sigma_m) {
+            ("teacher", s) => assert_eq!(s, None),
+            (_, Some(s)) => assert!(s.is_finite() && s > 0.0, "{t:?}"),
+            (_, None) => {}
+        }
     }
+    // The band lies 0.1 m ahead of the start: every student trial came within a metre of it.
+    assert_eq!(
+        report
+            .trials
+            .iter()
+            .filter(|t| t.approach_sigma_m.is_some())
+            .count(),
+        2 * 2 * 2
+    );
     // Trial k starts from the same pose for every policy and intensity.
     for t in &report.trials {
         let first = report.trials.iter().find(|u| u.env == t.env).unwrap();

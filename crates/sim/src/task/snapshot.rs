@@ -799,6 +799,39 @@ mod tests {
         )
     }
 
+    /// A task of config `c` (seed 2), stepped 30 times, written by `write` in an old format: the
+    /// bytes restore into a fresh task of the same config, which then continues bit for bit and
+    /// snapshots as the original does. Returns the old bytes.
+    fn assert_restores_exactly(
+        c: &TaskConfig,
+        write: impl Fn(&LocomotionTask) -> Vec<u8>,
+    ) -> Vec<u8> {
+        let mut a = LocomotionTask::new(c.clone(), 2).unwrap();
+        for k in 0..30 {
+            step_bits(&mut a, k);
+        }
+        if c.noise.cover.probability > 0.0 {
+            assert!(a.noise.iter().any(|f| f.cover().is_some()));
+        }
+        let old = write(&a);
+        let mut b = LocomotionTask::new(c.clone(), 2).unwrap();
+        b.restore(&old).unwrap();
+        assert_eq!(a.stats(), b.stats());
+        for k in 30..60 {
+            assert!(step_bits(&mut a, k) == step_bits(&mut b, k), "step {k}");
+        }
+        assert!(a.snapshot() == b.snapshot());
+        old
+    }
+
+    /// `old` does not restore into `other`, and the error names `field`.
+    fn assert_refused(mut other: LocomotionTask, old: &[u8], field: &str) {
+        match other.restore(old) {
+            Err(SimError::Snapshot { field: f, .. }) => assert_eq!(f, field),
+            r => panic!("{r:?}"),
+        }
+    }
+
     /// A snapshot in format 4 (covers that hide and look for safe ground) restores and continues bit
     /// for bit; a task whose covers are laid at the hazard's edge is another config.
     #[test]
@@ -808,25 +841,9 @@ mod tests {
         c.noise.cover.probability = 1.0;
         c.noise.cover.hide = 0.5;
         c.noise.cover.safe = 0.3;
-        let mut a = LocomotionTask::new(c.clone(), 2).unwrap();
-        for k in 0..30 {
-            step_bits(&mut a, k);
-        }
-        assert!(a.noise.iter().any(|f| f.cover().is_some()));
-        let old = snapshot_v4(&a);
-        let mut b = LocomotionTask::new(c.clone(), 2).unwrap();
-        b.restore(&old).unwrap();
-        assert_eq!(a.stats(), b.stats());
-        for k in 30..60 {
-            assert!(step_bits(&mut a, k) == step_bits(&mut b, k), "step {k}");
-        }
-        assert!(a.snapshot() == b.snapshot());
+        let old = assert_restores_exactly(&c, snapshot_v4);
         c.noise.cover.at_edge = true;
-        let mut other = LocomotionTask::new(c, 2).unwrap();
-        match other.restore(&old) {
-            Err(SimError::Snapshot { field, .. }) => assert_eq!(field, "config.noise"),
-            r => panic!("{r:?}"),
-        }
+        assert_refused(LocomotionTask::new(c, 2).unwrap(), &old, "config.noise");
     }
 
     /// A snapshot in format 3 (persistent noise and an honest cover in every episode) restores and
@@ -836,51 +853,20 @@ mod tests {
         let mut c = cfg();
         c.noise.persistence_cell = 0.1;
         c.noise.cover.probability = 1.0;
-        let mut a = LocomotionTask::new(c.clone(), 2).unwrap();
-        for k in 0..30 {
-            step_bits(&mut a, k);
-        }
-        assert!(a.noise.iter().any(|f| f.cover().is_some()));
-        let old = snapshot_v3(&a);
-        let mut b = LocomotionTask::new(c.clone(), 2).unwrap();
-        b.restore(&old).unwrap();
-        assert_eq!(a.stats(), b.stats());
-        for k in 30..60 {
-            assert!(step_bits(&mut a, k) == step_bits(&mut b, k), "step {k}");
-        }
-        assert!(a.snapshot() == b.snapshot());
+        let old = assert_restores_exactly(&c, snapshot_v3);
         c.noise.cover.hide = 0.5;
-        let mut other = LocomotionTask::new(c, 2).unwrap();
-        match other.restore(&old) {
-            Err(SimError::Snapshot { field, .. }) => assert_eq!(field, "config.noise"),
-            r => panic!("{r:?}"),
-        }
+        assert_refused(LocomotionTask::new(c, 2).unwrap(), &old, "config.noise");
     }
 
     /// A snapshot in the format before persistent noise (per-read noise, no cover, as the task of
     /// the default config) restores and continues bit for bit.
     #[test]
     fn a_format_2_snapshot_still_restores_exactly() {
-        let mut a = LocomotionTask::new(cfg(), 2).unwrap();
-        for k in 0..30 {
-            step_bits(&mut a, k);
-        }
-        let old = snapshot_v2(&a);
-        let mut b = LocomotionTask::new(cfg(), 2).unwrap();
-        b.restore(&old).unwrap();
-        assert_eq!(a.stats(), b.stats());
-        for k in 30..60 {
-            assert!(step_bits(&mut a, k) == step_bits(&mut b, k), "step {k}");
-        }
-        assert!(a.snapshot() == b.snapshot());
+        let old = assert_restores_exactly(&cfg(), snapshot_v2);
         // A task with persistent noise is another config: refused, naming the field.
         let mut c = cfg();
         c.noise.persistence_cell = 0.1;
-        let mut other = LocomotionTask::new(c, 2).unwrap();
-        match other.restore(&old) {
-            Err(SimError::Snapshot { field, .. }) => assert_eq!(field, "config.noise"),
-            r => panic!("{r:?}"),
-        }
+        assert_refused(LocomotionTask::new(c, 2).unwrap(), &old, "config.noise");
     }
 
     fn step_bits(task: &mut LocomotionTask, k: usize) -> Vec<u32> {
@@ -921,23 +907,8 @@ mod tests {
     /// A snapshot in the format before the health check restores and continues bit for bit.
     #[test]
     fn a_format_1_snapshot_still_restores_exactly() {
-        let mut a = LocomotionTask::new(cfg(), 2).unwrap();
-        for k in 0..30 {
-            step_bits(&mut a, k);
-        }
-        let old = snapshot_v1(&a);
-        let mut b = LocomotionTask::new(cfg(), 2).unwrap();
-        b.restore(&old).unwrap();
-        assert_eq!(a.stats(), b.stats());
-        for k in 30..60 {
-            assert!(step_bits(&mut a, k) == step_bits(&mut b, k), "step {k}");
-        }
-        assert!(a.snapshot() == b.snapshot());
+        let old = assert_restores_exactly(&cfg(), snapshot_v1);
         // The old header is still checked.
-        let mut other = LocomotionTask::new(cfg(), 3).unwrap();
-        match other.restore(&old) {
-            Err(SimError::Snapshot { field, .. }) => assert_eq!(field, "seed"),
-            r => panic!("{r:?}"),
-        }
+        assert_refused(LocomotionTask::new(cfg(), 3).unwrap(), &old, "seed");
     }
 }
