@@ -1057,7 +1057,9 @@ mod tests {
         };
         let sigma = [9.0, 1.0, 3.0, 100.0, 100.0];
         assert_eq!(approach_sigma(&r, &sigma, 0.0), Some(2.0));
-        assert_eq!(approach_sigma(&r, &sigma, -1.5), None);
+        assert_eq!(approach_sigma(&r, &sigma, -1.5), Some(9.0));
+        // A trial that never came within a metre of the band.
+        assert_eq!(approach_sigma(&r, &sigma, 2.0), None);
         let mut var = vec![0.0f32; 2 * HEIGHTS_DIM];
         var[HEIGHTS_DIM..HEIGHTS_DIM + HEIGHTS_DIM / 2].fill(0.04);
         var[HEIGHTS_DIM + HEIGHTS_DIM / 2..].fill(1.0);
