@@ -137,10 +137,13 @@ fn the_shipped_student_configs_load() {
         (fn_.intensity_min, fn_.intensity_max)
     );
     assert_eq!(dn.cover.probability, 1.0);
-    assert_eq!((fn_.cover.probability, fn_.cover.safe), (0.5, 0.3));
-    assert_eq!(fn_.cover.hide, 1.0);
-    // every stage-3 episode is a walk to a goal, through the cover if there is one
+    assert_eq!((fn_.cover.probability, fn_.cover.safe), (0.5, 0.1));
+    assert!(fn_.cover.hide == 1.0 && fn_.cover.at_edge);
+    // every stage-3 episode is a walk to a goal, through the cover if there is one, and along a
+    // clear path if there is none
     assert_eq!(f.task.commands.toward_cover, 1.0);
+    assert!(f.task.commands.clear_path && !d.task.commands.clear_path);
+    assert_eq!(f.ppo.entropy_coef, 0.0);
     assert_eq!(d.task.commands.toward_cover, 0.0);
     // i = 1 of the evaluation is the strongest noise of training: the cover's
     assert_eq!(fn_.cover.intensity_max.max(fn_.intensity_max), 1.0);

@@ -115,7 +115,7 @@ pub enum VarianceEncoding {
     /// `σ²` itself, in m². It is some 0.002 m² on a clean map and 0.008 m² under strong noise,
     /// while the action net's other inputs are of order 1: a network initialised and trained on
     /// them moves its pre-activations by about 1 % of their spread when the variance quadruples
-    /// (`checkpoints/students/PROVENANCE.md`, session 11). The students before this field.
+    /// (`docs/history/students_session11/PROVENANCE.md`). The students before this field.
     Raw,
     /// `ln(σ² / σ_ref²)` with `σ_ref²` = [`VARIANCE_REFERENCE`]: about 0 on a clean map, +1.4 where
     /// the variance quadruples; of the order of the other inputs.
