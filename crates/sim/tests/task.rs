@@ -458,6 +458,95 @@ fn clear_path_turns_a_robot_without_a_cover_away_from_the_pits() {
     );
 }
 
+/// `termination.hidden_cover`: a foot or the base inside a cover that hides its hazard ends the
+/// episode as a fall, on flat ground; a cover that hides nothing does not, nor does either without
+/// the setting.
+#[test]
+fn stepping_into_a_cover_that_hides_a_hazard_ends_the_episode() {
+    use wary_sim::noise::{NoiseConfig, NoisePreset, NoiseRegion};
+    use wary_sim::terrain::{TerrainKind, TerrainProportions};
+    for on in [false, true] {
+        let mut cfg = small(3);
+        cfg.terrain.proportions = TerrainProportions::only(TerrainKind::Flat);
+        cfg.termination.hidden_cover = on;
+        let mut task = LocomotionTask::new(cfg, 4).unwrap();
+        task.set_deferred_reset(true);
+        let centre = task.terrain().tile_centre(0, 0);
+        // Env 0 stands with its front feet (about 0.35 m ahead of the base) in a hiding cover, env 1
+        // in the middle of one that hides nothing, env 2 just in front of a hiding one.
+        let square = |x0: f32, x1: f32| NoiseRegion {
+            min: [centre.x + x0, centre.y - 1.0],
+            max: [centre.x + x1, centre.y + 1.0],
+            config: NoiseConfig::preset(NoisePreset::Noisy),
+        };
+        for (i, (x0, floor)) in [(0.2, Some(0.0)), (-1.0, None), (0.8, Some(0.0))]
+            .into_iter()
+            .enumerate()
+        {
+            task.place(i, centre, 0.0);
+            task.noise_field_mut(i)
+                .set_cover(square(x0, x0 + 2.0), floor);
+        }
+        let mut b = Buffers::new(3);
+        b.step(&mut task, &[0.0; 3 * 16]);
+        let fell: Vec<bool> = (0..3).map(|i| task.done_flags(i).fall).collect();
+        assert_eq!(fell, [on, false, false], "hidden_cover = {on}");
+        assert_eq!(b.terminated[0], on);
+    }
+}
+
+/// `commands.cover_approach = [2.5, 3.5]`: an episode with a cover starts with the cover's near side
+/// 2.5-3.5 m ahead of the robot, on the line to its centre, wherever the ground allows (on tiles full
+/// of pits not always); without it the cover lies wherever its pit happens to, mostly nearer.
+#[test]
+fn cover_approach_moves_the_spawn_to_a_distance_before_the_cover() {
+    use wary_sim::glam::Vec2;
+    use wary_sim::terrain::{TerrainKind, TerrainProportions};
+    let near_sides = |approach: [f32; 2]| {
+        let mut task = toward_cover_task(1.0, true, |cfg| {
+            cfg.terrain.proportions = TerrainProportions::only(TerrainKind::Pits);
+            cfg.terrain.tile_size = 8.0;
+            cfg.terrain.levels = 10;
+            cfg.max_init_level = 9;
+            cfg.noise.cover.at_edge = true;
+            cfg.commands.cover_approach = approach;
+        });
+        let mut b = Buffers::new(8);
+        let actions = vec![0.0; 8 * 16];
+        let mut near = Vec::new();
+        for step in 0..30 {
+            if step % 10 == 0 {
+                for i in 0..8 {
+                    let s = *task.state(i);
+                    let p = Vec2::new(s.base_pos.x, s.base_pos.y);
+                    let c = *task.noise_field_mut(i).cover().expect("a cover");
+                    let (lo, hi) = (Vec2::from(c.min), Vec2::from(c.max));
+                    let to = 0.5 * (lo + hi) - p;
+                    let dir = to.normalize();
+                    let reach = 0.5 * (hi.x - lo.x) / dir.x.abs().max(dir.y.abs());
+                    // The robot stands on traversable ground, at its spawn's height.
+                    assert!(task.terrain().grid().is_traversable(p.x, p.y));
+                    near.push(to.length() - reach);
+                }
+            }
+            b.step(&mut task, &actions);
+            task.reset_done();
+            b.observe(&mut task);
+        }
+        near
+    };
+    let within = |near: &[f32]| near.iter().filter(|&&d| (2.48..=3.52).contains(&d)).count();
+    let moved = near_sides([2.5, 3.5]);
+    let fixed = near_sides([0.0, 0.0]);
+    let n = moved.len();
+    assert!(
+        within(&moved) * 3 >= 2 * n && within(&fixed) * 6 <= n,
+        "near sides 2.5-3.5 m ahead: {} of {n} with the approach ({moved:?}), {} without ({fixed:?})",
+        within(&moved),
+        within(&fixed)
+    );
+}
+
 /// `commands.toward_cover = 1`: every episode with a cover (at construction, at auto and deferred
 /// resets) turns the robot to face the cover's centre within 0.3 rad and walks it to a goal beyond the
 /// cover on the line from the spawn through its centre, at a speed in `toward_cover_speed`; the

@@ -78,6 +78,15 @@ pub struct CommandConfig {
     /// that such an episode holds no hazard on the way and only a cover marks one. `false`
     /// (default): straight ahead of the spawn's random heading, and the stream is as without it.
     pub clear_path: bool,
+    /// With `toward_cover`, move the spawn of an episode with a cover back or forth along the line
+    /// through the cover's centre so that the cover's near side lies a distance uniform in
+    /// `[lo, hi]` m ahead of it: then where the robot is in its walk does not tell where a cover
+    /// begins (at a fixed spawn it always lay a few metres away, and a policy learnt to stop after
+    /// that far whatever the map showed: session 16's run Q). The spawn moves only where the ground
+    /// from 0.6 m behind the new spawn to the cover's near side is traversable and within 0.1 m of
+    /// the old spawn's height; else it stays. `[0, 0]` (default): the spawn stays, and the stream
+    /// is as without the setting.
+    pub cover_approach: [f32; 2],
 }
 
 impl CommandConfig {
@@ -98,6 +107,7 @@ impl Default for CommandConfig {
             toward_cover: 0.0,
             toward_cover_speed: [0.4, 1.0],
             clear_path: false,
+            cover_approach: [0.0, 0.0],
         }
     }
 }
@@ -149,6 +159,12 @@ pub struct TerminationConfig {
     pub fall_depth: f32,
     /// Terminate on base (or hip) contact with the ground.
     pub base_contact: bool,
+    /// Terminate, as a fall ([`DoneFlags::fall`]), when a foot or the base enters this episode's
+    /// hazard cover where it hides its hazard ([`crate::noise::HazardCover::hide`]): the robot
+    /// stepped onto ground its map cannot see, where a drop lies (ours, for stage 3). Without it a
+    /// robot can walk into the cover and stop when a front foot finds no ground, and caution in
+    /// front of the noise does not pay. `false` (default): only the pit itself ends the episode.
+    pub hidden_cover: bool,
 }
 
 impl Default for TerminationConfig {
@@ -158,6 +174,7 @@ impl Default for TerminationConfig {
             max_roll_pitch: 1.0,
             fall_depth: 0.4,
             base_contact: true,
+            hidden_cover: false,
         }
     }
 }
@@ -365,6 +382,10 @@ impl Validate for TaskConfig {
             ));
         }
         range_ok("commands.toward_cover_speed", c.toward_cover_speed)?;
+        range_ok("commands.cover_approach", c.cover_approach)?;
+        if c.cover_approach[0] < 0.0 {
+            return Err(SimError::invalid("commands.cover_approach", "must be >= 0"));
+        }
         if c.toward_cover_speed[0] < 0.0 {
             return Err(SimError::invalid(
                 "commands.toward_cover_speed",
@@ -433,7 +454,8 @@ pub struct DoneFlags {
     pub base_contact: bool,
     /// Roll or pitch over the limit.
     pub tilt: bool,
-    /// Fell into a non-traversable cell.
+    /// Fell into a non-traversable cell, or stepped into a cover hiding one
+    /// ([`TerminationConfig::hidden_cover`]).
     pub fall: bool,
     /// Time-out (truncation).
     pub timeout: bool,
@@ -890,6 +912,7 @@ impl LocomotionTask {
             let grid = self.terrain.grid();
             aim_at_cover(
                 &self.cfg.commands,
+                self.cfg.robot.base_height,
                 e,
                 &mut g.world,
                 slot,
@@ -927,7 +950,8 @@ impl LocomotionTask {
         self.groups
             .par_iter_mut()
             .zip(actions.par_chunks(a * per))
-            .for_each(|(g, act)| ctx.step_group(g, act, auto_reset));
+            .zip(self.noise.par_chunks(per))
+            .for_each(|((g, act), noise)| ctx.step_group(g, act, noise, auto_reset));
         let dt = ctx.policy_dt();
         let mut restarted = Vec::new();
         for (i, e) in self.groups.iter().flat_map(|g| g.envs.iter()).enumerate() {
@@ -1198,8 +1222,9 @@ impl Ctx<'_> {
     }
 
     /// One policy step of every env of a group: targets, `decimation` physics steps of the shared
-    /// world, then each env's rewards, terminations and resets. `actions: [group size, action_dim]`.
-    fn step_group(&self, g: &mut Group, actions: &[f32], auto_reset: bool) {
+    /// world, then each env's rewards, terminations and resets. `actions: [group size, action_dim]`,
+    /// `noise` the group's noise fields.
+    fn step_group(&self, g: &mut Group, actions: &[f32], noise: &[NoiseField], auto_reset: bool) {
         let a = self.cfg.gait.mode.dim();
         for (r, e) in g.envs.iter_mut().enumerate() {
             self.pre_step(e, &mut g.world, r, &actions[r * a..(r + 1) * a]);
@@ -1212,7 +1237,10 @@ impl Ctx<'_> {
         g.world.contacts(&mut g.contacts);
         for (r, e) in g.envs.iter_mut().enumerate() {
             e.contacts = g.contacts[r];
-            self.post_step(e, &mut g.world, r, g.ok[r], auto_reset);
+            let hidden = noise[r]
+                .cover()
+                .filter(|_| noise[r].cover_floor().is_some());
+            self.post_step(e, &mut g.world, r, g.ok[r], hidden, auto_reset);
         }
     }
 
@@ -1297,12 +1325,14 @@ impl Ctx<'_> {
     }
 
     /// After physics: state, rewards, terminations, histories, reset if done.
+    /// `hidden`: this episode's cover, if it hides its hazard.
     fn post_step(
         &self,
         e: &mut Env,
         world: &mut RobotWorld,
         slot: usize,
         ok: bool,
+        hidden: Option<&NoiseRegion>,
         auto_reset: bool,
     ) {
         let cfg = self.cfg;
@@ -1386,6 +1416,10 @@ impl Ctx<'_> {
         let (bx, by) = (e.state.base_pos.x, e.state.base_pos.y);
         e.done.fall = !self.terrain.grid().is_traversable(bx, by)
             && e.state.base_pos.z < e.spawn_ground + cfg.robot.base_height - tc.fall_depth;
+        if let (true, Some(c)) = (tc.hidden_cover, hidden) {
+            let inside = |p: Vec3| c.contains(p.x, p.y);
+            e.done.fall |= inside(e.state.base_pos) || e.state.feet.iter().any(|&f| inside(f));
+        }
         e.done.timeout = e.time >= tc.episode_seconds - 1e-4;
         if e.done.terminated() {
             reward += rw.termination;
@@ -1511,12 +1545,47 @@ fn new_noise_episode(
     })
 }
 
+/// [`CommandConfig::cover_approach`]: the spawn `d` m before the near side of `cover` on the line from
+/// `spawn` through the cover's centre, if the ground from 0.6 m behind it to that side is traversable,
+/// inside the map and within 0.1 m of `ground` (the old spawn's height); else `None`.
+fn approach_spawn(
+    spawn: Vec2,
+    ground: f32,
+    cover: &NoiseRegion,
+    d: f32,
+    grid: &HeightGrid,
+) -> Option<Vec2> {
+    const STEP: f32 = 0.05;
+    const BEHIND: f32 = 0.6;
+    let (lo, hi) = (Vec2::from(cover.min), Vec2::from(cover.max));
+    let to_centre = 0.5 * (lo + hi) - spawn;
+    let dir = to_centre.normalize_or_zero();
+    // From the centre of the square to its side along `dir`.
+    let reach = 0.5 * (hi.x - lo.x) / dir.x.abs().max(dir.y.abs()).max(1e-6);
+    let near = to_centre.length() - reach;
+    if near <= 0.0 {
+        return None;
+    }
+    let at = spawn + (near - d) * dir;
+    let (min, max) = (grid.origin(), grid.max_corner());
+    let steps = ((d + BEHIND) / STEP).ceil() as usize;
+    let fits = (0..=steps).all(|k| {
+        let p = at + dir * ((k as f32 * STEP).min(d + BEHIND) - BEHIND);
+        p.cmpge(min).all()
+            && p.cmple(max).all()
+            && grid.is_traversable(p.x, p.y)
+            && (grid.height(p.x, p.y) - ground).abs() <= 0.1
+    });
+    fits.then_some(at)
+}
+
 /// [`CommandConfig::toward_cover`]: with that probability (drawn from the env's stream only if it is
 /// above 0), turn the just-spawned robot of env `e` (slot `slot` of `w`) to face `cover` and command
 /// it to a goal beyond the cover. An episode without a cover gets a goal 2-8 m straight ahead instead,
 /// so that the kind of command does not tell whether a cover lies on the way.
 fn aim_at_cover(
     c: &CommandConfig,
+    base_height: f32,
     e: &mut Env,
     w: &mut RobotWorld,
     slot: usize,
@@ -1540,6 +1609,13 @@ fn aim_at_cover(
                 yaw_of(e.state.base_rot)
             };
             let yaw = line + e.rng.random_range(-0.3..0.3f32);
+            if c.cover_approach[1] > 0.0 && to_centre.length() > 0.3 {
+                let d = uniform(&mut e.rng, c.cover_approach);
+                if let Some(xy) = approach_spawn(spawn, e.spawn_ground, cover, d, grid) {
+                    e.spawn_ground = grid.height(xy.x, xy.y);
+                    e.spawn = Vec3::new(xy.x, xy.y, e.spawn_ground + base_height);
+                }
+            }
             w.reset(slot, e.spawn, Quat::from_rotation_z(yaw), &e.targets);
             w.state(slot, &mut e.state);
             centre + Vec2::from_angle(line) * (0.5 * (hi - lo).length() + 1.0)

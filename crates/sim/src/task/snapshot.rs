@@ -32,12 +32,21 @@ use crate::noise::{NoiseField, RegionNoiseConfig, legacy};
 
 /// The format tag every task snapshot starts with; bumped whenever the layout changes.
 ///
-/// - `wary-sim/task-snapshot-5`: covers laid at their hazard's edge
-///   ([`HazardCover::at_edge`](crate::noise::HazardCover::at_edge)) and a clear path for an episode
-///   without a cover ([`CommandConfig::clear_path`](crate::task::CommandConfig::clear_path)).
-/// - [`SNAPSHOT_FORMAT_V4`], [`SNAPSHOT_FORMAT_V3`], [`SNAPSHOT_FORMAT_V2`] and
-///   [`SNAPSHOT_FORMAT_V1`]: still read.
-pub const SNAPSHOT_FORMAT: &str = "wary-sim/task-snapshot-5";
+/// - `wary-sim/task-snapshot-6`: spawns moved to a random distance before the cover
+///   ([`CommandConfig::cover_approach`](crate::task::CommandConfig::cover_approach)) and covers
+///   whose hidden hazard ends the episode on entry
+///   ([`TerminationConfig::hidden_cover`](crate::task::TerminationConfig::hidden_cover)).
+/// - [`SNAPSHOT_FORMAT_V5`], [`SNAPSHOT_FORMAT_V4`], [`SNAPSHOT_FORMAT_V3`],
+///   [`SNAPSHOT_FORMAT_V2`] and [`SNAPSHOT_FORMAT_V1`]: still read.
+pub const SNAPSHOT_FORMAT: &str = "wary-sim/task-snapshot-6";
+
+/// The format with covers laid at their hazard's edge
+/// ([`HazardCover::at_edge`](crate::noise::HazardCover::at_edge)) and a clear path for an episode
+/// without a cover ([`CommandConfig::clear_path`](crate::task::CommandConfig::clear_path)), written
+/// before spawns could move before the cover and before entering a cover could end an episode.
+/// [`LocomotionTask::restore`] still reads it: its spawns stay where the curriculum put them and only
+/// pits end episodes, as it ran.
+pub const SNAPSHOT_FORMAT_V5: &str = "wary-sim/task-snapshot-5";
 
 /// The format with covers that hide their hazard
 /// ([`HazardCover::hide`](crate::noise::HazardCover::hide) and every [`NoiseField`]'s phantom floor)
@@ -99,12 +108,13 @@ mod v1 {
     use rand_chacha::ChaCha8Rng;
     use serde::{Deserialize, Serialize};
 
-    use super::old_commands::CommandConfig;
+    use super::OldCommands;
+    use super::old_commands::{CommandConfig, TerminationConfig};
     use crate::gait::{Ftg, GaitConfig};
     use crate::noise::legacy::RegionNoiseConfig;
     use crate::robot::{NUM_JOINTS, NUM_LEGS, RobotConfig};
     use crate::task::reward::{RewardTerms, RewardWeights};
-    use crate::task::{CommandKind, HealthConfig, RandomizationConfig, TerminationConfig};
+    use crate::task::{CommandKind, HealthConfig, RandomizationConfig};
     use crate::task::{
         DoneFlags as NewDone, Env as NewEnv, TaskConfig as NewConfig, TaskStats as NewStats,
     };
@@ -211,7 +221,7 @@ mod v1 {
     macro_rules! config_fields {
         ($from:ident, $to:ident { $($extra:tt)* }) => {
             convert!($from, $to { $($extra)* } [num_envs, robots_per_world, robot, physics, gait,
-                terrain, curriculum, max_init_level, rewards, termination, randomization])
+                terrain, curriculum, max_init_level, rewards, randomization])
         };
     }
 
@@ -228,12 +238,14 @@ mod v1 {
         /// The current config, with the health check of `health`.
         pub(super) fn upgrade(self, health: HealthConfig) -> crate::task::TaskConfig {
             let (noise, commands) = (self.noise.upgrade(), self.commands.upgrade());
+            let termination = self.termination.upgrade();
             config_fields!(
                 self,
                 NewConfig {
                     health,
                     noise,
-                    commands
+                    commands,
+                    termination
                 }
             )
         }
@@ -269,7 +281,15 @@ mod v1 {
         pub(super) fn downgrade(c: crate::task::TaskConfig) -> Self {
             let noise = RegionNoiseConfig::downgrade(c.noise);
             let commands = CommandConfig::downgrade(c.commands);
-            config_fields!(c, TaskConfig { noise, commands })
+            let termination = TerminationConfig::downgrade(c.termination);
+            config_fields!(
+                c,
+                TaskConfig {
+                    noise,
+                    commands,
+                    termination
+                }
+            )
         }
     }
 
@@ -311,14 +331,28 @@ struct BodyV1 {
     worlds: Vec<Vec<u8>>,
 }
 
-/// The command config of formats 1-4, before
-/// [`CommandConfig::clear_path`](crate::task::CommandConfig::clear_path). Upgraded, an episode
-/// without a cover walks straight ahead, as those snapshots ran.
+/// A command config layout of an old format.
+trait OldCommands: Sized {
+    /// The current config, with the settings the old format did not have turned off.
+    fn upgrade(self) -> crate::task::CommandConfig;
+
+    /// The old layout of `c` (the newer settings dropped; tests write old snapshots).
+    #[cfg(test)]
+    fn downgrade(c: crate::task::CommandConfig) -> Self;
+}
+
+/// The command configs of formats 1-4, before
+/// [`CommandConfig::clear_path`](crate::task::CommandConfig::clear_path), and of format 5, before
+/// [`CommandConfig::cover_approach`](crate::task::CommandConfig::cover_approach). Upgraded, an
+/// episode without a cover walks straight ahead (formats 1-4) and spawns stay (1-5), as those
+/// snapshots ran. And the termination config of formats 1-5, before
+/// [`TerminationConfig::hidden_cover`](crate::task::TerminationConfig::hidden_cover).
 mod old_commands {
     use serde::{Deserialize, Serialize};
 
+    use super::OldCommands;
     use super::v1::convert;
-    use crate::task::CommandConfig as NewCommands;
+    use crate::task::{CommandConfig as NewCommands, TerminationConfig as NewTermination};
 
     #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
     pub(super) struct CommandConfig {
@@ -341,42 +375,105 @@ mod old_commands {
         };
     }
 
-    impl CommandConfig {
-        /// The current config: no clear path.
-        pub(super) fn upgrade(self) -> NewCommands {
-            command_fields!(self, NewCommands { clear_path: false })
+    impl OldCommands for CommandConfig {
+        fn upgrade(self) -> NewCommands {
+            command_fields!(
+                self,
+                NewCommands {
+                    clear_path: false,
+                    cover_approach: [0.0, 0.0]
+                }
+            )
         }
 
-        /// The old layout of `c` (its `clear_path` dropped; tests write old snapshots).
         #[cfg(test)]
-        pub(super) fn downgrade(c: NewCommands) -> Self {
+        fn downgrade(c: NewCommands) -> Self {
             command_fields!(c, CommandConfig {})
+        }
+    }
+
+    /// The termination config of formats 1-5, before
+    /// [`TerminationConfig::hidden_cover`](crate::task::TerminationConfig::hidden_cover).
+    #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+    pub(super) struct TerminationConfig {
+        episode_seconds: f32,
+        max_roll_pitch: f32,
+        fall_depth: f32,
+        base_contact: bool,
+    }
+
+    impl TerminationConfig {
+        /// The current config: only the pit itself ends an episode.
+        pub(super) fn upgrade(self) -> crate::task::TerminationConfig {
+            convert!(self, NewTermination { hidden_cover: false }
+                [episode_seconds, max_roll_pitch, fall_depth, base_contact])
+        }
+
+        /// The old layout of `c` (its `hidden_cover` dropped).
+        #[cfg(test)]
+        pub(super) fn downgrade(c: crate::task::TerminationConfig) -> Self {
+            convert!(c, TerminationConfig {}
+                [episode_seconds, max_roll_pitch, fall_depth, base_contact])
+        }
+    }
+
+    /// Format 5's layout.
+    #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+    pub(super) struct CommandConfigV5 {
+        resample_seconds: f32,
+        lin_vel_x: [f32; 2],
+        lin_vel_y: [f32; 2],
+        ang_vel_yaw: [f32; 2],
+        heading_probability: f32,
+        heading_gain: f32,
+        zero_below: f32,
+        toward_cover: f32,
+        toward_cover_speed: [f32; 2],
+        clear_path: bool,
+    }
+
+    impl OldCommands for CommandConfigV5 {
+        fn upgrade(self) -> NewCommands {
+            let clear_path = self.clear_path;
+            command_fields!(
+                self,
+                NewCommands {
+                    clear_path,
+                    cover_approach: [0.0, 0.0]
+                }
+            )
+        }
+
+        #[cfg(test)]
+        fn downgrade(c: NewCommands) -> Self {
+            let clear_path = c.clear_path;
+            command_fields!(c, CommandConfigV5 { clear_path })
         }
     }
 }
 
-/// The layouts of [`SNAPSHOT_FORMAT_V2`], [`SNAPSHOT_FORMAT_V3`] and [`SNAPSHOT_FORMAT_V4`]: the
-/// current ones with an older noise layout, `N` for the config and `F` for the fields
-/// (`crate::noise::legacy` before persistent noise and the cover, `crate::noise::legacy::v3` before
-/// covers could hide, `crate::noise::legacy::v4` before they could be laid at a hazard's edge).
+/// The layouts of [`SNAPSHOT_FORMAT_V2`] to [`SNAPSHOT_FORMAT_V5`]: the current ones with an older
+/// noise layout, `N` for the config and `F` for the fields (`crate::noise::legacy` before persistent
+/// noise and the cover, `crate::noise::legacy::v3` before covers could hide,
+/// `crate::noise::legacy::v4` before they could be laid at a hazard's edge, the current ones for
+/// format 5), and an older command layout `C` (formats 2-4: before clear paths; format 5: before
+/// spawns could move before the cover).
 mod old_noise {
     use serde::{Deserialize, Serialize};
 
-    use super::old_commands::CommandConfig;
+    use super::OldCommands;
+    use super::old_commands::{CommandConfig, TerminationConfig};
     use super::v1::convert;
     use crate::gait::GaitConfig;
     use crate::noise::RegionNoiseConfig;
     use crate::robot::RobotConfig;
     use crate::task::reward::RewardWeights;
-    use crate::task::{
-        Env, HealthConfig, RandomizationConfig, TaskConfig as NewConfig, TaskStats,
-        TerminationConfig,
-    };
+    use crate::task::{Env, HealthConfig, RandomizationConfig, TaskConfig as NewConfig, TaskStats};
     use crate::terrain::TerrainConfig;
     use crate::world::PhysicsConfig;
 
     #[derive(Serialize, Deserialize)]
-    pub(super) struct TaskConfig<N> {
+    pub(super) struct TaskConfig<N, C = CommandConfig> {
         num_envs: usize,
         robots_per_world: usize,
         robot: RobotConfig,
@@ -386,7 +483,7 @@ mod old_noise {
         curriculum: bool,
         max_init_level: usize,
         noise: N,
-        commands: CommandConfig,
+        commands: C,
         rewards: RewardWeights,
         termination: TerminationConfig,
         randomization: RandomizationConfig,
@@ -396,16 +493,23 @@ mod old_noise {
     macro_rules! config_fields {
         ($from:ident, $to:ident { $($extra:tt)* }) => {
             convert!($from, $to { $($extra)* } [num_envs, robots_per_world, robot, physics, gait,
-                terrain, curriculum, max_init_level, rewards, termination, randomization,
-                health])
+                terrain, curriculum, max_init_level, rewards, randomization, health])
         };
     }
 
-    impl<N> TaskConfig<N> {
+    impl<N, C: OldCommands> TaskConfig<N, C> {
         /// The current config, its noise config upgraded by `upgrade`.
         pub(super) fn upgrade(self, upgrade: impl FnOnce(N) -> RegionNoiseConfig) -> NewConfig {
             let (noise, commands) = (upgrade(self.noise), self.commands.upgrade());
-            config_fields!(self, NewConfig { noise, commands })
+            let termination = self.termination.upgrade();
+            config_fields!(
+                self,
+                NewConfig {
+                    noise,
+                    commands,
+                    termination
+                }
+            )
         }
 
         /// The old config of `c`, its noise config downgraded by `downgrade`.
@@ -414,14 +518,22 @@ mod old_noise {
             c: NewConfig,
             downgrade: impl FnOnce(RegionNoiseConfig) -> N,
         ) -> Self {
-            let (noise, commands) = (downgrade(c.noise), CommandConfig::downgrade(c.commands));
-            config_fields!(c, TaskConfig { noise, commands })
+            let (noise, commands) = (downgrade(c.noise), C::downgrade(c.commands));
+            let termination = TerminationConfig::downgrade(c.termination);
+            config_fields!(
+                c,
+                TaskConfig {
+                    noise,
+                    commands,
+                    termination
+                }
+            )
         }
     }
 
     #[derive(Serialize, Deserialize)]
-    pub(super) struct Header<N> {
-        pub(super) config: TaskConfig<N>,
+    pub(super) struct Header<N, C = CommandConfig> {
+        pub(super) config: TaskConfig<N, C>,
         pub(super) seed: u64,
         pub(super) terrain_hash: u64,
         pub(super) num_envs: u64,
@@ -438,6 +550,9 @@ mod old_noise {
     }
 }
 
+/// The command layout of formats 1-4.
+type OldCommands14 = old_commands::CommandConfig;
+
 fn header_error(e: postcard::Error) -> SimError {
     bad("header", format!("does not decode: {e}"))
 }
@@ -446,14 +561,17 @@ fn body_error(e: postcard::Error) -> SimError {
     bad("body", format!("does not decode: {e}"))
 }
 
-/// The header of an [`old_noise`] format, its noise config upgraded by `upgrade`, and the bytes after
-/// it.
-fn old_noise_header<N: serde::de::DeserializeOwned>(
+/// The header of an [`old_noise`] format with command layout `C`, its noise config upgraded by
+/// `upgrade`, and the bytes after it.
+fn old_noise_header<
+    N: serde::de::DeserializeOwned,
+    C: OldCommands + serde::de::DeserializeOwned,
+>(
     bytes: &[u8],
     upgrade: impl FnOnce(N) -> RegionNoiseConfig,
 ) -> Result<(Header, &[u8]), SimError> {
     let (h, rest) =
-        postcard::take_from_bytes::<old_noise::Header<N>>(bytes).map_err(header_error)?;
+        postcard::take_from_bytes::<old_noise::Header<N, C>>(bytes).map_err(header_error)?;
     let h = Header {
         config: h.config.upgrade(upgrade),
         seed: h.seed,
@@ -558,11 +676,12 @@ impl LocomotionTask {
             .map_err(|e| bad("format", format!("does not decode: {e}")))?;
         let (v1, v2) = (format == SNAPSHOT_FORMAT_V1, format == SNAPSHOT_FORMAT_V2);
         let (v3, v4) = (format == SNAPSHOT_FORMAT_V3, format == SNAPSHOT_FORMAT_V4);
-        if format != SNAPSHOT_FORMAT && !v1 && !v2 && !v3 && !v4 {
+        let v5 = format == SNAPSHOT_FORMAT_V5;
+        if format != SNAPSHOT_FORMAT && !v1 && !v2 && !v3 && !v4 && !v5 {
             return Err(bad(
                 "format",
                 format!(
-                    "is {format:?}, expected {SNAPSHOT_FORMAT:?} (or {SNAPSHOT_FORMAT_V4:?}, {SNAPSHOT_FORMAT_V3:?}, {SNAPSHOT_FORMAT_V2:?}, {SNAPSHOT_FORMAT_V1:?})"
+                    "is {format:?}, expected {SNAPSHOT_FORMAT:?} (or {SNAPSHOT_FORMAT_V5:?}, {SNAPSHOT_FORMAT_V4:?}, {SNAPSHOT_FORMAT_V3:?}, {SNAPSHOT_FORMAT_V2:?}, {SNAPSHOT_FORMAT_V1:?})"
                 ),
             ));
         }
@@ -577,11 +696,13 @@ impl LocomotionTask {
             };
             (h, rest)
         } else if v2 {
-            old_noise_header(rest, legacy::RegionNoiseConfig::upgrade)?
+            old_noise_header::<_, OldCommands14>(rest, legacy::RegionNoiseConfig::upgrade)?
         } else if v3 {
-            old_noise_header(rest, legacy::v3::RegionNoiseConfig::upgrade)?
+            old_noise_header::<_, OldCommands14>(rest, legacy::v3::RegionNoiseConfig::upgrade)?
         } else if v4 {
-            old_noise_header(rest, legacy::v4::RegionNoiseConfig::upgrade)?
+            old_noise_header::<_, OldCommands14>(rest, legacy::v4::RegionNoiseConfig::upgrade)?
+        } else if v5 {
+            old_noise_header::<RegionNoiseConfig, old_commands::CommandConfigV5>(rest, |n| n)?
         } else {
             postcard::take_from_bytes::<Header>(rest).map_err(header_error)?
         };
@@ -733,8 +854,8 @@ mod tests {
     }
 
     /// `task`'s state in an [`old_noise`] format tagged `format`, its noise downgraded by `config`
-    /// and `field`, as the code of that format wrote it.
-    fn snapshot_old_noise<N: Serialize, F: Serialize>(
+    /// and `field` and its commands to layout `C`, as the code of that format wrote it.
+    fn snapshot_old_noise<N: Serialize, F: Serialize, C: OldCommands + Serialize>(
         task: &LocomotionTask,
         format: &str,
         config: impl FnOnce(RegionNoiseConfig) -> N,
@@ -748,7 +869,7 @@ mod tests {
             noise: Vec<F>,
             worlds: Vec<Vec<u8>>,
         }
-        let header = old_noise::Header {
+        let header = old_noise::Header::<N, C> {
             config: old_noise::TaskConfig::downgrade(task.cfg.clone(), config),
             seed: task.seed,
             terrain_hash: terrain_hash(task),
@@ -770,7 +891,7 @@ mod tests {
 
     /// `task`'s state in the format before persistent noise, as the code of that time wrote it.
     fn snapshot_v2(task: &LocomotionTask) -> Vec<u8> {
-        snapshot_old_noise(
+        snapshot_old_noise::<_, _, OldCommands14>(
             task,
             SNAPSHOT_FORMAT_V2,
             legacy::RegionNoiseConfig::downgrade,
@@ -780,7 +901,7 @@ mod tests {
 
     /// `task`'s state in format 3, as the code before covers could hide wrote it.
     fn snapshot_v3(task: &LocomotionTask) -> Vec<u8> {
-        snapshot_old_noise(
+        snapshot_old_noise::<_, _, OldCommands14>(
             task,
             SNAPSHOT_FORMAT_V3,
             legacy::v3::RegionNoiseConfig::downgrade,
@@ -791,11 +912,21 @@ mod tests {
     /// `task`'s state in format 4, as the code before covers could be laid at a hazard's edge wrote
     /// it.
     fn snapshot_v4(task: &LocomotionTask) -> Vec<u8> {
-        snapshot_old_noise(
+        snapshot_old_noise::<_, _, OldCommands14>(
             task,
             SNAPSHOT_FORMAT_V4,
             legacy::v4::RegionNoiseConfig::downgrade,
             legacy::v4::NoiseField::downgrade,
+        )
+    }
+
+    /// `task`'s state in format 5, as the code before spawns could move before the cover wrote it.
+    fn snapshot_v5(task: &LocomotionTask) -> Vec<u8> {
+        snapshot_old_noise::<_, _, old_commands::CommandConfigV5>(
+            task,
+            SNAPSHOT_FORMAT_V5,
+            |n| n,
+            NoiseField::clone,
         )
     }
 
@@ -830,6 +961,29 @@ mod tests {
             Err(SimError::Snapshot { field: f, .. }) => assert_eq!(f, field),
             r => panic!("{r:?}"),
         }
+    }
+
+    /// A snapshot in format 5 (covers at their hazard's edge, clear paths) restores and continues bit
+    /// for bit; a task whose spawns move before the cover is another config.
+    #[test]
+    fn a_format_5_snapshot_still_restores_exactly() {
+        let mut c = cfg();
+        c.noise.persistence_cell = 0.1;
+        c.noise.cover.probability = 1.0;
+        c.noise.cover.hide = 0.5;
+        c.noise.cover.at_edge = true;
+        c.commands.toward_cover = 1.0;
+        c.commands.clear_path = true;
+        let old = assert_restores_exactly(&c, snapshot_v5);
+        let mut d = c.clone();
+        d.termination.hidden_cover = true;
+        assert_refused(
+            LocomotionTask::new(d, 2).unwrap(),
+            &old,
+            "config.termination",
+        );
+        c.commands.cover_approach = [0.5, 2.0];
+        assert_refused(LocomotionTask::new(c, 2).unwrap(), &old, "config.commands");
     }
 
     /// A snapshot in format 4 (covers that hide and look for safe ground) restores and continues bit
