@@ -417,37 +417,28 @@ mod old_commands {
         }
     }
 
-    /// Format 5's layout.
+    /// Format 5's layout: that of formats 1-4, then `clear_path` (postcard writes a nested struct's
+    /// fields in place, as if they were this one's).
     #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
     pub(super) struct CommandConfigV5 {
-        resample_seconds: f32,
-        lin_vel_x: [f32; 2],
-        lin_vel_y: [f32; 2],
-        ang_vel_yaw: [f32; 2],
-        heading_probability: f32,
-        heading_gain: f32,
-        zero_below: f32,
-        toward_cover: f32,
-        toward_cover_speed: [f32; 2],
+        before: CommandConfig,
         clear_path: bool,
     }
 
     impl OldCommands for CommandConfigV5 {
         fn upgrade(self) -> NewCommands {
-            let clear_path = self.clear_path;
-            command_fields!(
-                self,
-                NewCommands {
-                    clear_path,
-                    cover_approach: [0.0, 0.0]
-                }
-            )
+            NewCommands {
+                clear_path: self.clear_path,
+                ..self.before.upgrade()
+            }
         }
 
         #[cfg(test)]
         fn downgrade(c: NewCommands) -> Self {
-            let clear_path = c.clear_path;
-            command_fields!(c, CommandConfigV5 { clear_path })
+            CommandConfigV5 {
+                before: CommandConfig::downgrade(c),
+                clear_path: c.clear_path,
+            }
         }
     }
 }
@@ -975,6 +966,12 @@ mod tests {
         c.commands.toward_cover = 1.0;
         c.commands.clear_path = true;
         let old = assert_restores_exactly(&c, snapshot_v5);
+        // Format 5 wrote the command config as today's without the trailing `cover_approach`
+        // (two f32, 8 bytes).
+        let now = postcard::to_stdvec(&c.commands).unwrap();
+        let v5 =
+            postcard::to_stdvec(&old_commands::CommandConfigV5::downgrade(c.commands)).unwrap();
+        assert_eq!(v5, now[..now.len() - 8]);
         let mut d = c.clone();
         d.termination.hidden_cover = true;
         assert_refused(
