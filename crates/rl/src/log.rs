@@ -98,6 +98,43 @@ impl IterationLog {
     }
 }
 
+/// The rows of a `metrics.csv`, its columns matched by the names in its first line: a file written
+/// before a column existed (e.g. `termination_share`) reads with NaN there. A column this version
+/// does not know, a missing `iteration` or `global_step`, or a row that does not parse is an error
+/// naming it.
+fn read_metrics(text: &str) -> std::result::Result<Vec<IterationLog>, String> {
+    if text.trim().is_empty() {
+        return Ok(Vec::new());
+    }
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    if let Some(c) = header.iter().find(|c| !IterationLog::COLUMNS.contains(c)) {
+        return Err(format!("column {c:?} of line 1 is not a metric"));
+    }
+    let at: Vec<Option<usize>> = IterationLog::COLUMNS
+        .iter()
+        .map(|c| header.iter().position(|h| h == c))
+        .collect();
+    for c in ["iteration", "global_step"] {
+        if !header.contains(&c) {
+            return Err(format!("line 1 has no {c:?} column"));
+        }
+    }
+    lines
+        .enumerate()
+        .map(|(k, line)| {
+            let f: Vec<f64> = line
+                .split(',')
+                .map(|x| x.parse().ok())
+                .collect::<Option<_>>()
+                .filter(|f: &Vec<f64>| f.len() == header.len())
+                .ok_or_else(|| format!("line {} is not a metrics row", k + 2))?;
+            let v: Vec<f64> = at.iter().map(|i| i.map_or(f64::NAN, |i| f[i])).collect();
+            Ok(IterationLog::from_values(&v).expect("one value per column"))
+        })
+        .collect()
+}
+
 /// The open logs of a run directory.
 pub struct RunLog {
     dir: PathBuf,
@@ -115,15 +152,10 @@ impl RunLog {
         let csv_path = dir.join("metrics.csv");
         let mut history = Vec::new();
         if let Ok(text) = std::fs::read_to_string(&csv_path) {
-            for (lineno, line) in text.lines().enumerate().skip(1) {
-                let vals: Option<Vec<f64>> = line.split(',').map(|x| x.parse().ok()).collect();
-                let log = vals
-                    .as_deref()
-                    .and_then(IterationLog::from_values)
-                    .ok_or_else(|| Error::Checkpoint {
-                        path: csv_path.clone(),
-                        reason: format!("line {} is not a metrics row", lineno + 1),
-                    })?;
+            for log in read_metrics(&text).map_err(|reason| Error::Checkpoint {
+                path: csv_path.clone(),
+                reason,
+            })? {
                 if log.iteration as usize <= iteration {
                     history.push(log);
                 }
@@ -208,4 +240,44 @@ pub fn progress_update(bar: &indicatif::ProgressBar, log: &IterationLog) {
         "return {:.1} | {:.0} steps/s | {} steps",
         log.mean_return, log.steps_per_s, log.global_step
     ));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_metrics_file_without_a_newer_column_reads_with_nan_there() {
+        let cols: Vec<&str> = IterationLog::COLUMNS
+            .iter()
+            .copied()
+            .filter(|&c| c != "termination_share")
+            .collect();
+        let row: Vec<String> = (0..cols.len())
+            .map(|k| format!("{}", k as f64 + 0.5))
+            .collect();
+        let text = format!("{}\n{}\n", cols.join(","), row.join(","));
+        let logs = read_metrics(&text).unwrap();
+        assert_eq!(logs.len(), 1);
+        let l = &logs[0];
+        assert!(l.termination_share.is_nan());
+        assert_eq!((l.iteration, l.global_step, l.mean_return), (0.5, 1.5, 2.5));
+        assert_eq!(l.mean_step_reward, 5.5);
+        assert_eq!(l.steps_per_s, cols.len() as f64 - 0.5);
+        // Today's layout round-trips.
+        let now = format!("{}\n{}", IterationLog::COLUMNS.join(","), csv_row(l));
+        assert!(read_metrics(&now).unwrap()[0].same_metrics(l));
+    }
+
+    #[test]
+    fn a_bad_metrics_file_names_the_column_or_the_line() {
+        let err = read_metrics("iteration,global_step,speed\n1,2,3\n").unwrap_err();
+        assert!(err.contains("\"speed\""), "{err}");
+        let err = read_metrics("global_step,kl\n1,2\n").unwrap_err();
+        assert!(err.contains("\"iteration\""), "{err}");
+        let err = read_metrics("iteration,global_step\n1,2\n3\n").unwrap_err();
+        assert!(err.contains("line 3"), "{err}");
+        let err = read_metrics("iteration,global_step\n1,x\n").unwrap_err();
+        assert!(err.contains("line 2"), "{err}");
+    }
 }

@@ -26,7 +26,7 @@
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::{Env, LocomotionTask, TaskConfig, TaskStats};
+use super::{Env, HealthConfig, LocomotionTask, TaskConfig, TaskStats};
 use crate::SimError;
 use crate::noise::{NoiseField, RegionNoiseConfig, legacy};
 
@@ -341,11 +341,12 @@ trait OldCommands: Sized {
     fn downgrade(c: crate::task::CommandConfig) -> Self;
 }
 
-/// The command configs of formats 1-4, before
+/// The command configs of formats 1-3, before
+/// [`CommandConfig::toward_cover`](crate::task::CommandConfig::toward_cover), of format 4, before
 /// [`CommandConfig::clear_path`](crate::task::CommandConfig::clear_path), and of format 5, before
-/// [`CommandConfig::cover_approach`](crate::task::CommandConfig::cover_approach). Upgraded, an
-/// episode without a cover walks straight ahead (formats 1-4) and spawns stay (1-5), as those
-/// snapshots ran. And the termination config of formats 1-5, before
+/// [`CommandConfig::cover_approach`](crate::task::CommandConfig::cover_approach). Upgraded, commands
+/// are random (formats 1-3), an episode without a cover walks straight ahead (1-4) and spawns stay
+/// (1-5), as those snapshots ran. And the termination config of formats 1-5, before
 /// [`TerminationConfig::hidden_cover`](crate::task::TerminationConfig::hidden_cover).
 mod old_commands {
     use serde::{Deserialize, Serialize};
@@ -354,6 +355,7 @@ mod old_commands {
     use super::v1::convert;
     use crate::task::{CommandConfig as NewCommands, TerminationConfig as NewTermination};
 
+    /// Formats 1-3: random velocity and heading commands only.
     #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
     pub(super) struct CommandConfig {
         resample_seconds: f32,
@@ -363,23 +365,25 @@ mod old_commands {
         heading_probability: f32,
         heading_gain: f32,
         zero_below: f32,
-        toward_cover: f32,
-        toward_cover_speed: [f32; 2],
     }
 
     macro_rules! command_fields {
         ($from:ident, $to:ident { $($extra:tt)* }) => {
             convert!($from, $to { $($extra)* } [resample_seconds, lin_vel_x, lin_vel_y,
-                ang_vel_yaw, heading_probability, heading_gain, zero_below, toward_cover,
-                toward_cover_speed])
+                ang_vel_yaw, heading_probability, heading_gain, zero_below])
         };
     }
 
     impl OldCommands for CommandConfig {
+        /// The walks to a goal turned off; their speed range (unused then) is today's default, as
+        /// a config file written before it existed reads today.
         fn upgrade(self) -> NewCommands {
+            let d = NewCommands::default();
             command_fields!(
                 self,
                 NewCommands {
+                    toward_cover: 0.0,
+                    toward_cover_speed: d.toward_cover_speed,
                     clear_path: false,
                     cover_approach: [0.0, 0.0]
                 }
@@ -389,6 +393,35 @@ mod old_commands {
         #[cfg(test)]
         fn downgrade(c: NewCommands) -> Self {
             command_fields!(c, CommandConfig {})
+        }
+    }
+
+    /// Format 4's layout: that of formats 1-3, then the walks to a goal (`toward_cover`,
+    /// `toward_cover_speed`). Format-4 snapshots written before those settings existed (commit
+    /// `a29bb2f` added them without a new tag) have the formats 1-3 layout and do not restore.
+    #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+    pub(super) struct CommandConfigV4 {
+        before: CommandConfig,
+        toward_cover: f32,
+        toward_cover_speed: [f32; 2],
+    }
+
+    impl OldCommands for CommandConfigV4 {
+        fn upgrade(self) -> NewCommands {
+            NewCommands {
+                toward_cover: self.toward_cover,
+                toward_cover_speed: self.toward_cover_speed,
+                ..self.before.upgrade()
+            }
+        }
+
+        #[cfg(test)]
+        fn downgrade(c: NewCommands) -> Self {
+            CommandConfigV4 {
+                before: CommandConfig::downgrade(c),
+                toward_cover: c.toward_cover,
+                toward_cover_speed: c.toward_cover_speed,
+            }
         }
     }
 
@@ -417,11 +450,11 @@ mod old_commands {
         }
     }
 
-    /// Format 5's layout: that of formats 1-4, then `clear_path` (postcard writes a nested struct's
+    /// Format 5's layout: that of format 4, then `clear_path` (postcard writes a nested struct's
     /// fields in place, as if they were this one's).
     #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
     pub(super) struct CommandConfigV5 {
-        before: CommandConfig,
+        before: CommandConfigV4,
         clear_path: bool,
     }
 
@@ -436,7 +469,7 @@ mod old_commands {
         #[cfg(test)]
         fn downgrade(c: NewCommands) -> Self {
             CommandConfigV5 {
-                before: CommandConfig::downgrade(c),
+                before: CommandConfigV4::downgrade(c),
                 clear_path: c.clear_path,
             }
         }
@@ -447,8 +480,8 @@ mod old_commands {
 /// noise layout, `N` for the config and `F` for the fields (`crate::noise::legacy` before persistent
 /// noise and the cover, `crate::noise::legacy::v3` before covers could hide,
 /// `crate::noise::legacy::v4` before they could be laid at a hazard's edge, the current ones for
-/// format 5), and an older command layout `C` (formats 2-4: before clear paths; format 5: before
-/// spawns could move before the cover).
+/// format 5), and an older command layout `C` (formats 2-3: before the walks to a goal; format 4:
+/// before clear paths; format 5: before spawns could move before the cover).
 mod old_noise {
     use serde::{Deserialize, Serialize};
 
@@ -541,8 +574,8 @@ mod old_noise {
     }
 }
 
-/// The command layout of formats 1-4.
-type OldCommands14 = old_commands::CommandConfig;
+/// The command layout of formats 1-3.
+type OldCommands13 = old_commands::CommandConfig;
 
 fn header_error(e: postcard::Error) -> SimError {
     bad("header", format!("does not decode: {e}"))
@@ -630,6 +663,63 @@ fn config_difference(a: &TaskConfig, b: &TaskConfig) -> Option<&'static str> {
     None
 }
 
+/// The format number (1-6), header and body bytes of `bytes`; a format-1 config gets the health
+/// check `health`, which that format did not have.
+fn read_header(bytes: &[u8], health: HealthConfig) -> Result<(u8, Header, &[u8]), SimError> {
+    let (format, rest) = postcard::take_from_bytes::<String>(bytes)
+        .map_err(|e| bad("format", format!("does not decode: {e}")))?;
+    let known = [
+        SNAPSHOT_FORMAT_V1,
+        SNAPSHOT_FORMAT_V2,
+        SNAPSHOT_FORMAT_V3,
+        SNAPSHOT_FORMAT_V4,
+        SNAPSHOT_FORMAT_V5,
+        SNAPSHOT_FORMAT,
+    ];
+    let Some(k) = known.iter().position(|&f| f == format) else {
+        return Err(bad(
+            "format",
+            format!(
+                "is {format:?}, expected {SNAPSHOT_FORMAT:?} (or {SNAPSHOT_FORMAT_V5:?}, {SNAPSHOT_FORMAT_V4:?}, {SNAPSHOT_FORMAT_V3:?}, {SNAPSHOT_FORMAT_V2:?}, {SNAPSHOT_FORMAT_V1:?})"
+            ),
+        ));
+    };
+    let (h, rest) = match k + 1 {
+        1 => {
+            let (h, rest) = postcard::take_from_bytes::<v1::Header>(rest).map_err(header_error)?;
+            let h = Header {
+                config: h.config.upgrade(health),
+                seed: h.seed,
+                terrain_hash: h.terrain_hash,
+                num_envs: h.num_envs,
+                per_world: h.per_world,
+            };
+            (h, rest)
+        }
+        2 => old_noise_header::<_, OldCommands13>(rest, legacy::RegionNoiseConfig::upgrade)?,
+        3 => old_noise_header::<_, OldCommands13>(rest, legacy::v3::RegionNoiseConfig::upgrade)?,
+        4 => old_noise_header::<_, old_commands::CommandConfigV4>(
+            rest,
+            legacy::v4::RegionNoiseConfig::upgrade,
+        )?,
+        5 => old_noise_header::<RegionNoiseConfig, old_commands::CommandConfigV5>(rest, |n| n)?,
+        _ => postcard::take_from_bytes::<Header>(rest).map_err(header_error)?,
+    };
+    Ok((k as u8 + 1, h, rest))
+}
+
+/// The config and seed a task snapshot ([`LocomotionTask::snapshot`], any format
+/// [`LocomotionTask::restore`] reads) was written with, in today's layout: the config a task must
+/// be built with to restore it. Only the format tag and the header are read, so the start of a
+/// snapshot is enough. A format-1 snapshot, written before the health check, gets the default one.
+///
+/// # Errors
+/// [`SimError::Snapshot`] naming `format` or `header` if they do not decode.
+pub fn snapshot_config(bytes: &[u8]) -> Result<(TaskConfig, u64), SimError> {
+    let (_, h, _) = read_header(bytes, HealthConfig::default())?;
+    Ok((h.config, h.seed))
+}
+
 impl LocomotionTask {
     /// The task's complete state as bytes (see [`snapshot`](self) for what it holds and the format).
     /// Worlds are written in parallel; the bytes do not depend on the thread count.
@@ -663,40 +753,8 @@ impl LocomotionTask {
     /// format tag, another config field, seed or terrain, env count, a malformed world or env). On
     /// error the task is unchanged.
     pub fn restore(&mut self, bytes: &[u8]) -> Result<(), SimError> {
-        let (format, rest) = postcard::take_from_bytes::<String>(bytes)
-            .map_err(|e| bad("format", format!("does not decode: {e}")))?;
-        let (v1, v2) = (format == SNAPSHOT_FORMAT_V1, format == SNAPSHOT_FORMAT_V2);
-        let (v3, v4) = (format == SNAPSHOT_FORMAT_V3, format == SNAPSHOT_FORMAT_V4);
-        let v5 = format == SNAPSHOT_FORMAT_V5;
-        if format != SNAPSHOT_FORMAT && !v1 && !v2 && !v3 && !v4 && !v5 {
-            return Err(bad(
-                "format",
-                format!(
-                    "is {format:?}, expected {SNAPSHOT_FORMAT:?} (or {SNAPSHOT_FORMAT_V5:?}, {SNAPSHOT_FORMAT_V4:?}, {SNAPSHOT_FORMAT_V3:?}, {SNAPSHOT_FORMAT_V2:?}, {SNAPSHOT_FORMAT_V1:?})"
-                ),
-            ));
-        }
-        let (h, rest) = if v1 {
-            let (h, rest) = postcard::take_from_bytes::<v1::Header>(rest).map_err(header_error)?;
-            let h = Header {
-                config: h.config.upgrade(self.cfg.health),
-                seed: h.seed,
-                terrain_hash: h.terrain_hash,
-                num_envs: h.num_envs,
-                per_world: h.per_world,
-            };
-            (h, rest)
-        } else if v2 {
-            old_noise_header::<_, OldCommands14>(rest, legacy::RegionNoiseConfig::upgrade)?
-        } else if v3 {
-            old_noise_header::<_, OldCommands14>(rest, legacy::v3::RegionNoiseConfig::upgrade)?
-        } else if v4 {
-            old_noise_header::<_, OldCommands14>(rest, legacy::v4::RegionNoiseConfig::upgrade)?
-        } else if v5 {
-            old_noise_header::<RegionNoiseConfig, old_commands::CommandConfigV5>(rest, |n| n)?
-        } else {
-            postcard::take_from_bytes::<Header>(rest).map_err(header_error)?
-        };
+        let (format, h, rest) = read_header(bytes, self.cfg.health)?;
+        let (v1, v2, v3, v4) = (format == 1, format == 2, format == 3, format == 4);
         if let Some(f) = config_difference(&h.config, &self.cfg) {
             return Err(bad(
                 format!("config.{f}"),
@@ -882,7 +940,7 @@ mod tests {
 
     /// `task`'s state in the format before persistent noise, as the code of that time wrote it.
     fn snapshot_v2(task: &LocomotionTask) -> Vec<u8> {
-        snapshot_old_noise::<_, _, OldCommands14>(
+        snapshot_old_noise::<_, _, OldCommands13>(
             task,
             SNAPSHOT_FORMAT_V2,
             legacy::RegionNoiseConfig::downgrade,
@@ -892,7 +950,7 @@ mod tests {
 
     /// `task`'s state in format 3, as the code before covers could hide wrote it.
     fn snapshot_v3(task: &LocomotionTask) -> Vec<u8> {
-        snapshot_old_noise::<_, _, OldCommands14>(
+        snapshot_old_noise::<_, _, OldCommands13>(
             task,
             SNAPSHOT_FORMAT_V3,
             legacy::v3::RegionNoiseConfig::downgrade,
@@ -903,7 +961,7 @@ mod tests {
     /// `task`'s state in format 4, as the code before covers could be laid at a hazard's edge wrote
     /// it.
     fn snapshot_v4(task: &LocomotionTask) -> Vec<u8> {
-        snapshot_old_noise::<_, _, OldCommands14>(
+        snapshot_old_noise::<_, _, old_commands::CommandConfigV4>(
             task,
             SNAPSHOT_FORMAT_V4,
             legacy::v4::RegionNoiseConfig::downgrade,
@@ -992,7 +1050,14 @@ mod tests {
         c.noise.cover.probability = 1.0;
         c.noise.cover.hide = 0.5;
         c.noise.cover.safe = 0.3;
+        c.commands.toward_cover = 0.75;
         let old = assert_restores_exactly(&c, snapshot_v4);
+        // Format 4 wrote the command config as today's up to `toward_cover_speed` (52 bytes: six
+        // f32 and four [f32; 2]).
+        let now = postcard::to_stdvec(&c.commands).unwrap();
+        let v4 =
+            postcard::to_stdvec(&old_commands::CommandConfigV4::downgrade(c.commands)).unwrap();
+        assert_eq!(v4, now[..52]);
         c.noise.cover.at_edge = true;
         assert_refused(LocomotionTask::new(c, 2).unwrap(), &old, "config.noise");
     }
@@ -1014,6 +1079,21 @@ mod tests {
     #[test]
     fn a_format_2_snapshot_still_restores_exactly() {
         let old = assert_restores_exactly(&cfg(), snapshot_v2);
+        // Formats 1-3 wrote the command config as today's first seven fields (40 bytes: four f32
+        // and three [f32; 2]); the walks to a goal came with format 4.
+        let commands = cfg().commands;
+        let now = postcard::to_stdvec(&commands).unwrap();
+        assert_eq!(
+            postcard::to_stdvec(&OldCommands13::downgrade(commands)).unwrap(),
+            now[..40]
+        );
+        let mut toward = cfg();
+        toward.commands.toward_cover = 0.5;
+        assert_refused(
+            LocomotionTask::new(toward, 2).unwrap(),
+            &old,
+            "config.commands",
+        );
         // A task with persistent noise is another config: refused, naming the field.
         let mut c = cfg();
         c.noise.persistence_cell = 0.1;
