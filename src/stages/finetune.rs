@@ -5,6 +5,10 @@
 //! M = K·D passes; PPO trains the action net (initialised from the distilled one) and a new critic
 //! on the teacher-normalised privileged observation. The empirical normaliser of the runner is off:
 //! the inputs are already what the action net was distilled on.
+//!
+//! A run directory holds the runner's `metrics.csv`, `config.toml`, TensorBoard events and
+//! checkpoints, `task_metrics.csv` (as the teacher's: mean step reward, each reward term and how
+//! the episodes ended, per iteration), `finetune.toml` and, at the end, the fine-tuned student.
 
 use std::path::{Path, PathBuf};
 
@@ -21,6 +25,7 @@ use wary_sim::task::TaskConfig;
 
 use crate::env::TaskEnv;
 use crate::stages::student::{STUDENT_FILE, TeacherLabels, Variant, student_env};
+use crate::stages::teacher::{TaskLog, TaskRow};
 
 /// Everything stage 3 is configured by (one TOML document; unknown fields are errors).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -142,6 +147,19 @@ pub fn finetune(
     }
     runner.log_to(dir)?;
     std::fs::write(dir.join("finetune.toml"), toml::to_string(cfg)?)?;
+    // `task_metrics.csv` as the teacher's: reward terms and how episodes ended, per iteration.
+    let mut tlog = TaskLog::open(dir, runner.iteration())?;
+    let bar = wary_rl::log::progress_bar(runner.iteration(), cfg.iterations);
+    while runner.iteration() < cfg.iterations {
+        let log = runner.step_iteration()?.clone();
+        wary_rl::log::progress_update(&bar, &log);
+        let task = runner.env.inner_mut();
+        let stats = task.drain_stats();
+        let level = task.task().mean_level() as f64;
+        tlog.push(TaskRow::new(&log, &stats, level))?;
+    }
+    bar.finish();
+    // No iterations left: the final checkpoint and `learning_curve.png`.
     runner.learn(cfg.iterations, |_| {})?;
     // The fine-tuned student: the distilled one with the PPO action net written back.
     let mut student = runner.env.observer().student().clone();

@@ -162,7 +162,7 @@ impl TaskRow {
         })
     }
 
-    fn new(log: &IterationLog, stats: &EnvStats, mean_level: f64) -> Self {
+    pub(crate) fn new(log: &IterationLog, stats: &EnvStats, mean_level: f64) -> Self {
         Self {
             iteration: log.iteration as usize,
             global_step: log.global_step as u64,
@@ -185,14 +185,14 @@ impl TaskRow {
 }
 
 /// `task_metrics.csv`: read back the rows up to `iteration` (after a resume) and keep appending.
-struct TaskLog {
+pub(crate) struct TaskLog {
     path: PathBuf,
-    rows: Vec<TaskRow>,
+    pub(crate) rows: Vec<TaskRow>,
     file: std::fs::File,
 }
 
 impl TaskLog {
-    fn open(dir: &Path, iteration: usize) -> anyhow::Result<Self> {
+    pub(crate) fn open(dir: &Path, iteration: usize) -> anyhow::Result<Self> {
         let path = dir.join("task_metrics.csv");
         let mut rows = Vec::new();
         if let Ok(text) = std::fs::read_to_string(&path) {
@@ -219,7 +219,7 @@ impl TaskLog {
         Ok(Self { path, rows, file })
     }
 
-    fn push(&mut self, row: TaskRow) -> anyhow::Result<()> {
+    pub(crate) fn push(&mut self, row: TaskRow) -> anyhow::Result<()> {
         writeln!(self.file, "{}", row.csv())
             .and_then(|_| self.file.flush())
             .map_err(|e| anyhow::anyhow!("{}: {e}", self.path.display()))?;

@@ -79,6 +79,16 @@ fn distil_and_finetune_tiny_students() {
     let dir = root.join("finetune_uncertainty");
     let runner = finetune(&f, Variant::Uncertainty, &dir, false).unwrap();
     assert_eq!(runner.iteration(), 2);
+    // The task's log, as the teacher's: one row per iteration, every episode end counted.
+    let tm = std::fs::read_to_string(dir.join("task_metrics.csv")).unwrap();
+    let lines: Vec<&str> = tm.lines().collect();
+    assert_eq!(lines.len(), 3, "{tm}");
+    assert!(lines[0].starts_with("iteration,global_step,mean_level,mean_step_reward,"));
+    assert!(
+        lines[1].starts_with("1,") && lines[2].starts_with("2,"),
+        "{tm}"
+    );
+    assert!(dir.join("model_000002.safetensors").is_file());
     let before = Student::load(f.student_path(Variant::Uncertainty)).unwrap();
     let after = Student::load(dir.join(STUDENT_FILE)).unwrap();
     let mut action_changed = false;
