@@ -187,7 +187,7 @@ impl TaskRow {
 /// `task_metrics.csv`: read back the rows up to `iteration` (after a resume) and keep appending.
 pub(crate) struct TaskLog {
     path: PathBuf,
-    pub(crate) rows: Vec<TaskRow>,
+    rows: Vec<TaskRow>,
     file: std::fs::File,
 }
 

@@ -677,10 +677,12 @@ fn read_header(bytes: &[u8], health: HealthConfig) -> Result<(u8, Header, &[u8])
         SNAPSHOT_FORMAT,
     ];
     let Some(k) = known.iter().position(|&f| f == format) else {
+        let older: Vec<String> = known[..5].iter().rev().map(|f| format!("{f:?}")).collect();
         return Err(bad(
             "format",
             format!(
-                "is {format:?}, expected {SNAPSHOT_FORMAT:?} (or {SNAPSHOT_FORMAT_V5:?}, {SNAPSHOT_FORMAT_V4:?}, {SNAPSHOT_FORMAT_V3:?}, {SNAPSHOT_FORMAT_V2:?}, {SNAPSHOT_FORMAT_V1:?})"
+                "is {format:?}, expected {SNAPSHOT_FORMAT:?} (or {})",
+                older.join(", ")
             ),
         ));
     };
