@@ -9,13 +9,14 @@
 //! (`model_*.safetensors`, every `runner.save_interval` iterations, atomically) and `summary.json` into
 //! `--out`, and at the end `teacher.safetensors` (the network and its observation normaliser only: what
 //! `checkpoints/teacher/` ships). `--seed` overrides `runner.seed`; `--iterations` overrides
-//! `iterations`; `--export-only` writes `teacher.safetensors` from the newest checkpoint and exits.
+//! `iterations`; `--init-from CKPT` starts a new run from another run's checkpoint (a warm start,
+//! e.g. to continue a teacher under changed rewards); `--export-only` writes `teacher.safetensors` from the newest checkpoint and exits.
 
 use std::path::PathBuf;
 
 use clap::Parser;
 use wary::cli::{RunArgs, write_json};
-use wary::stages::teacher::{TEACHER_FILE, TeacherStage, export_run, train};
+use wary::stages::teacher::{TEACHER_FILE, TeacherStage, export_run, train_from};
 
 #[derive(Parser)]
 #[command(about = "Train the privileged teacher (stage 1) with PPO")]
@@ -28,6 +29,11 @@ struct Args {
     /// Continue the run in --out from its newest loadable checkpoint.
     #[arg(long)]
     resume: bool,
+    /// Start a new run from this run checkpoint (`model_*.safetensors` of an earlier run, which may
+    /// have had another config): its weights, optimiser state and normalisers; the run counts its
+    /// iterations from 0 (`warm_start.txt` in --out says where it started).
+    #[arg(long)]
+    init_from: Option<PathBuf>,
     /// Train until this many iterations (default: the config's `iterations`).
     #[arg(long)]
     iterations: Option<usize>,
@@ -67,7 +73,7 @@ fn main() -> anyhow::Result<()> {
         );
         return Ok(());
     }
-    let s = train(&cfg, &out, args.resume)?;
+    let s = train_from(&cfg, &out, args.resume, args.init_from.as_deref())?;
     write_json(&out.join("summary.json"), &s)?;
     println!(
         "teacher: {} iterations, {:.2e} samples in {:.0} s ({:.0} samples/s: env {:.0} s, inference {:.0} s, update {:.0} s); return {:.2}, episode {:.1} s, terrain level {:.2}; checkpoint {}",

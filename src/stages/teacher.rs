@@ -367,11 +367,49 @@ pub struct Summary {
 
 /// Train (or, with `resume`, continue) the teacher in `dir` until `cfg.iterations`.
 pub fn train(cfg: &TeacherStage, dir: &Path, resume: bool) -> anyhow::Result<Summary> {
+    train_from(cfg, dir, resume, None)
+}
+
+/// The name of the note a warm-started run keeps in its directory: the run checkpoint it started
+/// from and that checkpoint's iteration.
+pub const WARM_START_FILE: &str = "warm_start.txt";
+
+/// [`train`], and when the run starts fresh and `init` names a run checkpoint (`model_*.safetensors`
+/// of an earlier run, possibly with another config), start from its weights, optimiser state and
+/// normalisers ([`wary_rl::Runner::warm_start`]) instead of a new network. The run still counts
+/// its own iterations from 0, with this config's curriculum and commands; [`WARM_START_FILE`] in
+/// `dir` records where it started. A resumed run continues from its own checkpoints and ignores
+/// `init`.
+pub fn train_from(
+    cfg: &TeacherStage,
+    dir: &Path,
+    resume: bool,
+    init: Option<&Path>,
+) -> anyhow::Result<Summary> {
     std::fs::create_dir_all(dir)
         .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
     let mut runner = build(cfg)?;
+    let fresh = list_checkpoints(dir)?.is_empty();
+    if let (true, Some(path)) = (fresh, init) {
+        let ckpt = wary_nn::Checkpoint::load(path)?;
+        let it = runner
+            .warm_start(&ckpt)
+            .map_err(|e| anyhow::anyhow!("warm start from {}: {e}", path.display()))?;
+        std::fs::write(
+            dir.join(WARM_START_FILE),
+            format!("{}\niteration {it}\n", path.display()),
+        )
+        .map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
+        eprintln!("warm start from {} (its iteration {it})", path.display());
+    } else if let Some(path) = init {
+        eprintln!(
+            "--init-from {} ignored: {} holds this run's own checkpoints",
+            path.display(),
+            dir.display()
+        );
+    }
     if resume {
-        if list_checkpoints(dir)?.is_empty() {
+        if fresh {
             eprintln!(
                 "--resume: no checkpoint in {} yet, starting fresh",
                 dir.display()

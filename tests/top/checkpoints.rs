@@ -49,14 +49,14 @@ fn shipped_teacher_walks_on_flat_ground() {
 
 /// `tests/data/teacher_run_snapshot_head.bin`: the first 2,048 bytes of the env snapshot in the
 /// teacher's run checkpoint (`checkpoints/teacher/run/model_003550.safetensors` at commit `b43e8f2`,
-/// task snapshot format 2, written by the code of `a857b89`). Its header must read as the config
-/// shipped beside it, or `train_teacher --resume` refuses the checkpoint (formats 1-3 were once read
+/// task snapshot format 2, written by the code of `a857b89`). Its header must read as that run's
+/// config (`checkpoints/teacher/part1/teacher.toml`), or `train_teacher --resume` refuses the checkpoint (formats 1-3 were once read
 /// with format 4's command layout and their header did not decode).
 #[test]
 fn the_teacher_runs_env_snapshot_reads_as_its_shipped_config() {
     let head = std::fs::read(shipped("tests/data/teacher_run_snapshot_head.bin")).unwrap();
     let (config, seed) = wary_sim::task::snapshot::snapshot_config(&head).unwrap();
-    let stage = TeacherStage::load(&shipped("checkpoints/teacher/teacher.toml")).unwrap();
+    let stage = TeacherStage::load(&shipped("checkpoints/teacher/part1/teacher.toml")).unwrap();
     assert_eq!(seed, stage.runner.seed);
     assert_eq!(config, stage.task);
     // The tag alone is not a header.

@@ -1,6 +1,7 @@
-//! Stage 1 on a tiny config: two iterations, the run directory, resume, and config errors.
+//! Stage 1 on a tiny config: two iterations, the run directory, resume, a warm start, and config
+//! errors.
 
-use wary::stages::teacher::{TeacherStage, train};
+use wary::stages::teacher::{TeacherStage, WARM_START_FILE, train, train_from};
 
 fn tiny() -> TeacherStage {
     let mut cfg = TeacherStage {
@@ -94,6 +95,27 @@ fn two_iterations_then_resume() {
     for ((_, name, a), (_, _, b)) in c.policy.params().iter().zip(d.policy.params().iter()) {
         assert_eq!(a, b, "{name}");
     }
+    // A warm start: a new run (other rewards) from this run's checkpoint counts from 0 and says
+    // where it started; the slim export is refused (it has no optimiser state).
+    let warm = dir.join("warm");
+    let mut other = cfg.clone();
+    other.iterations = 1;
+    other.task.rewards.tracking_sigma = 0.1;
+    let from = dir.join("model_000003.safetensors");
+    let s = train_from(&other, &warm, false, Some(&from)).unwrap();
+    assert_eq!((s.iterations, s.samples), (1, 4 * 4));
+    let note = std::fs::read_to_string(warm.join(WARM_START_FILE)).unwrap();
+    assert!(
+        note.contains("model_000003.safetensors") && note.contains("iteration 3"),
+        "{note}"
+    );
+    let err = train_from(&other, &dir.join("warm_slim"), false, Some(&slim))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains(wary::stages::teacher::TEACHER_FILE) && err.contains("run checkpoint"),
+        "{err}"
+    );
     // A truncated file is an error naming the file and the command that makes one.
     let bytes = std::fs::read(&slim).unwrap();
     let cut = dir.join("cut.safetensors");

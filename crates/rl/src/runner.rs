@@ -733,6 +733,41 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
         Ok(())
     }
 
+    /// Start this run from another run's learnt state (a warm start): the policy weights, the
+    /// optimiser state (Adam moments and the learning rate the schedule had reached) and both
+    /// observation normalisers of `ckpt`. The other run may have had another config (rewards,
+    /// curriculum, commands): only the policy's and the observations' shapes must agree. The
+    /// iteration and sample counters, the RNG streams, the episode statistics and the env stay
+    /// this run's own, so the warm-started run logs from iteration 0. Returns `ckpt`'s iteration.
+    ///
+    /// # Errors
+    /// If `ckpt` is not a run checkpoint or does not fit this run's policy or observations; nothing
+    /// changes then.
+    pub fn warm_start(&mut self, ckpt: &Checkpoint) -> Result<usize> {
+        if ckpt.meta("format") != Some(CHECKPOINT_FORMAT) {
+            return Err(bad_ckpt(
+                ckpt,
+                format!(
+                    "not a {CHECKPOINT_FORMAT} checkpoint (format {:?}): a warm start needs a run \
+                     checkpoint `model_*.safetensors` (weights, optimiser and normalisers)",
+                    ckpt.meta("format")
+                ),
+            ));
+        }
+        let mut store = self.policy.params().clone();
+        ckpt.load_params("policy", &mut store)?;
+        let mut optim = self.ppo.optimizer.clone();
+        optim.load_from(ckpt, "optim", &store)?;
+        let actor_norm = self.actor_norm.read_from(ckpt, "norm.actor")?;
+        let critic_norm = self.critic_norm.read_from(ckpt, "norm.critic")?;
+        let iteration: usize = ckpt.meta_parse("runner.iteration")?;
+        self.policy.params_mut().copy_from(&store);
+        self.ppo.optimizer = optim;
+        self.actor_norm = actor_norm;
+        self.critic_norm = critic_norm;
+        Ok(iteration)
+    }
+
     /// Continue from the newest loadable checkpoint in `dir`; newer files that fail to load (e.g.
     /// truncated by a crash of the file system) are skipped and reported, and the previous good one is
     /// used. Call [`Runner::log_to`] afterwards to keep logging into `dir`.

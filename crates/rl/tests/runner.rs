@@ -368,3 +368,64 @@ fn same_seed_same_run() {
     }
     assert_eq!(a.env.observations(), b.env.observations());
 }
+
+#[test]
+fn a_warm_start_takes_the_learnt_state_and_keeps_its_own_counters() {
+    let dir = tmp("warm");
+    let mut a = pendulum_runner(5, 0);
+    a.log_to(&dir).unwrap();
+    a.learn(4, |_| {}).unwrap();
+    let path = list_checkpoints(&dir).unwrap()[0].1.clone();
+    let ckpt = wary_nn::Checkpoint::load(&path).unwrap();
+    // Another seed: another initial network, other RNG streams.
+    let mut b = pendulum_runner(9, 0);
+    assert_ne!(adam_state(&a), adam_state(&b));
+    assert_eq!(b.warm_start(&ckpt).unwrap(), 4);
+    assert_eq!(
+        adam_state(&a),
+        adam_state(&b),
+        "weights and Adam moments come from the checkpoint"
+    );
+    assert_eq!(
+        b.ppo.learning_rate().to_bits(),
+        a.ppo.learning_rate().to_bits()
+    );
+    assert_eq!(b.ppo.optimizer.steps(), a.ppo.optimizer.steps());
+    assert_eq!(a.actor_norm, b.actor_norm);
+    assert_eq!(a.critic_norm, b.critic_norm);
+    assert_eq!(b.iteration(), 0, "the warm-started run counts from 0");
+    assert_eq!(b.global_step(), 0);
+    assert!(b.history().is_empty());
+    // It trains on from there.
+    b.step_iteration().unwrap();
+    assert_eq!(b.iteration(), 1);
+    assert_ne!(adam_state(&a), adam_state(&b));
+
+    // A policy of another shape is refused, naming the tensor, and nothing changes.
+    let env = Batched::new(4, 5, |_| Pendulum::new());
+    let pc = ActorCriticConfig {
+        actor_hidden: vec![32],
+        critic_hidden: vec![16],
+        ..ActorCriticConfig::default()
+    };
+    let policy = ActorCritic::new(3, 3, 1, &pc, &mut stream(5, streams::INIT)).unwrap();
+    let mut c = Runner::new(env, policy, RunnerConfig::default(), PpoConfig::default()).unwrap();
+    let before = c.checkpoint();
+    let err = c.warm_start(&ckpt).unwrap_err().to_string();
+    assert!(err.contains("policy.actor.0.weight"), "{err}");
+    let after = c.checkpoint();
+    for n in before.names() {
+        assert_eq!(
+            before.get(n),
+            after.get(n),
+            "{n} changed by a failed warm start"
+        );
+    }
+
+    // An export (weights only) is not a run checkpoint.
+    let mut only_weights = wary_nn::Checkpoint::new();
+    only_weights.insert_params("policy", a.policy.params());
+    let err = b.warm_start(&only_weights).unwrap_err().to_string();
+    assert!(err.contains("run checkpoint"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
