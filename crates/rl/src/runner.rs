@@ -101,6 +101,14 @@ struct Scratch {
     final_resets: Vec<f32>,
 }
 
+/// The learnt part of a run checkpoint ([`Runner::warm_start`] takes only this).
+struct Learnt {
+    params: wary_nn::ParamStore,
+    optimizer: wary_nn::Adam,
+    actor_norm: Normalizer,
+    critic_norm: Normalizer,
+}
+
 fn bad_ckpt(ckpt: &Checkpoint, reason: impl Into<String>) -> Error {
     Error::Checkpoint {
         path: ckpt.path().into(),
@@ -650,21 +658,7 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
     /// Restore the complete run state from `ckpt`. Everything is parsed and checked before anything
     /// changes, except the env, which is restored last through [`VecEnv::load_state`].
     pub fn restore(&mut self, ckpt: &Checkpoint) -> Result<()> {
-        if ckpt.meta("format") != Some(CHECKPOINT_FORMAT) {
-            return Err(bad_ckpt(
-                ckpt,
-                format!(
-                    "not a {CHECKPOINT_FORMAT} checkpoint (format {:?})",
-                    ckpt.meta("format")
-                ),
-            ));
-        }
-        let mut store = self.policy.params().clone();
-        ckpt.load_params("policy", &mut store)?;
-        let mut optim = self.ppo.optimizer.clone();
-        optim.load_from(ckpt, "optim", &store)?;
-        let actor_norm = self.actor_norm.read_from(ckpt, "norm.actor")?;
-        let critic_norm = self.critic_norm.read_from(ckpt, "norm.critic")?;
+        let learnt = self.read_learnt(ckpt, "")?;
         let rng = |key: &str| -> Result<ChaCha8Rng> {
             let raw = ckpt
                 .meta(key)
@@ -712,10 +706,7 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
         let nonfinite_envs: u64 = ckpt.meta_parse("runner.nonfinite_envs")?;
         let skipped_updates: u64 = ckpt.meta_parse("runner.skipped_updates")?;
         self.env.load_state(ckpt, "env")?;
-        self.policy.params_mut().copy_from(&store);
-        self.ppo.optimizer = optim;
-        self.actor_norm = actor_norm;
-        self.critic_norm = critic_norm;
+        self.set_learnt(learnt);
         self.action_rng = action_rng;
         self.shuffle_rng = shuffle_rng;
         self.ep_return = ep_return;
@@ -744,28 +735,45 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
     /// If `ckpt` is not a run checkpoint or does not fit this run's policy or observations; nothing
     /// changes then.
     pub fn warm_start(&mut self, ckpt: &Checkpoint) -> Result<usize> {
+        let learnt = self.read_learnt(
+            ckpt,
+            ": a warm start needs a run checkpoint `model_*.safetensors` (weights, optimiser and \
+             normalisers)",
+        )?;
+        let iteration: usize = ckpt.meta_parse("runner.iteration")?;
+        self.set_learnt(learnt);
+        Ok(iteration)
+    }
+
+    /// What a run has learnt, read from `ckpt` and checked against this run's shapes: the weights,
+    /// the optimiser and the two normalisers. `hint` follows the error of a wrong format.
+    fn read_learnt(&self, ckpt: &Checkpoint, hint: &str) -> Result<Learnt> {
         if ckpt.meta("format") != Some(CHECKPOINT_FORMAT) {
             return Err(bad_ckpt(
                 ckpt,
                 format!(
-                    "not a {CHECKPOINT_FORMAT} checkpoint (format {:?}): a warm start needs a run \
-                     checkpoint `model_*.safetensors` (weights, optimiser and normalisers)",
+                    "not a {CHECKPOINT_FORMAT} checkpoint (format {:?}){hint}",
                     ckpt.meta("format")
                 ),
             ));
         }
-        let mut store = self.policy.params().clone();
-        ckpt.load_params("policy", &mut store)?;
-        let mut optim = self.ppo.optimizer.clone();
-        optim.load_from(ckpt, "optim", &store)?;
-        let actor_norm = self.actor_norm.read_from(ckpt, "norm.actor")?;
-        let critic_norm = self.critic_norm.read_from(ckpt, "norm.critic")?;
-        let iteration: usize = ckpt.meta_parse("runner.iteration")?;
-        self.policy.params_mut().copy_from(&store);
-        self.ppo.optimizer = optim;
-        self.actor_norm = actor_norm;
-        self.critic_norm = critic_norm;
-        Ok(iteration)
+        let mut params = self.policy.params().clone();
+        ckpt.load_params("policy", &mut params)?;
+        let mut optimizer = self.ppo.optimizer.clone();
+        optimizer.load_from(ckpt, "optim", &params)?;
+        Ok(Learnt {
+            actor_norm: self.actor_norm.read_from(ckpt, "norm.actor")?,
+            critic_norm: self.critic_norm.read_from(ckpt, "norm.critic")?,
+            params,
+            optimizer,
+        })
+    }
+
+    fn set_learnt(&mut self, l: Learnt) {
+        self.policy.params_mut().copy_from(&l.params);
+        self.ppo.optimizer = l.optimizer;
+        self.actor_norm = l.actor_norm;
+        self.critic_norm = l.critic_norm;
     }
 
     /// Continue from the newest loadable checkpoint in `dir`; newer files that fail to load (e.g.
