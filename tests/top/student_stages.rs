@@ -149,16 +149,13 @@ fn the_shipped_student_configs_load() {
     assert_eq!(dn.cover.probability, 1.0);
     assert_eq!((fn_.cover.probability, fn_.cover.safe), (0.5, 0.1));
     assert!(fn_.cover.hide == 1.0 && fn_.cover.at_edge);
-    // covers up to 6 m away, 20 s to reach them, and a fall costs 10 (session 17's run S); the
-    // cover's near side 1.5-4 m ahead of the spawn, stepping into a hiding cover is a fall, and a
-    // narrow tracking kernel with a larger KL target (session 18's run AA)
+    // covers up to 6 m away, 20 s to reach them, and a fall costs 10 (session 17's run S); spawns
+    // stay where the curriculum puts them, and only the pit ends an episode (run V stood still)
     assert_eq!(fn_.cover.radius, 6.0);
     assert_eq!(f.task.termination.episode_seconds, 20.0);
     assert_eq!(f.task.rewards.termination, -10.0);
-    assert_eq!(f.task.commands.cover_approach, [1.5, 4.0]);
-    assert!(f.task.termination.hidden_cover);
-    assert_eq!(f.task.rewards.tracking_sigma, 0.1);
-    assert_eq!(f.ppo.desired_kl, 0.05);
+    assert_eq!(f.task.commands.cover_approach, [0.0, 0.0]);
+    assert!(!f.task.termination.hidden_cover);
     // every stage-3 episode is a walk to a goal, through the cover if there is one, and along a
     // clear path if there is none
     assert_eq!(f.task.commands.toward_cover, 1.0);
