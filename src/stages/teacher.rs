@@ -376,7 +376,7 @@ pub const WARM_START_FILE: &str = "warm_start.txt";
 
 /// [`train`], and when the run starts fresh and `init` names a run checkpoint (`model_*.safetensors`
 /// of an earlier run, possibly with another config), start from its weights, optimiser state and
-/// normalisers ([`wary_rl::Runner::warm_start`]) instead of a new network. The run still counts
+/// normalisers ([`wary_rl::runner::Runner::warm_start`]) instead of a new network. The run still counts
 /// its own iterations from 0, with this config's curriculum and commands; [`WARM_START_FILE`] in
 /// `dir` records where it started. A resumed run continues from its own checkpoints and ignores
 /// `init`.
