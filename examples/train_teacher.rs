@@ -10,7 +10,8 @@
 //! `--out`, and at the end `teacher.safetensors` (the network and its observation normaliser only: what
 //! `checkpoints/teacher/` ships). `--seed` overrides `runner.seed`; `--iterations` overrides
 //! `iterations`; `--init-from CKPT` starts a new run from another run's checkpoint (a warm start,
-//! e.g. to continue a teacher under changed rewards); `--export-only` writes `teacher.safetensors` from the newest checkpoint and exits.
+//! e.g. to continue a teacher under changed rewards); `--export-only` writes `teacher.safetensors`
+//! from the newest checkpoint and exits.
 
 use std::path::PathBuf;
 
