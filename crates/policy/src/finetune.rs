@@ -48,6 +48,10 @@ pub fn raw_actor_dim(student: &Student) -> usize {
     PROPRIO_DIM + student.config().height_input()
 }
 
+fn critic_input(noisy_heights: bool) -> usize {
+    TEACHER_OBS_DIM + if noisy_heights { HEIGHTS_DIM } else { 0 }
+}
+
 /// Settings of [`FinetunePolicy`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -63,6 +67,12 @@ pub struct FinetuneConfig {
     pub log_std_max: f32,
     /// Let PPO change the action net (`false`: only the critic and log-std learn).
     pub train_action_net: bool,
+    /// Give the critic the noisy heights the actor's belief is made from, after the privileged
+    /// observation: `[o_p | h* | s | h~]` (599). Without them (the default, 391) the critic cannot
+    /// tell a pit the actor sees from one its map hides, so the value of walking towards a pit is
+    /// the same in both and the fall's penalty reaches the actions before it only through GAE's
+    /// `(γλ)^k`. Use it with [`BeliefEnv::with_critic_heights`].
+    pub critic_noisy_heights: bool,
 }
 
 impl Default for FinetuneConfig {
@@ -73,11 +83,17 @@ impl Default for FinetuneConfig {
             log_std_min: -5.0,
             log_std_max: 2.0,
             train_action_net: true,
+            critic_noisy_heights: false,
         }
     }
 }
 
 impl FinetuneConfig {
+    /// The critic's input width: 391, or 599 with [`FinetuneConfig::critic_noisy_heights`].
+    pub fn critic_input(&self) -> usize {
+        critic_input(self.critic_noisy_heights)
+    }
+
     /// Check every field; the error names the first bad one (`finetune.<field>`).
     pub fn validate(&self) -> Result<()> {
         check_widths("finetune.critic_hidden", &self.critic_hidden)?;
@@ -128,7 +144,7 @@ impl FinetunePolicy {
                 store.get_mut(id).data_mut().copy_from_slice(t.data());
             }
         }
-        let mut cd = vec![TEACHER_OBS_DIM];
+        let mut cd = vec![cfg.critic_input()];
         cd.extend_from_slice(&cfg.critic_hidden);
         cd.push(1);
         let critic = Mlp::new(&mut store, "critic", &cd, Activation::Elu, i, i, rng);
@@ -194,7 +210,7 @@ impl Policy for FinetunePolicy {
         self.actor_dim
     }
     fn critic_dim(&self) -> usize {
-        TEACHER_OBS_DIM
+        self.cfg.critic_input()
     }
     fn action_dim(&self) -> usize {
         ACTION_DIM
@@ -332,12 +348,15 @@ impl BeliefObserver {
 /// A [`VecEnv`] over a raw env (actor `[o_p | h~]`, critic `[o_p | h* | s]`) whose actor observation
 /// is the [`BeliefObserver`]'s `[o_p | b̄ | Var]`. GRU states are zeroed for envs whose episode ended
 /// before the first observation of the next one is encoded. The actor rows of `final_obs` are left
-/// zero (the runner bootstraps from the critic rows only).
+/// zero (the runner bootstraps from the critic rows only). With
+/// [`BeliefEnv::with_critic_heights`] the critic rows end with the raw noisy heights
+/// `[o_p | h* | s | h~]`.
 pub struct BeliefEnv<E> {
     /// The raw env.
     pub inner: E,
     /// The frozen encoder and its states.
     pub observer: BeliefObserver,
+    critic_heights: bool,
     obs: Observations,
     result: StepResult,
     done: Vec<bool>,
@@ -350,6 +369,19 @@ impl<E: VecEnv> BeliefEnv<E> {
     /// If the inner env's groups are not `actor` 341 and `critic` 391, or the observer has another
     /// number of envs.
     pub fn new(inner: E, observer: BeliefObserver) -> Result<Self> {
+        Self::with_critic_heights(inner, observer, false)
+    }
+
+    /// Wrap `inner`; with `critic_heights` the critic group is `[o_p | h* | s | h~]` (599), for a
+    /// [`FinetunePolicy`] whose config has [`FinetuneConfig::critic_noisy_heights`].
+    ///
+    /// # Errors
+    /// As [`BeliefEnv::new`].
+    pub fn with_critic_heights(
+        inner: E,
+        observer: BeliefObserver,
+        critic_heights: bool,
+    ) -> Result<Self> {
         let n = inner.num_envs();
         let o = inner.observations();
         let raw = raw_actor_dim(observer.student());
@@ -379,14 +411,37 @@ impl<E: VecEnv> BeliefEnv<E> {
                 format!("{n} envs, the observer has {}", observer.state().num_envs()),
             ));
         }
-        let groups = [(ACTOR, observer.obs_dim()), (CRITIC, TEACHER_OBS_DIM)];
+        let groups = [
+            (ACTOR, observer.obs_dim()),
+            (CRITIC, critic_input(critic_heights)),
+        ];
         Ok(Self {
             obs: Observations::new(n, &groups),
             result: StepResult::new(n, &groups),
             done: vec![false; n],
+            critic_heights,
             inner,
             observer,
         })
+    }
+
+    /// Fill the critic rows `out` from the inner env's critic rows and (with the heights) its raw
+    /// actor rows.
+    fn compose_critic(&self, critic: &[f32], raw: &[f32], out: &mut [f32]) {
+        if !self.critic_heights {
+            out.copy_from_slice(critic);
+            return;
+        }
+        let rd = raw_actor_dim(self.observer.student());
+        let cd = critic_input(true);
+        let rows = out
+            .chunks_exact_mut(cd)
+            .zip(critic.chunks_exact(TEACHER_OBS_DIM))
+            .zip(raw.chunks_exact(rd));
+        for ((o, c), r) in rows {
+            o[..TEACHER_OBS_DIM].copy_from_slice(c);
+            o[TEACHER_OBS_DIM..].copy_from_slice(&r[PROPRIO_DIM..PROPRIO_DIM + HEIGHTS_DIM]);
+        }
     }
 
     /// The wrapped env.
@@ -414,16 +469,21 @@ impl<E: VecEnv> BeliefEnv<E> {
         let src = self.inner.observations();
         let raw = src.get(ACTOR).to_vec();
         let critic = src.get(CRITIC).to_vec();
-        let dst = if into_result {
-            &mut self.result.obs
+        let mut dst = if into_result {
+            std::mem::take(&mut self.result.obs)
         } else {
-            &mut self.obs
+            std::mem::take(&mut self.obs)
         };
         if self.observer.observe_raw(&raw, dst.get_mut(ACTOR)).is_err() {
             // a non-finite raw observation: pass NaN on so that the runner quarantines the env
             dst.get_mut(ACTOR).fill(f32::NAN);
         }
-        dst.get_mut(CRITIC).copy_from_slice(&critic);
+        self.compose_critic(&critic, &raw, dst.get_mut(CRITIC));
+        if into_result {
+            self.result.obs = dst;
+        } else {
+            self.obs = dst;
+        }
     }
 }
 
@@ -454,10 +514,13 @@ impl<E: VecEnv> VecEnv for BeliefEnv<E> {
         self.result.rewards.copy_from_slice(&r.rewards);
         self.result.terminated.copy_from_slice(&r.terminated);
         self.result.truncated.copy_from_slice(&r.truncated);
-        self.result
-            .final_obs
-            .get_mut(CRITIC)
-            .copy_from_slice(r.final_obs.get(CRITIC));
+        let (critic, raw) = (
+            r.final_obs.get(CRITIC).to_vec(),
+            r.final_obs.get(ACTOR).to_vec(),
+        );
+        let mut fin = std::mem::take(&mut self.result.final_obs);
+        self.compose_critic(&critic, &raw, fin.get_mut(CRITIC));
+        self.result.final_obs = fin;
         self.observer.state_mut().reset(&self.done);
         self.encode(true);
         self.obs = self.result.obs.clone();
@@ -492,7 +555,10 @@ impl<E: VecEnv> VecEnv for BeliefEnv<E> {
             *self.observer.state_mut() = st;
         }
         let c = self.inner.observations().row(CRITIC, env).to_vec();
-        self.obs.row_mut(CRITIC, env).copy_from_slice(&c);
+        let r = self.inner.observations().row(ACTOR, env).to_vec();
+        let mut row = vec![0.0; self.obs.dim(CRITIC).unwrap_or(0)];
+        self.compose_critic(&c, &r, &mut row);
+        self.obs.row_mut(CRITIC, env).copy_from_slice(&row);
     }
     fn save_state(&self, ckpt: &mut Checkpoint, prefix: &str) {
         self.inner.save_state(ckpt, &format!("{prefix}.inner"));
@@ -536,7 +602,10 @@ impl<E: VecEnv> VecEnv for BeliefEnv<E> {
         self.observer.rng = rng;
         self.obs.get_mut(ACTOR).copy_from_slice(a.data());
         let c = self.inner.observations().get(CRITIC).to_vec();
-        self.obs.get_mut(CRITIC).copy_from_slice(&c);
+        let r = self.inner.observations().get(ACTOR).to_vec();
+        let mut dst = std::mem::take(&mut self.obs);
+        self.compose_critic(&c, &r, dst.get_mut(CRITIC));
+        self.obs = dst;
         Ok(())
     }
 }

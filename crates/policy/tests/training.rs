@@ -26,6 +26,7 @@ use wary_policy::{
 };
 use wary_rl::actor_critic::Policy;
 use wary_rl::config::RunnerConfig;
+use wary_rl::env::{ACTOR, CRITIC, VecEnv};
 use wary_rl::envs::{Batched, Env};
 use wary_rl::ppo::PpoConfig;
 use wary_rl::runner::Runner;
@@ -766,4 +767,84 @@ fn the_finetuning_actor_on_the_observer_acts_as_the_student_does() {
             assert!(d < 1e-4, "{enc:?}, step {step}: actions differ by {d}");
         }
     }
+}
+
+#[test]
+fn a_critic_with_noisy_heights_reads_the_privileged_row_then_the_raw_map() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let student = Student::new(&tiny(), &mut rng).unwrap();
+    let n = 4;
+    let observer = |s: &Student| {
+        BeliefObserver::new(
+            s.clone(),
+            n,
+            InferenceMode::configured(s),
+            ChaCha8Rng::seed_from_u64(4),
+        )
+    };
+    let inner = Batched::new(n, 0, |_| SynthEnv::default());
+    let mut env = BeliefEnv::with_critic_heights(inner, observer(&student), true).unwrap();
+    let wide = TEACHER_OBS_DIM + HEIGHTS_DIM;
+    let check = |env: &BeliefEnv<Batched<SynthEnv>>, what: &str| {
+        let (inner, outer) = (env.inner().observations(), env.observations());
+        assert_eq!(outer.dim(CRITIC), Some(wide));
+        for i in 0..n {
+            let (c, a, o) = (
+                inner.row(CRITIC, i),
+                inner.row(ACTOR, i),
+                outer.row(CRITIC, i),
+            );
+            assert_eq!(&o[..TEACHER_OBS_DIM], c, "{what}: env {i}, privileged part");
+            assert_eq!(
+                &o[TEACHER_OBS_DIM..],
+                &a[PROPRIO_DIM..],
+                "{what}: env {i}, h~"
+            );
+            // the noisy map is not the true one (else the test could not tell them apart)
+            assert_ne!(
+                &o[TEACHER_OBS_DIM..],
+                &c[PROPRIO_DIM..PROPRIO_DIM + HEIGHTS_DIM]
+            );
+        }
+    };
+    env.reset();
+    check(&env, "reset");
+    let act = vec![0.1; n * ACTION_DIM];
+    let mut ended = false;
+    for t in 0..EPISODE + 1 {
+        let r = env.step(&act);
+        if r.truncated.iter().any(|&d| d) {
+            // the final observation's critic row is composed the same way
+            let f = r.final_obs.get(CRITIC);
+            assert_eq!(f.len(), n * wide, "step {t}");
+            assert!(f[TEACHER_OBS_DIM..wide].iter().any(|&x| x != 0.0));
+            ended = true;
+        }
+        check(&env, "step");
+    }
+    assert!(ended, "no episode ended in {} steps", EPISODE + 1);
+    env.reset_env(1);
+    check(&env, "reset_env");
+    let mut ckpt = Checkpoint::new();
+    env.save_state(&mut ckpt, "env");
+    env.load_state(&ckpt, "env").unwrap();
+    check(&env, "load_state");
+
+    // the policy's critic is as wide; a narrow critic on the wide env is refused by the runner
+    let cfg = FinetuneConfig {
+        critic_noisy_heights: true,
+        ..FinetuneConfig::default()
+    };
+    let policy = FinetunePolicy::new(&student, &cfg, &mut rng).unwrap();
+    assert_eq!(policy.critic_dim(), wide);
+    let rc = RunnerConfig {
+        num_steps_per_env: 8,
+        ..RunnerConfig::default()
+    };
+    let mut runner = Runner::new(env, policy, rc.clone(), PpoConfig::default()).unwrap();
+    runner.step_iteration().unwrap();
+    let inner = Batched::new(n, 0, |_| SynthEnv::default());
+    let env = BeliefEnv::with_critic_heights(inner, observer(&student), true).unwrap();
+    let narrow = FinetunePolicy::new(&student, &FinetuneConfig::default(), &mut rng).unwrap();
+    assert!(Runner::new(env, narrow, rc, PpoConfig::default()).is_err());
 }
