@@ -52,6 +52,32 @@ fn critic_input(noisy_heights: bool) -> usize {
     TEACHER_OBS_DIM + if noisy_heights { HEIGHTS_DIM } else { 0 }
 }
 
+/// How a [`BeliefEnv`] builds its critic rows from the inner env's: the critic row as it is, or
+/// followed by the noisy heights of the raw actor row (`raw_dim` wide).
+#[derive(Clone, Copy, Debug)]
+struct CriticRows {
+    heights: bool,
+    raw_dim: usize,
+}
+
+impl CriticRows {
+    /// Fill the critic rows `out` from the inner env's critic rows and raw actor rows.
+    fn compose(self, critic: &[f32], raw: &[f32], out: &mut [f32]) {
+        if !self.heights {
+            out.copy_from_slice(critic);
+            return;
+        }
+        let rows = out
+            .chunks_exact_mut(critic_input(true))
+            .zip(critic.chunks_exact(TEACHER_OBS_DIM))
+            .zip(raw.chunks_exact(self.raw_dim));
+        for ((o, c), r) in rows {
+            o[..TEACHER_OBS_DIM].copy_from_slice(c);
+            o[TEACHER_OBS_DIM..].copy_from_slice(&r[PROPRIO_DIM..PROPRIO_DIM + HEIGHTS_DIM]);
+        }
+    }
+}
+
 /// Settings of [`FinetunePolicy`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -356,7 +382,7 @@ pub struct BeliefEnv<E> {
     pub inner: E,
     /// The frozen encoder and its states.
     pub observer: BeliefObserver,
-    critic_heights: bool,
+    critic_rows: CriticRows,
     obs: Observations,
     result: StepResult,
     done: Vec<bool>,
@@ -419,29 +445,13 @@ impl<E: VecEnv> BeliefEnv<E> {
             obs: Observations::new(n, &groups),
             result: StepResult::new(n, &groups),
             done: vec![false; n],
-            critic_heights,
+            critic_rows: CriticRows {
+                heights: critic_heights,
+                raw_dim: raw,
+            },
             inner,
             observer,
         })
-    }
-
-    /// Fill the critic rows `out` from the inner env's critic rows and (with the heights) its raw
-    /// actor rows.
-    fn compose_critic(&self, critic: &[f32], raw: &[f32], out: &mut [f32]) {
-        if !self.critic_heights {
-            out.copy_from_slice(critic);
-            return;
-        }
-        let rd = raw_actor_dim(self.observer.student());
-        let cd = critic_input(true);
-        let rows = out
-            .chunks_exact_mut(cd)
-            .zip(critic.chunks_exact(TEACHER_OBS_DIM))
-            .zip(raw.chunks_exact(rd));
-        for ((o, c), r) in rows {
-            o[..TEACHER_OBS_DIM].copy_from_slice(c);
-            o[TEACHER_OBS_DIM..].copy_from_slice(&r[PROPRIO_DIM..PROPRIO_DIM + HEIGHTS_DIM]);
-        }
     }
 
     /// The wrapped env.
@@ -469,21 +479,16 @@ impl<E: VecEnv> BeliefEnv<E> {
         let src = self.inner.observations();
         let raw = src.get(ACTOR).to_vec();
         let critic = src.get(CRITIC).to_vec();
-        let mut dst = if into_result {
-            std::mem::take(&mut self.result.obs)
+        let dst = if into_result {
+            &mut self.result.obs
         } else {
-            std::mem::take(&mut self.obs)
+            &mut self.obs
         };
         if self.observer.observe_raw(&raw, dst.get_mut(ACTOR)).is_err() {
             // a non-finite raw observation: pass NaN on so that the runner quarantines the env
             dst.get_mut(ACTOR).fill(f32::NAN);
         }
-        self.compose_critic(&critic, &raw, dst.get_mut(CRITIC));
-        if into_result {
-            self.result.obs = dst;
-        } else {
-            self.obs = dst;
-        }
+        self.critic_rows.compose(&critic, &raw, dst.get_mut(CRITIC));
     }
 }
 
@@ -514,13 +519,11 @@ impl<E: VecEnv> VecEnv for BeliefEnv<E> {
         self.result.rewards.copy_from_slice(&r.rewards);
         self.result.terminated.copy_from_slice(&r.terminated);
         self.result.truncated.copy_from_slice(&r.truncated);
-        let (critic, raw) = (
-            r.final_obs.get(CRITIC).to_vec(),
-            r.final_obs.get(ACTOR).to_vec(),
+        self.critic_rows.compose(
+            r.final_obs.get(CRITIC),
+            r.final_obs.get(ACTOR),
+            self.result.final_obs.get_mut(CRITIC),
         );
-        let mut fin = std::mem::take(&mut self.result.final_obs);
-        self.compose_critic(&critic, &raw, fin.get_mut(CRITIC));
-        self.result.final_obs = fin;
         self.observer.state_mut().reset(&self.done);
         self.encode(true);
         self.obs = self.result.obs.clone();
@@ -554,11 +557,12 @@ impl<E: VecEnv> VecEnv for BeliefEnv<E> {
             }
             *self.observer.state_mut() = st;
         }
-        let c = self.inner.observations().row(CRITIC, env).to_vec();
-        let r = self.inner.observations().row(ACTOR, env).to_vec();
-        let mut row = vec![0.0; self.obs.dim(CRITIC).unwrap_or(0)];
-        self.compose_critic(&c, &r, &mut row);
-        self.obs.row_mut(CRITIC, env).copy_from_slice(&row);
+        let o = self.inner.observations();
+        self.critic_rows.compose(
+            o.row(CRITIC, env),
+            o.row(ACTOR, env),
+            self.obs.row_mut(CRITIC, env),
+        );
     }
     fn save_state(&self, ckpt: &mut Checkpoint, prefix: &str) {
         self.inner.save_state(ckpt, &format!("{prefix}.inner"));
@@ -601,11 +605,9 @@ impl<E: VecEnv> VecEnv for BeliefEnv<E> {
             .copy_from_slice(h.data());
         self.observer.rng = rng;
         self.obs.get_mut(ACTOR).copy_from_slice(a.data());
-        let c = self.inner.observations().get(CRITIC).to_vec();
-        let r = self.inner.observations().get(ACTOR).to_vec();
-        let mut dst = std::mem::take(&mut self.obs);
-        self.compose_critic(&c, &r, dst.get_mut(CRITIC));
-        self.obs = dst;
+        let o = self.inner.observations();
+        self.critic_rows
+            .compose(o.get(CRITIC), o.get(ACTOR), self.obs.get_mut(CRITIC));
         Ok(())
     }
 }
