@@ -58,17 +58,25 @@ struct Args {
     /// Name prefixes of the tensors an overlay stores (repeatable).
     #[arg(long, default_values_t = ["action.".to_string()])]
     keep: Vec<String>,
+    /// Set the student's variance scale to this factor first (`Student::set_variance_scale`: the
+    /// actions stay as they were), e.g. the one `calibrate_student` fitted for the overlay's parent
+    /// (as it printed it: an overlay's config must equal its parent's exactly).
+    #[arg(long)]
+    variance_scale: Option<f32>,
 }
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     let out = args.run.out_dir("convert_student")?;
-    let s = Student::load(&args.input).map_err(|e| {
+    let mut s = Student::load(&args.input).map_err(|e| {
         anyhow::anyhow!(
             "cannot load {}: {e} (produce a student with `cargo run --release --example distill_student`)",
             args.input.display()
         )
     })?;
+    if let Some(c) = args.variance_scale {
+        s.set_variance_scale(c)?;
+    }
     let storage = match args.storage {
         Kind::F32 => Storage::F32,
         Kind::F16 => Storage::F16,
@@ -115,6 +123,7 @@ fn main() -> anyhow::Result<()> {
             "storage": format!("{storage:?}"),
             "parent": args.parent.as_ref().map(|p| p.display().to_string()),
             "kept": args.parent.as_ref().map(|_| &args.keep),
+            "variance_scale": s.config().variance_scale,
             "bytes_before": before,
             "bytes_after": after,
             "max_relative_weight_change": worst.0,

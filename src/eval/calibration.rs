@@ -130,42 +130,61 @@ impl CalibrationReport {
     }
 }
 
-/// Measure the calibration of the student at `student` (the teacher directory gives the task and the
-/// input statistics).
-///
-/// # Errors
-/// If a file does not load or the config is empty.
-pub fn evaluate(
-    cfg: &CalibrationConfig,
-    teacher_dir: &Path,
-    student: &Path,
-    progress: &mut dyn FnMut(NoisePreset, f32),
-) -> anyhow::Result<CalibrationReport> {
-    anyhow::ensure!(
-        cfg.envs > 0 && cfg.steps > 0 && !cfg.rows.is_empty(),
-        "calibration config: envs, steps and rows must be non-empty"
-    );
-    let labels = TeacherLabels::load(teacher_dir)?;
-    let loaded = StudentController::load(student, cfg.envs, cfg.seed)?;
-    let n = cfg.envs;
-    let mut task = eval_task(&labels.stage.task, n);
-    task.noise.persistence_cell = cfg.persistence_cell;
-    let dt = task.physics.dt * task.physics.decimation as f32;
-    let total = cfg.warmup + cfg.steps;
-    task.termination.episode_seconds = task
-        .termination
-        .episode_seconds
-        .max(total as f32 * dt + 10.0);
-    let mut rows = Vec::new();
-    for &(preset, intensity) in &cfg.rows {
+/// The student's reconstruction of one (preset, intensity): every counted point of every counted step.
+struct Samples {
+    mean: Vec<f32>,
+    var: Vec<f32>,
+    truth: Vec<f32>,
+    missing: usize,
+}
+
+/// The task, teacher and student of a calibration run, loaded once for all rows.
+struct Setup {
+    labels: TeacherLabels,
+    student: wary_policy::Student,
+    task: wary_sim::task::TaskConfig,
+}
+
+impl Setup {
+    fn load(cfg: &CalibrationConfig, teacher_dir: &Path, student: &Path) -> anyhow::Result<Self> {
+        anyhow::ensure!(
+            cfg.envs > 0 && cfg.steps > 0 && !cfg.rows.is_empty(),
+            "calibration config: envs, steps and rows must be non-empty"
+        );
+        let labels = TeacherLabels::load(teacher_dir)?;
+        let loaded = StudentController::load(student, cfg.envs, cfg.seed)?;
+        let mut task = eval_task(&labels.stage.task, cfg.envs);
+        task.noise.persistence_cell = cfg.persistence_cell;
+        let dt = task.physics.dt * task.physics.decimation as f32;
+        let total = cfg.warmup + cfg.steps;
+        task.termination.episode_seconds = task
+            .termination
+            .episode_seconds
+            .max(total as f32 * dt + 10.0);
+        Ok(Self {
+            labels,
+            student: loaded.student,
+            task,
+        })
+    }
+
+    /// Run the row's episodes and keep the student's reconstruction of every counted point.
+    fn collect(
+        &self,
+        cfg: &CalibrationConfig,
+        preset: NoisePreset,
+        intensity: f32,
+    ) -> anyhow::Result<Samples> {
         anyhow::ensure!(
             (0.0..=1.0).contains(&intensity),
             "calibration config: intensity {intensity} of {} not in [0, 1]",
             preset.name()
         );
-        let noise: NoiseConfig = task.noise.presets.get(preset).scaled(intensity);
-        let spec = ObsSpec::for_student(&loaded.student);
-        let mut env = TaskEnv::new(task.clone(), spec, cfg.seed)?;
+        let (n, labels) = (cfg.envs, &self.labels);
+        let total = cfg.warmup + cfg.steps;
+        let noise: NoiseConfig = self.task.noise.presets.get(preset).scaled(intensity);
+        let spec = ObsSpec::for_student(&self.student);
+        let mut env = TaskEnv::new(self.task.clone(), spec, cfg.seed)?;
         labels.normalize_student_env(&mut env);
         for i in 0..n {
             let f = env.task_mut().noise_field_mut(i);
@@ -179,7 +198,7 @@ pub fn evaluate(
                 (Vec2::new(p.x, p.y), 0.0)
             })
             .collect();
-        let student = StudentController::new(loaded.student.clone(), n, cfg.seed, "student");
+        let student = StudentController::new(self.student.clone(), n, cfg.seed, "student");
         let mut driven;
         let mut observed;
         let ctrl: &mut dyn Controller = match cfg.driver {
@@ -189,7 +208,7 @@ pub fn evaluate(
             }
             Driver::Teacher => {
                 observed = TeacherDriven {
-                    labels: &labels,
+                    labels,
                     student,
                     tape: Tape::new(),
                     scratch: Vec::new(),
@@ -237,6 +256,35 @@ pub fn evaluate(
             "calibration {} at {intensity}: every env ended before the warm-up was over",
             preset.name()
         );
+        Ok(Samples {
+            mean,
+            var,
+            truth,
+            missing,
+        })
+    }
+}
+
+/// Measure the calibration of the student at `student` (the teacher directory gives the task and the
+/// input statistics).
+///
+/// # Errors
+/// If a file does not load or the config is empty.
+pub fn evaluate(
+    cfg: &CalibrationConfig,
+    teacher_dir: &Path,
+    student: &Path,
+    progress: &mut dyn FnMut(NoisePreset, f32),
+) -> anyhow::Result<CalibrationReport> {
+    let setup = Setup::load(cfg, teacher_dir, student)?;
+    let mut rows = Vec::new();
+    for &(preset, intensity) in &cfg.rows {
+        let Samples {
+            mean,
+            var,
+            truth,
+            missing,
+        } = setup.collect(cfg, preset, intensity)?;
         let cal = calibration_of(&mean, &var, &truth);
         rows.push(CalibrationRow {
             preset,
@@ -262,6 +310,68 @@ pub fn evaluate(
         config: cfg.clone(),
         rows,
         noisy_variance_monotone,
+    })
+}
+
+/// A variance scale fitted by [`fit_variance_scale`].
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct VarianceFit {
+    /// The factor on the student's total variance (relative to the variance it reports now).
+    pub scale: f64,
+    /// The central interval it calibrates (0.9: the 90 % interval).
+    pub coverage: f64,
+    /// Points the fit used (all rows of the config pooled).
+    pub samples: usize,
+    /// The interval's coverage on those points before and after the scale.
+    pub coverage_before: f64,
+    /// After.
+    pub coverage_after: f64,
+    /// The episodes' seed and rows.
+    pub config: CalibrationConfig,
+}
+
+/// Fit a post-hoc variance scale for the student at `student`
+/// (`wary_uncertainty::calibration::fit_variance_scale`): run the episodes of `cfg` (its rows
+/// pooled; use a seed that the reported calibration does not use), and find the factor on the total
+/// variance after which the central `coverage` interval holds that fraction of the points.
+///
+/// # Errors
+/// As [`evaluate`].
+pub fn fit_variance_scale(
+    cfg: &CalibrationConfig,
+    teacher_dir: &Path,
+    student: &Path,
+    coverage: f64,
+) -> anyhow::Result<VarianceFit> {
+    anyhow::ensure!(
+        coverage > 0.0 && coverage < 1.0,
+        "variance scale: coverage {coverage} not in (0, 1)"
+    );
+    let setup = Setup::load(cfg, teacher_dir, student)?;
+    let (mut mean, mut var, mut truth) = (Vec::new(), Vec::new(), Vec::new());
+    for &(preset, intensity) in &cfg.rows {
+        let s = setup.collect(cfg, preset, intensity)?;
+        mean.extend(s.mean);
+        var.extend(s.var);
+        truth.extend(s.truth);
+    }
+    let scale = wary_uncertainty::calibration::fit_variance_scale(&mean, &var, &truth, coverage);
+    let inside = |c: f64| {
+        let z = wary_uncertainty::calibration::normal_quantile(0.5 + coverage / 2.0);
+        mean.iter()
+            .zip(&var)
+            .zip(&truth)
+            .filter(|((m, v), t)| ((**t - **m) as f64).abs() <= z * (c * **v as f64).sqrt())
+            .count() as f64
+            / truth.len() as f64
+    };
+    Ok(VarianceFit {
+        scale,
+        coverage,
+        samples: truth.len(),
+        coverage_before: inside(1.0),
+        coverage_after: inside(scale),
+        config: cfg.clone(),
     })
 }
 

@@ -251,3 +251,55 @@ fn the_students_heights_carry_the_teachers_true_height_statistics() {
         assert_eq!(g.mean[k], t.mean()[toff::PROPRIO[0] + k]);
     }
 }
+
+/// `fit_variance_scale` finds the factor that brings the fit episodes' 90 % interval to 90 %, and a
+/// student given that factor (`set_variance_scale`) is measured at that coverage on the same
+/// episodes by `evaluate`, and keeps its actions.
+#[test]
+fn a_fitted_variance_scale_calibrates_the_fit_episodes() {
+    use wary::eval::calibration::{CalibrationConfig, evaluate, fit_variance_scale};
+    use wary_sim::noise::NoisePreset;
+    let teacher = shipped("checkpoints/teacher");
+    let dir = std::env::temp_dir().join(format!("wary-vscale-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (raw, scaled) = (dir.join("raw.safetensors"), dir.join("scaled.safetensors"));
+    let cfg = wary_policy::StudentConfig {
+        members: 2,
+        dropout_passes: 2,
+        ..wary_policy::StudentConfig::default()
+    };
+    let mut s = wary_policy::Student::new(&cfg, &mut wary_rl::rng::stream(0, 4)).unwrap();
+    s.save(&raw).unwrap();
+    let c = CalibrationConfig {
+        envs: 3,
+        warmup: 4,
+        steps: 10,
+        seed: 2_000_003,
+        rows: vec![(NoisePreset::Nominal, 1.0)],
+        ..CalibrationConfig::default()
+    };
+    let fit = fit_variance_scale(&c, &teacher, &raw, 0.9).unwrap();
+    let n = fit.samples as f64;
+    assert!(fit.samples >= 208 && fit.scale > 0.0, "{fit:?}");
+    assert!(
+        fit.coverage_after >= 0.9 && fit.coverage_after <= 0.9 + 2.0 / n,
+        "{fit:?}"
+    );
+    let before = evaluate(&c, &teacher, &raw, &mut |_, _| {}).unwrap();
+    assert!((before.rows[0].calibration.coverage_90 - fit.coverage_before).abs() <= 2.0 / n);
+    s.set_variance_scale(fit.scale as f32).unwrap();
+    s.save(&scaled).unwrap();
+    let after = evaluate(&c, &teacher, &scaled, &mut |_, _| {}).unwrap();
+    let got = after.rows[0].calibration.coverage_90;
+    assert!(
+        (got - fit.coverage_after).abs() <= 2.0 / n,
+        "{got} vs {fit:?}"
+    );
+    let ratio = after.rows[0].mean_total_variance / before.rows[0].mean_total_variance;
+    assert!(
+        (ratio / fit.scale - 1.0).abs() < 1e-4,
+        "{ratio} vs {}",
+        fit.scale
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -546,6 +546,9 @@ pub fn naive_step(
         },
         &mut pred,
     );
+    if c.variance_scale != 1.0 {
+        pred.scale_variance(c.variance_scale);
+    }
     let ain = c.action_input();
     let mut ax = vec![0.0; n * ain];
     for e in 0..n {

@@ -101,6 +101,12 @@ pub struct StudentConfig {
     /// `2 × 208` values per env, and the encoder `104 → 80 → 60` per foot. `false` (the reference
     /// architecture of the benches): `h~` only.
     pub missing_input: bool,
+    /// Factor on the total variance of eq. 3 (and on both its parts) before anything reads it: a
+    /// post-hoc recalibration fitted on held-out episodes after training
+    /// (`wary_uncertainty::calibration::fit_variance_scale`, set with
+    /// [`Student::set_variance_scale`], which keeps the action network's output unchanged). 1: the
+    /// variance as trained.
+    pub variance_scale: f32,
 }
 
 /// The reference variance `σ_ref² = (5 cm)²` of [`VarianceEncoding::Log`]: about the total
@@ -170,6 +176,7 @@ impl Default for StudentConfig {
             variance_encoding: VarianceEncoding::Log,
             log_var: LogVarRange::default(),
             missing_input: false,
+            variance_scale: 1.0,
         }
     }
 }
@@ -214,6 +221,12 @@ impl StudentConfig {
             return Err(bad(
                 "student.dropout",
                 format!("{} must be in [0, 1)", self.dropout),
+            ));
+        }
+        if !(self.variance_scale.is_finite() && self.variance_scale > 0.0) {
+            return Err(bad(
+                "student.variance_scale",
+                format!("{} must be a finite number > 0", self.variance_scale),
             ));
         }
         self.log_var.validate().map_err(|e| match e {
@@ -738,9 +751,60 @@ impl Student {
         };
         // eq. 3: total = Var_m(ĥ_m) + mean_m σ²_m (two-pass, wary-uncertainty)
         combine_into(g.value(bv.heights), layout, pred);
+        if self.cfg.variance_scale != 1.0 {
+            pred.scale_variance(self.cfg.variance_scale);
+        }
         self.cfg
             .variance_input
             .then(|| g.input_slice(pred.total.data(), [b, HEIGHTS_DIM]))
+    }
+
+    /// Set [`StudentConfig::variance_scale`] to `c` and change the action network's first layer so
+    /// that its output stays what it was: the network then reads `c/c_old` times the variance it read
+    /// before, and this undoes that exactly in its first affine map (with the `log` encoding the
+    /// input moves by `ln(c/c_old)`, which the bias absorbs; with `raw` the variance columns of the
+    /// weight are divided by `c/c_old`). A baseline only changes the variance it reports.
+    ///
+    /// # Errors
+    /// If `c` is not a finite number > 0.
+    pub fn set_variance_scale(&mut self, c: f32) -> Result<()> {
+        if !(c.is_finite() && c > 0.0) {
+            return Err(bad(
+                "student.variance_scale",
+                format!("{c} must be a finite number > 0"),
+            ));
+        }
+        let ratio = c / self.cfg.variance_scale;
+        if self.cfg.variance_input {
+            let first = &self.action.layers[0];
+            let (inp, out) = (first.inp, first.out);
+            let var_cols = inp - HEIGHTS_DIM..inp;
+            let w = self.store.get(first.weight).data().to_vec();
+            match self.cfg.variance_encoding {
+                VarianceEncoding::Log => {
+                    let shift = ratio.ln();
+                    let bias = first
+                        .bias
+                        .ok_or_else(|| bad("student.variance_scale", "action net has no bias"))?;
+                    let b = self.store.get_mut(bias).data_mut();
+                    for (o, bo) in b.iter_mut().enumerate().take(out) {
+                        let row = &w[o * inp..(o + 1) * inp];
+                        let sum: f64 = row[var_cols.clone()].iter().map(|&x| x as f64).sum();
+                        *bo -= (shift as f64 * sum) as f32;
+                    }
+                }
+                VarianceEncoding::Raw => {
+                    let wm = self.store.get_mut(first.weight).data_mut();
+                    for o in 0..out {
+                        for x in &mut wm[o * inp + var_cols.start..o * inp + var_cols.end] {
+                            *x /= ratio;
+                        }
+                    }
+                }
+            }
+        }
+        self.cfg.variance_scale = c;
+        Ok(())
     }
 
     /// Save the weights and the config (as JSON under the `config` metadata key) to a safetensors

@@ -608,3 +608,84 @@ fn a_student_saved_before_the_variance_encoding_existed_loads_raw() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A variance scale `c` set with `set_variance_scale` multiplies the reported total variance by `c`
+/// on both inference paths and leaves the actions as they were (the first layer absorbs it), for
+/// the log and the raw encodings and for the baseline; it survives a save and load.
+#[test]
+fn a_variance_scale_rescales_the_variance_and_keeps_the_actions() {
+    for cfg in [
+        tiny(),
+        StudentConfig {
+            variance_encoding: VarianceEncoding::Raw,
+            ..tiny()
+        },
+        StudentConfig {
+            variance_input: false,
+            ..tiny()
+        },
+    ] {
+        let mut r = ChaCha8Rng::seed_from_u64(21);
+        let s = Student::new(&cfg, &mut r).unwrap();
+        let mut scaled = s.clone();
+        scaled.set_variance_scale(0.37).unwrap();
+        assert_eq!(scaled.config().variance_scale, 0.37);
+        let (n, d) = (3, cfg.dropout_passes);
+        let (mut st_a, mut st_b, mut st_c) = (
+            StudentState::new(&s, n),
+            StudentState::new(&s, n),
+            StudentState::new(&s, n),
+        );
+        let (mut inf_a, mut inf_b) = (StudentInference::new(), StudentInference::new());
+        let mut masks = MaskBuffers::default();
+        for step in 0..3 {
+            let (p, h) = inputs_for(&cfg, n, 30 + step);
+            masks.sample(&s, d, n, &mut r);
+            let a = inf_a
+                .step_with_masks(&s, &mut st_a, &p, &h, d, masks.as_masks())
+                .unwrap()
+                .clone();
+            let b = inf_b
+                .step_with_masks(&scaled, &mut st_b, &p, &h, d, masks.as_masks())
+                .unwrap()
+                .clone();
+            let c = naive_step(&scaled, &mut st_c, &p, &h, d, Some(masks.as_masks()));
+            let e = max_diff(&a.actions, &b.actions);
+            assert!(e < 1e-4, "{cfg:?} step {step}: actions moved by {e}");
+            let want: Vec<f32> = a.total_variance.iter().map(|v| v * 0.37).collect();
+            for (x, y) in want.iter().zip(&b.total_variance) {
+                assert!((x - y).abs() <= 1e-6 * x.abs().max(1e-3), "{x} vs {y}");
+            }
+            assert!(max_diff(&b.total_variance, &c.total_variance) <= 1e-5);
+            assert!(max_diff(&b.actions, &c.actions) <= 1e-5);
+        }
+        // the actions do read the variance: the same scale with the first layer left as it was
+        // moves them
+        if cfg.variance_input {
+            let told = StudentConfig {
+                variance_scale: 0.37,
+                ..cfg.clone()
+            };
+            let mut untold = Student::new(&told, &mut r).unwrap();
+            *untold.params_mut() = s.params().clone();
+            let (p, h) = inputs_for(&cfg, n, 40);
+            let a = naive_step(&s, &mut StudentState::new(&s, n), &p, &h, 1, None);
+            let b = naive_step(&untold, &mut StudentState::new(&s, n), &p, &h, 1, None);
+            assert!(max_diff(&a.actions, &b.actions) > 1e-4);
+        }
+        let dir = scratch_dir("vscale");
+        let path = dir.join("s.safetensors");
+        scaled.save(&path).unwrap();
+        let back = Student::load(&path).unwrap();
+        assert_eq!(back.config().variance_scale, 0.37);
+        let mut undone = back.clone();
+        undone.set_variance_scale(1.0).unwrap();
+        for ((_, name, x), (_, _, y)) in undone.params().iter().zip(s.params().iter()) {
+            assert!(max_diff(x.data(), y.data()) < 1e-5, "{name}");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    let mut s = Student::new(&tiny(), &mut ChaCha8Rng::seed_from_u64(2)).unwrap();
+    let err = s.set_variance_scale(0.0).unwrap_err().to_string();
+    assert!(err.contains("student.variance_scale"), "{err}");
+}

@@ -29,6 +29,15 @@ pub struct RunnerConfig {
     /// Clip normalised observations to `±obs_clip` (legged_gym clips observations at 100; none by
     /// default). Only applies with `empirical_normalization`.
     pub obs_clip: Option<f32>,
+    /// Correlation `ρ` of the exploration noise from one step to the next within an episode:
+    /// `z_t = ρ z_{t−1} + √(1 − ρ²) ξ_t` with `ξ_t ~ N(0, 1)`, an AR(1) (discretised
+    /// Ornstein–Uhlenbeck) process whose every step is still `N(0, 1)`, so the sampled action keeps
+    /// the policy's marginal `N(μ, σ²)` and PPO's ratios are computed as usual (as with gSDE). A
+    /// new episode starts from a fresh draw. 0 (the default): independent draws, as rsl_rl. With
+    /// `ρ > 0` a sustained change (walking slower for a second) is explored with a standard
+    /// deviation `√((1 + ρ)/(1 − ρ))` times larger over long windows than with independent noise,
+    /// whose steps the body's dynamics average away; the per-step spread is unchanged.
+    pub action_noise_correlation: f32,
 }
 
 impl Default for RunnerConfig {
@@ -42,6 +51,7 @@ impl Default for RunnerConfig {
             empirical_normalization: false,
             episode_window: 100,
             obs_clip: None,
+            action_noise_correlation: 0.0,
         }
     }
 }
@@ -68,6 +78,10 @@ impl RunnerConfig {
             && !(c.is_finite() && c > 0.0)
         {
             return bad("obs_clip", "must be a finite number > 0");
+        }
+        let rho = self.action_noise_correlation;
+        if !(rho.is_finite() && (0.0..1.0).contains(&rho)) {
+            return bad("action_noise_correlation", "must be in [0, 1)");
         }
         Ok(())
     }

@@ -79,6 +79,9 @@ pub struct Runner<E, P> {
     actor_h: Vec<f32>,
     critic_h: Vec<f32>,
     episode_start: Vec<f32>,
+    /// The exploration noise `z` of each env's last step (`num_envs × num_actions`), carried into
+    /// the next one when [`RunnerConfig::action_noise_correlation`] is above 0.
+    action_noise: Vec<f32>,
     history: Vec<IterationLog>,
     log: Option<RunLog>,
     config_dump: String,
@@ -183,6 +186,7 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
             actor_h: vec![0.0; n * h],
             critic_h: vec![0.0; n * h],
             episode_start: vec![1.0; n],
+            action_noise: vec![0.0; n * policy.action_dim()],
             history: Vec::new(),
             log: None,
             config_dump,
@@ -315,12 +319,21 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
                 let per_row = ls.len() != na;
                 self.buf.actions.resize(n * na, 0.0);
                 let s = &mut self.storage;
+                let rho = self.cfg.action_noise_correlation;
+                let fresh = (1.0 - rho * rho).sqrt();
                 for i in 0..n {
                     let mut lp = 0.0f32;
+                    let carry = rho > 0.0 && self.episode_start[i] < 0.5;
                     for j in 0..na {
                         let l = if per_row { ls[i * na + j] } else { ls[j] };
                         let sigma = l.exp();
-                        let z: f32 = self.action_rng.sample(StandardNormal);
+                        let xi: f32 = self.action_rng.sample(StandardNormal);
+                        let z = if carry {
+                            rho * self.action_noise[i * na + j] + fresh * xi
+                        } else {
+                            xi
+                        };
+                        self.action_noise[i * na + j] = z;
                         let mu = mean[i * na + j];
                         let x = mu + sigma * z;
                         // log N(x; μ, σ) with (x − μ)/σ recomputed as the graph does.
@@ -645,6 +658,9 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
         c.set_meta("runner.episode_start", f32hex(&self.episode_start));
         c.set_meta("runner.actor_h", f32hex(&self.actor_h));
         c.set_meta("runner.critic_h", f32hex(&self.critic_h));
+        if self.cfg.action_noise_correlation > 0.0 {
+            c.set_meta("runner.action_noise", f32hex(&self.action_noise));
+        }
         self.env.save_state(&mut c, "env");
         c
     }
@@ -700,6 +716,13 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
         let episode_start = f32s("runner.episode_start", n)?;
         let actor_h = f32s("runner.actor_h", n * hd)?;
         let critic_h = f32s("runner.critic_h", n * hd)?;
+        // Written only by runs with correlated exploration noise; a run without it draws afresh.
+        let na = self.policy.action_dim();
+        let action_noise = if self.cfg.action_noise_correlation > 0.0 {
+            f32s("runner.action_noise", n * na)?
+        } else {
+            vec![0.0; n * na]
+        };
         let iteration: usize = ckpt.meta_parse("runner.iteration")?;
         let global_step: u64 = ckpt.meta_parse("runner.global_step")?;
         let episodes: u64 = ckpt.meta_parse("runner.episodes")?;
@@ -715,6 +738,7 @@ impl<E: VecEnv, P: Policy> Runner<E, P> {
         self.episode_start = episode_start;
         self.actor_h = actor_h;
         self.critic_h = critic_h;
+        self.action_noise = action_noise;
         self.iteration = iteration;
         self.global_step = global_step;
         self.episodes = episodes;

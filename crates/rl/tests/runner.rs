@@ -24,7 +24,16 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 fn pendulum_runner(seed: u64, rnn: usize) -> Runner<Batched<Pendulum>, ActorCritic> {
-    let env = Batched::new(4, seed, |_| Pendulum::new());
+    pendulum_runner_with(seed, rnn, 4, 0.0)
+}
+
+fn pendulum_runner_with(
+    seed: u64,
+    rnn: usize,
+    envs: usize,
+    rho: f32,
+) -> Runner<Batched<Pendulum>, ActorCritic> {
+    let env = Batched::new(envs, seed, |_| Pendulum::new());
     let pc = ActorCriticConfig {
         actor_hidden: vec![16],
         critic_hidden: vec![16],
@@ -37,6 +46,7 @@ fn pendulum_runner(seed: u64, rnn: usize) -> Runner<Batched<Pendulum>, ActorCrit
         save_interval: 2,
         seed,
         empirical_normalization: true,
+        action_noise_correlation: rho,
         ..RunnerConfig::default()
     };
     let ppo = PpoConfig {
@@ -85,10 +95,11 @@ fn adam_state(r: &Runner<Batched<Pendulum>, ActorCritic>) -> Vec<(String, Tensor
         .collect()
 }
 
-fn kill_and_resume(rnn: usize) {
+fn kill_and_resume(rnn: usize, rho: f32) {
     let (n, k) = (6, 5);
-    let dir_a = tmp(&format!("resume-a-{rnn}"));
-    let dir_b = tmp(&format!("resume-b-{rnn}"));
+    let dir_a = tmp(&format!("resume-a-{rnn}-{rho}"));
+    let dir_b = tmp(&format!("resume-b-{rnn}-{rho}"));
+    let pendulum_runner = |seed, rnn| pendulum_runner_with(seed, rnn, 4, rho);
     // Uninterrupted.
     let mut a = pendulum_runner(5, rnn);
     a.log_to(&dir_a).unwrap();
@@ -142,12 +153,73 @@ fn kill_and_resume(rnn: usize) {
 
 #[test]
 fn kill_and_resume_is_bit_for_bit_feed_forward() {
-    kill_and_resume(0);
+    kill_and_resume(0, 0.0);
 }
 
 #[test]
 fn kill_and_resume_is_bit_for_bit_recurrent() {
-    kill_and_resume(8);
+    kill_and_resume(8, 0.0);
+}
+
+#[test]
+fn kill_and_resume_is_bit_for_bit_with_correlated_exploration_noise() {
+    // The noise each env carries into its next step is part of the run's state.
+    kill_and_resume(0, 0.9);
+}
+
+/// The exploration noise `z = (a − μ)/σ` of one 8-step rollout of 128 pendulums (no episode ends
+/// in it): its lag-1 autocorrelation within each env and its standard deviation.
+fn noise_stats(rho: f32) -> (f64, f64) {
+    let (n, na) = (128, 1);
+    let mut r = pendulum_runner_with(9, 0, n, rho);
+    r.step_iteration().unwrap();
+    let s = r.storage();
+    let z: Vec<f64> = (0..s.actions.len())
+        .map(|k| ((s.actions[k] - s.mu[k]) / s.sigma[k]) as f64)
+        .collect();
+    let steps = z.len() / (n * na);
+    let (mut xy, mut xx, mut sq) = (0.0, 0.0, 0.0);
+    for t in 0..steps {
+        for k in 0..n * na {
+            let x = z[t * n * na + k];
+            sq += x * x;
+            if t + 1 < steps {
+                xy += x * z[(t + 1) * n * na + k];
+                xx += x * x;
+            }
+        }
+    }
+    (xy / xx, (sq / z.len() as f64).sqrt())
+}
+
+#[test]
+fn correlated_exploration_noise_has_the_configured_autocorrelation_and_unit_spread() {
+    // 896 pairs: the estimate's standard error is about 0.01 at ρ = 0.9 and 0.03 at ρ = 0.
+    let (r9, sd9) = noise_stats(0.9);
+    assert!(
+        (r9 - 0.9).abs() < 0.05,
+        "lag-1 autocorrelation {r9} at ρ = 0.9"
+    );
+    assert!((sd9 - 1.0).abs() < 0.1, "spread {sd9} at ρ = 0.9");
+    let (r0, sd0) = noise_stats(0.0);
+    assert!(r0.abs() < 0.12, "lag-1 autocorrelation {r0} at ρ = 0");
+    assert!((sd0 - 1.0).abs() < 0.1, "spread {sd0} at ρ = 0");
+}
+
+#[test]
+fn a_correlated_noise_run_refuses_a_checkpoint_without_its_noise_state() {
+    let mut a = pendulum_runner(2, 0);
+    a.step_iteration().unwrap();
+    let ckpt = a.checkpoint();
+    let mut b = pendulum_runner_with(2, 0, 4, 0.5);
+    let err = b.restore(&ckpt).unwrap_err().to_string();
+    assert!(err.contains("runner.action_noise"), "{err}");
+    let bad = RunnerConfig {
+        action_noise_correlation: 1.0,
+        ..RunnerConfig::default()
+    };
+    let err = bad.validate().unwrap_err().to_string();
+    assert!(err.contains("runner.action_noise_correlation"), "{err}");
 }
 
 #[test]

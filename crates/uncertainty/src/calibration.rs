@@ -133,6 +133,45 @@ pub fn calibration_of(mean: &[f32], var: &[f32], y: &[f32]) -> Calibration {
     }
 }
 
+/// The factor `c` on the predicted variances after which the central `coverage` interval
+/// `μ ± z √(c σ²)` (`z = Φ⁻¹((1 + coverage)/2)`) holds exactly that fraction of the targets: the
+/// empirical `coverage`-quantile of the squared standardised errors `(y − μ)²/σ²`, divided by `z²`
+/// (a one-parameter recalibration of the variance, fitted on held-out data: the regression analogue
+/// of temperature scaling, Levi et al. 2019, "Evaluating and calibrating uncertainty prediction in
+/// regression tasks"). `c < 1`: the intervals were too wide. Fit on data the reported calibration
+/// does not use.
+///
+/// # Panics
+/// If the slices differ in length or are empty, or `coverage` is not in `(0, 1)`.
+#[track_caller]
+pub fn fit_variance_scale(mean: &[f32], var: &[f32], y: &[f32], coverage: f64) -> f64 {
+    assert!(
+        mean.len() == var.len() && mean.len() == y.len() && !y.is_empty(),
+        "fit_variance_scale: {} means, {} variances, {} targets",
+        mean.len(),
+        var.len(),
+        y.len()
+    );
+    assert!(
+        coverage > 0.0 && coverage < 1.0,
+        "fit_variance_scale: coverage {coverage} not in (0, 1)"
+    );
+    let mut r: Vec<f64> = mean
+        .iter()
+        .zip(var)
+        .zip(y)
+        .map(|((&m, &v), &t)| {
+            let d = t as f64 - m as f64;
+            d * d / (v as f64).max(VAR_FLOOR)
+        })
+        .collect();
+    // The smallest r_k with at least `coverage` of the samples at or below it.
+    let k = ((coverage * r.len() as f64).ceil() as usize).clamp(1, r.len()) - 1;
+    let (_, q, _) = r.select_nth_unstable_by(k, f64::total_cmp);
+    let z = normal_quantile(0.5 + coverage / 2.0);
+    (*q / (z * z)).max(VAR_FLOOR)
+}
+
 /// The standard normal CDF `Φ(z)`, to about 1e-7 relative accuracy in the tails.
 pub fn normal_cdf(z: f64) -> f64 {
     0.5 * erfc(-z / std::f64::consts::SQRT_2)

@@ -54,6 +54,14 @@ impl Prediction {
         self.mean.cols()
     }
 
+    /// Multiply the variances (epistemic, aleatoric and total) by `c`: a post-hoc variance scale
+    /// such as [`crate::calibration::fit_variance_scale`] finds. The mean is unchanged.
+    pub fn scale_variance(&mut self, c: f32) {
+        for t in [&mut self.epistemic, &mut self.aleatoric, &mut self.total] {
+            t.data_mut().iter_mut().for_each(|v| *v *= c);
+        }
+    }
+
     /// `√total` per element.
     pub fn total_std(&self) -> Vec<f32> {
         self.total.data().iter().map(|v| v.sqrt()).collect()

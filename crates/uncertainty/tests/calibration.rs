@@ -5,7 +5,9 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
-use wary_uncertainty::calibration::{calibration_of, normal_cdf, normal_quantile};
+use wary_uncertainty::calibration::{
+    calibration_of, fit_variance_scale, normal_cdf, normal_quantile,
+};
 
 #[test]
 fn quantile_and_cdf_match_known_values_and_invert() {
@@ -82,4 +84,41 @@ fn overconfidence_is_caught() {
     assert!(c.ece > 0.1, "ece {}", c.ece);
     let (m2, v2, y2) = gaussian_targets(5000, 1.0);
     assert!(c.nll > calibration_of(&m2, &v2, &y2).nll);
+}
+
+#[test]
+fn a_fitted_variance_scale_undoes_a_wrong_width_and_reaches_the_coverage_on_fresh_data() {
+    // Intervals twice too wide (σ² × 4) and 40 % too narrow: the fit on one draw finds 1/4 and
+    // 1/0.36 (its sampling error at n = 20 000 is about 2 %), and scaled that way a second draw
+    // (another seed) covers 90 %.
+    for (width, want) in [(2.0f32, 0.25f64), (0.6, 1.0 / 0.36)] {
+        let (mean, var, y) = gaussian_targets(20_000, width);
+        let c = fit_variance_scale(&mean, &var, &y, 0.9);
+        assert!(
+            (c / want - 1.0).abs() < 0.05,
+            "width {width}: c = {c}, want {want}"
+        );
+        let mut rng = ChaCha8Rng::seed_from_u64(99);
+        let fresh: Vec<f32> = mean
+            .iter()
+            .zip(&var)
+            .map(|(&m, &v)| {
+                let e: f32 = StandardNormal.sample(&mut rng);
+                m + (v.sqrt() / width) * e
+            })
+            .collect();
+        let scaled: Vec<f32> = var.iter().map(|&v| v * c as f32).collect();
+        let before = calibration_of(&mean, &var, &fresh).coverage_90;
+        let after = calibration_of(&mean, &scaled, &fresh).coverage_90;
+        assert!(
+            (after - 0.9).abs() < 0.01,
+            "width {width}: {before} -> {after}"
+        );
+        assert!((before - 0.9).abs() > 0.05, "width {width}: {before}");
+    }
+    // Exact on a small set: the 9th of ten squared z-values over 1.645².
+    let z: Vec<f32> = (1..=10).map(|k| k as f32).collect();
+    let c = fit_variance_scale(&vec![0.0; 10], &vec![1.0; 10], &z, 0.9);
+    let z90 = normal_quantile(0.95);
+    assert!((c - 81.0 / (z90 * z90)).abs() < 1e-9, "{c}");
 }
