@@ -9,7 +9,8 @@
 //! ```
 //!
 //! The fit runs the calibration protocol of `wary::eval::calibration` (the teacher drives, the
-//! student observes) on the nominal preset with its own seed (`2_000_003 + --seed`), never the
+//! student observes) on the nominal preset with its own seed (`2_000_003 + --seed`,
+//! `wary::eval::calibration::fit_seed`), never the
 //! seed the calibration is reported on (`1_000_003`); the fitted factor is the 90 %-quantile of the
 //! squared standardised errors over `1.645²` (`wary_uncertainty::calibration::fit_variance_scale`).
 //! Then it measures the held-out calibration of every preset before and after the factor.
@@ -72,7 +73,7 @@ fn main() -> anyhow::Result<()> {
     let held_out = CalibrationConfig::default();
     let fit_cfg = CalibrationConfig {
         envs: args.fit_envs,
-        seed: 2_000_003 + args.run.seed,
+        seed: calibration::fit_seed(args.run.seed),
         rows: vec![(NoisePreset::Nominal, 1.0)],
         ..CalibrationConfig::default()
     };
@@ -82,21 +83,18 @@ fn main() -> anyhow::Result<()> {
         args.run.seed,
         held_out.seed
     );
-    let mut student = Student::load(&args.student).map_err(|e| {
+    Student::load(&args.student).map_err(|e| {
         anyhow::anyhow!(
             "cannot load the student from {}: {e} (produce one with `cargo run --release --example distill_student`)",
             args.student.display()
         )
     })?;
-    let fit =
-        calibration::fit_variance_scale(&fit_cfg, &args.teacher, &args.student, args.coverage)?;
+    let path = out.join("student.safetensors");
+    let (fit, scale) =
+        calibration::recalibrate(&fit_cfg, &args.teacher, &args.student, &path, args.coverage)?;
     write_json(&out.join("variance_fit.json"), &fit)?;
     let before = report(&held_out, &args.teacher, &args.student, "before")?;
     write_json(&out.join("calibration_before.json"), &before)?;
-    let scale = student.config().variance_scale * fit.scale as f32;
-    student.set_variance_scale(scale)?;
-    let path = out.join("student.safetensors");
-    student.save(&path)?;
     let after = report(&held_out, &args.teacher, &path, "after")?;
     write_json(&out.join("calibration.json"), &after)?;
     calibration::plot_reliability(&out.join("reliability.png"), &after)?;

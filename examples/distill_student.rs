@@ -9,7 +9,10 @@
 //! exact resume), `student.safetensors` + `student_norm.json` and `summary.json` into `--out`
 //! (default `runs/distill_<variant>`), then measures the calibration of the height reconstruction
 //! on held-out episodes per noise preset (`wary::eval::calibration`; `calibration.json`,
-//! `reliability.png`; `--no-calibration` skips it). `--calibration-only` measures only the calibration
+//! `reliability.png`; `--no-calibration` skips it). Before that it fits a post-hoc variance scale on
+//! nominal episodes of another seed so that the 90 % interval holds 90 % of the true heights, and
+//! stores it in `student.safetensors` (`variance_fit.json`; `--no-variance-fit` keeps the variance
+//! as trained; the same as `calibrate_student`). `--calibration-only` measures only the calibration
 //! of the finished run in `--out` (its `student.safetensors`), without loading its checkpoints.
 
 use std::path::PathBuf;
@@ -50,6 +53,33 @@ struct Args {
     /// config's noise); no training.
     #[arg(long, conflicts_with_all = ["resume", "no_calibration"])]
     calibration_only: bool,
+    /// Keep the variance as trained: do not fit the post-hoc variance scale on held-out nominal
+    /// episodes (by default it is fitted after training and stored in `student.safetensors`).
+    #[arg(long)]
+    no_variance_fit: bool,
+}
+
+/// Fit the post-hoc variance scale (`wary::eval::calibration::recalibrate`) on nominal episodes of
+/// the fit seed and store it in `student` (in place); `variance_fit.json` in `out`.
+fn fit_variance(
+    args: &Args,
+    cfg: &DistillStage,
+    out: &std::path::Path,
+    student: &std::path::Path,
+) -> anyhow::Result<String> {
+    let c = CalibrationConfig {
+        driver: args.calibration_driver,
+        persistence_cell: cfg.task.noise.persistence_cell,
+        seed: calibration::fit_seed(cfg.seed),
+        rows: vec![(NoisePreset::Nominal, 1.0)],
+        ..CalibrationConfig::default()
+    };
+    let (fit, scale) = calibration::recalibrate(&c, &cfg.teacher, student, student, 0.9)?;
+    write_json(&out.join("variance_fit.json"), &fit)?;
+    Ok(format!(
+        "variance scale {scale} (fit episodes: 90 % coverage {:.3} → {:.3})",
+        fit.coverage_before, fit.coverage_after
+    ))
 }
 
 /// The held-out calibration of `student` (wary::eval::calibration): `calibration.json` and
@@ -117,11 +147,13 @@ fn main() -> anyhow::Result<()> {
     }
     let s = distill(&cfg, args.variant, &out, args.resume)?;
     write_json(&out.join("summary.json"), &s)?;
-    let cal = if args.no_calibration {
-        String::new()
-    } else {
-        format!("; {}", calibrate(&args, &cfg, &out, &s.student)?)
-    };
+    let mut cal = String::new();
+    if !args.no_variance_fit {
+        cal += &format!("; {}", fit_variance(&args, &cfg, &out, &s.student)?);
+    }
+    if !args.no_calibration {
+        cal += &format!("; {}", calibrate(&args, &cfg, &out, &s.student)?);
+    }
     println!(
         "{} student: {} iterations, {:.2e} samples in {:.0} s (env {:.0} s, inference {:.0} s, update {:.0} s); action MSE {:.4}, height RMSE {:.3} m, NLL {:.3}; {}{}",
         args.variant.name(),

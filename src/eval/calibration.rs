@@ -375,6 +375,36 @@ pub fn fit_variance_scale(
     })
 }
 
+/// Fit a variance scale for the student at `input` ([`fit_variance_scale`] on the episodes of
+/// `cfg`) and write it, with the scale applied through `wary_policy::Student::set_variance_scale`
+/// (its actions unchanged), to `output` (f32, atomically; `output` may be `input`). Returns the fit
+/// and the student's new [`wary_policy::StudentConfig::variance_scale`] (the fit's factor times the
+/// one the file had).
+///
+/// # Errors
+/// As [`fit_variance_scale`], or if `output` cannot be written.
+pub fn recalibrate(
+    cfg: &CalibrationConfig,
+    teacher_dir: &Path,
+    input: &Path,
+    output: &Path,
+    coverage: f64,
+) -> anyhow::Result<(VarianceFit, f32)> {
+    let mut student = wary_policy::Student::load(input)
+        .map_err(|e| anyhow::anyhow!("cannot load the student from {}: {e}", input.display()))?;
+    let fit = fit_variance_scale(cfg, teacher_dir, input, coverage)?;
+    let scale = student.config().variance_scale * fit.scale as f32;
+    student.set_variance_scale(scale)?;
+    student.save(output)?;
+    Ok((fit, scale))
+}
+
+/// The seed of the episodes a variance scale is fitted on for a run of seed `seed`: never the
+/// reported calibration's ([`CalibrationConfig::default`]'s 1 000 003).
+pub fn fit_seed(seed: u64) -> u64 {
+    2_000_003u64.wrapping_add(seed)
+}
+
 /// The teacher acts (mean actions on the env's critic group, the teacher's own normalised
 /// observation); the student runs its step on the same observation and its actions are dropped.
 struct TeacherDriven<'a> {

@@ -99,6 +99,14 @@ pub struct FinetuneConfig {
     /// the same in both and the fall's penalty reaches the actions before it only through GAE's
     /// `(γλ)^k`. Use it with [`BeliefEnv::with_critic_heights`].
     pub critic_noisy_heights: bool,
+    /// A training-time reparametrisation of the action net's variance inputs: the actor observation
+    /// carries `gain ×` the encoded variance and the first layer's weights on those inputs start
+    /// divided by `gain`, so the initial policy is the distilled one, but each Adam step (about
+    /// `learning_rate` per weight whatever the input's size) moves the output's dependence on the
+    /// variance `gain` times as far: a per-input learning rate. [`FinetunePolicy::write_action_net`]
+    /// folds it back (the weights times `gain`), so the student it writes reads the variance as
+    /// before. 1: none.
+    pub variance_input_gain: f32,
 }
 
 impl Default for FinetuneConfig {
@@ -110,6 +118,7 @@ impl Default for FinetuneConfig {
             log_std_max: 2.0,
             train_action_net: true,
             critic_noisy_heights: false,
+            variance_input_gain: 1.0,
         }
     }
 }
@@ -123,6 +132,13 @@ impl FinetuneConfig {
     /// Check every field; the error names the first bad one (`finetune.<field>`).
     pub fn validate(&self) -> Result<()> {
         check_widths("finetune.critic_hidden", &self.critic_hidden)?;
+        let g = self.variance_input_gain;
+        if !(g.is_finite() && g > 0.0) {
+            return Err(bad(
+                "finetune.variance_input_gain",
+                format!("{g} must be a finite number > 0"),
+            ));
+        }
         check_log_std(
             "finetune",
             self.init_noise_std,
@@ -171,6 +187,8 @@ impl FinetunePolicy {
             }
         }
         let mut cd = vec![cfg.critic_input()];
+        let first = actor.layers[0].weight;
+        scale_variance_columns(&mut store, first, sc, 1.0 / cfg.variance_input_gain);
         cd.extend_from_slice(&cfg.critic_hidden);
         cd.push(1);
         let critic = Mlp::new(&mut store, "critic", &cd, Activation::Elu, i, i, rng);
@@ -221,7 +239,29 @@ impl FinetunePolicy {
                 .data_mut()
                 .copy_from_slice(src.data());
         }
+        let sc = student.config().clone();
+        let first = student.action_net().layers[0].weight;
+        scale_variance_columns(
+            student.params_mut(),
+            first,
+            &sc,
+            self.cfg.variance_input_gain,
+        );
         Ok(())
+    }
+}
+
+/// Multiply the columns of the action net's first-layer weight `w` (`[out, in]`) that read the
+/// variance (the last 208 inputs of an uncertainty-aware student) by `f`.
+fn scale_variance_columns(store: &mut ParamStore, w: ParamId, sc: &crate::StudentConfig, f: f32) {
+    if !sc.variance_input || f == 1.0 {
+        return;
+    }
+    let inp = sc.action_input();
+    for row in store.get_mut(w).data_mut().chunks_mut(inp) {
+        for x in &mut row[inp - HEIGHTS_DIM..] {
+            *x *= f;
+        }
     }
 }
 
@@ -272,6 +312,7 @@ pub struct BeliefObserver {
     infer: StudentInference,
     mode: InferenceMode,
     rng: ChaCha8Rng,
+    gain: f32,
 }
 
 impl BeliefObserver {
@@ -284,7 +325,14 @@ impl BeliefObserver {
             student,
             mode,
             rng,
+            gain: 1.0,
         }
+    }
+
+    /// Multiply the encoded variance of the actor rows by `gain`
+    /// ([`FinetuneConfig::variance_input_gain`]; 1 by default).
+    pub fn set_variance_gain(&mut self, gain: f32) {
+        self.gain = gain;
     }
 
     /// Run the observer's matrix products on `threads` threads ([`StudentInference::set_threads`]).
@@ -348,6 +396,9 @@ impl BeliefObserver {
                 let var = &mut row[PROPRIO_DIM + bd..];
                 var.copy_from_slice(&o.total_variance[e * HEIGHTS_DIM..(e + 1) * HEIGHTS_DIM]);
                 enc.encode_slice(var);
+                if self.gain != 1.0 {
+                    var.iter_mut().for_each(|x| *x *= self.gain);
+                }
             }
         }
         Ok(())
@@ -639,6 +690,12 @@ impl UnfrozenPolicy {
         rng: &mut (impl Rng + ?Sized),
     ) -> Result<Self> {
         cfg.validate()?;
+        if cfg.variance_input_gain != 1.0 {
+            return Err(bad(
+                "finetune.variance_input_gain",
+                "is a reparametrisation of the frozen stage's actor; the unfrozen policy has none",
+            ));
+        }
         // the student's parameters keep their ids: they come first, in the same order
         let mut store = student.params().clone();
         let mut cd = vec![TEACHER_OBS_DIM];

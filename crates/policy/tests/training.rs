@@ -722,7 +722,11 @@ fn the_missing_mask_lets_the_variance_flag_missing_points() {
 #[test]
 fn the_finetuning_actor_on_the_observer_acts_as_the_student_does() {
     let mut rng = ChaCha8Rng::seed_from_u64(6);
-    for enc in [VarianceEncoding::Log, VarianceEncoding::Raw] {
+    for (enc, gain) in [
+        (VarianceEncoding::Log, 1.0),
+        (VarianceEncoding::Raw, 1.0),
+        (VarianceEncoding::Log, 4.0),
+    ] {
         let cfg = StudentConfig {
             variance_encoding: enc,
             ..tiny()
@@ -732,8 +736,35 @@ fn the_finetuning_actor_on_the_observer_acts_as_the_student_does() {
         let mode = InferenceMode::Deterministic;
         let mut observer =
             BeliefObserver::new(student.clone(), n, mode, ChaCha8Rng::seed_from_u64(7));
-        let mut policy =
-            FinetunePolicy::new(&student, &FinetuneConfig::default(), &mut rng).unwrap();
+        observer.set_variance_gain(gain);
+        let fc = FinetuneConfig {
+            variance_input_gain: gain,
+            ..FinetuneConfig::default()
+        };
+        let mut policy = FinetunePolicy::new(&student, &fc, &mut rng).unwrap();
+        // with a variance gain the actor's input differs from the student's, its actions do not
+        {
+            let p = Tensor::randn([n, PROPRIO_DIM], &mut rng).into_vec();
+            let h = vec![0.1; n * HEIGHTS_DIM];
+            let dim = observer.obs_dim();
+            let mut obs = vec![0.0; n * dim];
+            let mut probe =
+                BeliefObserver::new(student.clone(), n, mode, ChaCha8Rng::seed_from_u64(8));
+            probe.set_variance_gain(gain);
+            probe.observe(&p, &h, &mut obs).unwrap();
+            let mut tape = wary_nn::Tape::new();
+            let mut g = tape.no_grad(policy.params());
+            let x = g.input_slice(&obs, [n, dim]);
+            let a = policy.actor(&mut g, x, None).mean;
+            let mut state = StudentState::new(&student, n);
+            let own = StudentInference::new()
+                .step(&student, &mut state, &p, &h, mode, &mut rng)
+                .unwrap()
+                .actions
+                .clone();
+            let d = max_abs_diff(g.value(a), &own);
+            assert!(d < 1e-4, "gain {gain}: the initial actor differs by {d}");
+        }
         // a tuned actor: move every actor weight so a stale copy would show
         for id in policy.params().ids_with_prefix("actor.") {
             for v in policy.params_mut().get_mut(id).data_mut() {
@@ -764,7 +795,10 @@ fn the_finetuning_actor_on_the_observer_acts_as_the_student_does() {
                 .zip(&own.actions)
                 .map(|(a, b)| (a - b).abs())
                 .fold(0.0f32, f32::max);
-            assert!(d < 1e-4, "{enc:?}, step {step}: actions differ by {d}");
+            assert!(
+                d < 1e-4,
+                "{enc:?}, gain {gain}, step {step}: actions differ by {d}"
+            );
         }
     }
 }
@@ -847,4 +881,12 @@ fn a_critic_with_noisy_heights_reads_the_privileged_row_then_the_raw_map() {
     let env = BeliefEnv::with_critic_heights(inner, observer(&student), true).unwrap();
     let narrow = FinetunePolicy::new(&student, &FinetuneConfig::default(), &mut rng).unwrap();
     assert!(Runner::new(env, narrow, rc, PpoConfig::default()).is_err());
+}
+
+fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
 }
