@@ -97,6 +97,10 @@ impl FinetuneStage {
     }
 }
 
+/// The record in a stage-3 run directory of the frozen student it started from (path and FNV-1a
+/// checksum): `--resume` refuses a changed file.
+pub const PARENT_RECORD: &str = "parent_student.json";
+
 /// The stage-3 runner.
 pub type FinetuneRunner = Runner<BeliefEnv<TaskEnv>, FinetunePolicy>;
 
@@ -131,8 +135,33 @@ pub fn finetune(
 ) -> anyhow::Result<FinetuneRunner> {
     std::fs::create_dir_all(dir)
         .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
-    let mut runner = build(cfg, &cfg.student_path(variant))?;
+    let parent = cfg.student_path(variant);
+    let mut runner = build(cfg, &parent)?;
+    let bytes = std::fs::read(&parent)
+        .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", parent.display()))?;
+    let checksum = format!("{:016x}", wary_policy::student::fnv64(&bytes));
+    let record = dir.join(PARENT_RECORD);
     if resume && !list_checkpoints(dir)?.is_empty() {
+        // The checkpoints hold the action net and critic only; the frozen student comes from the
+        // file. Resuming on another file would feed the trained actor another belief or variance.
+        match std::fs::read_to_string(&record) {
+            Ok(text) => {
+                let want: serde_json::Value = serde_json::from_str(&text)
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", record.display()))?;
+                let want = want["fnv64"].as_str().unwrap_or_default().to_string();
+                anyhow::ensure!(
+                    want == checksum,
+                    "{} started from a frozen student with FNV-1a {want}; {} now has {checksum}:                      resuming would feed the run's action net another belief encoder or variance                      (restore that file, or start a new run in another --out)",
+                    dir.display(),
+                    parent.display()
+                );
+            }
+            Err(_) => eprintln!(
+                "warning: {} has no {PARENT_RECORD} (a run from before it existed): cannot check                  that {} is the student it started from",
+                dir.display(),
+                parent.display()
+            ),
+        }
         let r = runner.resume(dir)?;
         eprintln!(
             "resumed from {} (iteration {})",
@@ -145,6 +174,10 @@ pub fn finetune(
             "{} already holds checkpoints: pass --resume to continue that run, or choose another --out",
             dir.display()
         );
+        crate::cli::write_json(
+            &record,
+            &serde_json::json!({ "student": parent.display().to_string(), "fnv64": checksum }),
+        )?;
     }
     runner.log_to(dir)?;
     std::fs::write(dir.join("finetune.toml"), toml::to_string(cfg)?)?;

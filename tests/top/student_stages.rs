@@ -100,6 +100,23 @@ fn distil_and_finetune_tiny_students() {
         }
     }
     assert!(action_changed, "PPO did not change the action net");
+    // A resume on a changed frozen student is refused (the run's actor was trained on the old
+    // one's belief and variance); on the file it started from it goes on.
+    let parent = f.student_path(Variant::Uncertainty);
+    let original = std::fs::read(&parent).unwrap();
+    let mut changed = before.clone();
+    changed.set_variance_scale(0.5).unwrap();
+    changed.save(&parent).unwrap();
+    let mut more = f.clone();
+    more.iterations = 3;
+    let err = match finetune(&more, Variant::Uncertainty, &dir, true) {
+        Ok(_) => panic!("resumed on a changed frozen student"),
+        Err(e) => format!("{e:#}"),
+    };
+    assert!(err.contains("FNV-1a") && err.contains("--out"), "{err}");
+    std::fs::write(&parent, &original).unwrap();
+    let runner = finetune(&more, Variant::Uncertainty, &dir, true).unwrap();
+    assert_eq!(runner.iteration(), 3);
     // A student reading the scan's missing mask goes through both stages the same way.
     let mut dm = d.clone();
     dm.student.missing_input = true;

@@ -986,8 +986,9 @@ impl Student {
     }
 }
 
-/// FNV-1a, 64 bit: the integrity check of an overlay's parent (not a cryptographic hash).
-fn fnv64(bytes: &[u8]) -> u64 {
+/// FNV-1a, 64 bit: the integrity check of an overlay's parent and of a stage-3 run's frozen student
+/// (not a cryptographic hash).
+pub fn fnv64(bytes: &[u8]) -> u64 {
     bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
         (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
     })
