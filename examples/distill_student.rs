@@ -59,6 +59,15 @@ struct Args {
     no_variance_fit: bool,
 }
 
+/// The held-out calibration protocol with this run's driver and the noise the student trained on.
+fn calibration_config(args: &Args, cfg: &DistillStage) -> CalibrationConfig {
+    CalibrationConfig {
+        driver: args.calibration_driver,
+        persistence_cell: cfg.task.noise.persistence_cell,
+        ..CalibrationConfig::default()
+    }
+}
+
 /// Fit the post-hoc variance scale (`wary::eval::calibration::recalibrate`) on nominal episodes of
 /// the fit seed and store it in `student` (in place); `variance_fit.json` in `out`.
 fn fit_variance(
@@ -68,11 +77,9 @@ fn fit_variance(
     student: &std::path::Path,
 ) -> anyhow::Result<String> {
     let c = CalibrationConfig {
-        driver: args.calibration_driver,
-        persistence_cell: cfg.task.noise.persistence_cell,
         seed: calibration::fit_seed(cfg.seed),
         rows: vec![(NoisePreset::Nominal, 1.0)],
-        ..CalibrationConfig::default()
+        ..calibration_config(args, cfg)
     };
     let (fit, scale) = calibration::recalibrate(&c, &cfg.teacher, student, student, 0.9)?;
     write_json(&out.join("variance_fit.json"), &fit)?;
@@ -90,12 +97,7 @@ fn calibrate(
     out: &std::path::Path,
     student: &std::path::Path,
 ) -> anyhow::Result<String> {
-    let c = CalibrationConfig {
-        driver: args.calibration_driver,
-        // The noise the student trained on.
-        persistence_cell: cfg.task.noise.persistence_cell,
-        ..CalibrationConfig::default()
-    };
+    let c = calibration_config(args, cfg);
     let bar = indicatif::ProgressBar::new(c.rows.len() as u64);
     let report = calibration::evaluate(&c, &cfg.teacher, student, &mut |p, i| {
         bar.inc(1);
