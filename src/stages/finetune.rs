@@ -118,7 +118,10 @@ pub fn build(cfg: &FinetuneStage, student: &Path) -> anyhow::Result<FinetuneRunn
     let mut observer = BeliefObserver::new(student, n, mode, stream(seed, 0xbe11));
     // The rollout's M = K·D passes run between env steps: the same threads as the update.
     observer.set_threads(cfg.ppo.num_threads);
-    observer.set_variance_gain(cfg.finetune.variance_input_gain);
+    observer.set_variance_gain(
+        cfg.finetune.variance_input_gain,
+        cfg.finetune.variance_input_center,
+    );
     let env = BeliefEnv::with_critic_heights(env, observer, cfg.finetune.critic_noisy_heights)?;
     let mut runner = Runner::new(env, policy, cfg.runner.clone(), cfg.ppo.clone())?;
     runner.set_config_dump(toml::to_string(cfg)?);

@@ -107,6 +107,12 @@ pub struct FinetuneConfig {
     /// folds it back (the weights times `gain`), so the student it writes reads the variance as
     /// before. 1: none.
     pub variance_input_gain: f32,
+    /// The encoded variance the gain pivots about: the actor reads `gain · (x − center) + center`
+    /// for an encoded variance `x`, and the first layer's bias absorbs the shift, so only the
+    /// deviations from `center` are amplified (with `center` = 0 and the log encoding, the
+    /// ordinary level of a clean map, about −0.6, is amplified too and acts as an amplified bias).
+    /// Set it to the clean map's level. Folded back with the gain.
+    pub variance_input_center: f32,
 }
 
 impl Default for FinetuneConfig {
@@ -119,6 +125,7 @@ impl Default for FinetuneConfig {
             train_action_net: true,
             critic_noisy_heights: false,
             variance_input_gain: 1.0,
+            variance_input_center: 0.0,
         }
     }
 }
@@ -133,6 +140,12 @@ impl FinetuneConfig {
     pub fn validate(&self) -> Result<()> {
         check_widths("finetune.critic_hidden", &self.critic_hidden)?;
         let g = self.variance_input_gain;
+        if !self.variance_input_center.is_finite() {
+            return Err(bad(
+                "finetune.variance_input_center",
+                "must be a finite number",
+            ));
+        }
         if !(g.is_finite() && g > 0.0) {
             return Err(bad(
                 "finetune.variance_input_gain",
@@ -187,8 +200,7 @@ impl FinetunePolicy {
             }
         }
         let mut cd = vec![cfg.critic_input()];
-        let first = actor.layers[0].weight;
-        scale_variance_columns(&mut store, first, sc, 1.0 / cfg.variance_input_gain);
+        reparametrize(&mut store, &actor.layers[0], sc, cfg, true);
         cd.extend_from_slice(&cfg.critic_hidden);
         cd.push(1);
         let critic = Mlp::new(&mut store, "critic", &cd, Activation::Elu, i, i, rng);
@@ -240,27 +252,46 @@ impl FinetunePolicy {
                 .copy_from_slice(src.data());
         }
         let sc = student.config().clone();
-        let first = student.action_net().layers[0].weight;
-        scale_variance_columns(
-            student.params_mut(),
-            first,
-            &sc,
-            self.cfg.variance_input_gain,
-        );
+        let first = student.action_net().layers[0].clone();
+        reparametrize(student.params_mut(), &first, &sc, &self.cfg, false);
         Ok(())
     }
 }
 
-/// Multiply the columns of the action net's first-layer weight `w` (`[out, in]`) that read the
-/// variance (the last 208 inputs of an uncertainty-aware student) by `f`.
-fn scale_variance_columns(store: &mut ParamStore, w: ParamId, sc: &crate::StudentConfig, f: f32) {
-    if !sc.variance_input || f == 1.0 {
+/// The training-time reparametrisation of [`FinetuneConfig::variance_input_gain`] on the action
+/// net's first layer `first` (weight `[out, in]`, the variance in the last 208 inputs): the actor
+/// reads `x' = g x + (1 − g) c`, so `into_training` sets `W' = W / g` on those columns and
+/// `b' = b − (1 − g) c Σ W'`, and the way back restores `W = g W'`, `b = b' + (1 − g) c Σ W'`.
+fn reparametrize(
+    store: &mut ParamStore,
+    first: &wary_nn::layers::Linear,
+    sc: &crate::StudentConfig,
+    cfg: &FinetuneConfig,
+    into_training: bool,
+) {
+    let (g, c) = (cfg.variance_input_gain, cfg.variance_input_center);
+    if !sc.variance_input || g == 1.0 {
         return;
     }
-    let inp = sc.action_input();
-    for row in store.get_mut(w).data_mut().chunks_mut(inp) {
-        for x in &mut row[inp - HEIGHTS_DIM..] {
-            *x *= f;
+    let inp = first.inp;
+    let cols = inp - HEIGHTS_DIM..inp;
+    let w = store.get_mut(first.weight).data_mut();
+    let mut sums = Vec::with_capacity(first.out);
+    for row in w.chunks_mut(inp) {
+        let v = &mut row[cols.clone()];
+        if into_training {
+            v.iter_mut().for_each(|x| *x /= g);
+        }
+        sums.push(v.iter().map(|&x| x as f64).sum::<f64>());
+        if !into_training {
+            v.iter_mut().for_each(|x| *x *= g);
+        }
+    }
+    if let Some(b) = first.bias {
+        let shift = ((1.0 - g) * c) as f64;
+        for (bo, sum) in store.get_mut(b).data_mut().iter_mut().zip(sums) {
+            let d = (shift * sum) as f32;
+            *bo = if into_training { *bo - d } else { *bo + d };
         }
     }
 }
@@ -313,6 +344,7 @@ pub struct BeliefObserver {
     mode: InferenceMode,
     rng: ChaCha8Rng,
     gain: f32,
+    center: f32,
 }
 
 impl BeliefObserver {
@@ -326,13 +358,15 @@ impl BeliefObserver {
             mode,
             rng,
             gain: 1.0,
+            center: 0.0,
         }
     }
 
-    /// Multiply the encoded variance of the actor rows by `gain`
-    /// ([`FinetuneConfig::variance_input_gain`]; 1 by default).
-    pub fn set_variance_gain(&mut self, gain: f32) {
+    /// Give the actor rows `gain · (x − center) + center` for each encoded variance `x`
+    /// ([`FinetuneConfig::variance_input_gain`] and `variance_input_center`; 1 and 0 by default).
+    pub fn set_variance_gain(&mut self, gain: f32, center: f32) {
         self.gain = gain;
+        self.center = center;
     }
 
     /// Run the observer's matrix products on `threads` threads ([`StudentInference::set_threads`]).
@@ -397,7 +431,8 @@ impl BeliefObserver {
                 var.copy_from_slice(&o.total_variance[e * HEIGHTS_DIM..(e + 1) * HEIGHTS_DIM]);
                 enc.encode_slice(var);
                 if self.gain != 1.0 {
-                    var.iter_mut().for_each(|x| *x *= self.gain);
+                    let shift = (1.0 - self.gain) * self.center;
+                    var.iter_mut().for_each(|x| *x = self.gain * *x + shift);
                 }
             }
         }

@@ -727,6 +727,7 @@ fn the_finetuning_actor_on_the_observer_acts_as_the_student_does() {
         (VarianceEncoding::Raw, 1.0),
         (VarianceEncoding::Log, 4.0),
     ] {
+        let center = if gain == 1.0 { 0.0 } else { -0.6 };
         let cfg = StudentConfig {
             variance_encoding: enc,
             ..tiny()
@@ -736,9 +737,10 @@ fn the_finetuning_actor_on_the_observer_acts_as_the_student_does() {
         let mode = InferenceMode::Deterministic;
         let mut observer =
             BeliefObserver::new(student.clone(), n, mode, ChaCha8Rng::seed_from_u64(7));
-        observer.set_variance_gain(gain);
+        observer.set_variance_gain(gain, center);
         let fc = FinetuneConfig {
             variance_input_gain: gain,
+            variance_input_center: center,
             ..FinetuneConfig::default()
         };
         let mut policy = FinetunePolicy::new(&student, &fc, &mut rng).unwrap();
@@ -750,7 +752,7 @@ fn the_finetuning_actor_on_the_observer_acts_as_the_student_does() {
             let mut obs = vec![0.0; n * dim];
             let mut probe =
                 BeliefObserver::new(student.clone(), n, mode, ChaCha8Rng::seed_from_u64(8));
-            probe.set_variance_gain(gain);
+            probe.set_variance_gain(gain, center);
             probe.observe(&p, &h, &mut obs).unwrap();
             let mut tape = wary_nn::Tape::new();
             let mut g = tape.no_grad(policy.params());

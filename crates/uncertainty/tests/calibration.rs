@@ -118,7 +118,7 @@ fn a_fitted_variance_scale_undoes_a_wrong_width_and_reaches_the_coverage_on_fres
     }
     // Exact on a small set: the 9th of ten squared z-values over 1.645².
     let z: Vec<f32> = (1..=10).map(|k| k as f32).collect();
-    let c = fit_variance_scale(&vec![0.0; 10], &vec![1.0; 10], &z, 0.9);
+    let c = fit_variance_scale(&[0.0; 10], &[1.0; 10], &z, 0.9);
     let z90 = normal_quantile(0.95);
     assert!((c - 81.0 / (z90 * z90)).abs() < 1e-9, "{c}");
 }
