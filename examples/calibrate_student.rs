@@ -25,7 +25,6 @@ use std::path::PathBuf;
 use clap::Parser;
 use wary::cli::{RunArgs, write_json};
 use wary::eval::calibration::{self, CalibrationConfig, CalibrationReport};
-use wary_policy::Student;
 use wary_sim::noise::NoisePreset;
 
 #[derive(Parser)]
@@ -83,12 +82,6 @@ fn main() -> anyhow::Result<()> {
         args.run.seed,
         held_out.seed
     );
-    Student::load(&args.student).map_err(|e| {
-        anyhow::anyhow!(
-            "cannot load the student from {}: {e} (produce one with `cargo run --release --example distill_student`)",
-            args.student.display()
-        )
-    })?;
     let path = out.join("student.safetensors");
     let (fit, scale) =
         calibration::recalibrate(&fit_cfg, &args.teacher, &args.student, &path, args.coverage)?;

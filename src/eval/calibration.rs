@@ -343,11 +343,15 @@ pub fn fit_variance_scale(
     student: &Path,
     coverage: f64,
 ) -> anyhow::Result<VarianceFit> {
+    fit_on(&Setup::load(cfg, teacher_dir, student)?, cfg, coverage)
+}
+
+/// [`fit_variance_scale`] on a loaded setup.
+fn fit_on(setup: &Setup, cfg: &CalibrationConfig, coverage: f64) -> anyhow::Result<VarianceFit> {
     anyhow::ensure!(
         coverage > 0.0 && coverage < 1.0,
         "variance scale: coverage {coverage} not in (0, 1)"
     );
-    let setup = Setup::load(cfg, teacher_dir, student)?;
     let (mut mean, mut var, mut truth) = (Vec::new(), Vec::new(), Vec::new());
     for &(preset, intensity) in &cfg.rows {
         let s = setup.collect(cfg, preset, intensity)?;
@@ -356,8 +360,8 @@ pub fn fit_variance_scale(
         truth.extend(s.truth);
     }
     let scale = wary_uncertainty::calibration::fit_variance_scale(&mean, &var, &truth, coverage);
+    let z = wary_uncertainty::calibration::normal_quantile(0.5 + coverage / 2.0);
     let inside = |c: f64| {
-        let z = wary_uncertainty::calibration::normal_quantile(0.5 + coverage / 2.0);
         mean.iter()
             .zip(&var)
             .zip(&truth)
@@ -390,9 +394,9 @@ pub fn recalibrate(
     output: &Path,
     coverage: f64,
 ) -> anyhow::Result<(VarianceFit, f32)> {
-    let mut student = wary_policy::Student::load(input)
-        .map_err(|e| anyhow::anyhow!("cannot load the student from {}: {e}", input.display()))?;
-    let fit = fit_variance_scale(cfg, teacher_dir, input, coverage)?;
+    let setup = Setup::load(cfg, teacher_dir, input)?;
+    let fit = fit_on(&setup, cfg, coverage)?;
+    let mut student = setup.student;
     let scale = student.config().variance_scale * fit.scale as f32;
     student.set_variance_scale(scale)?;
     student.save(output)?;

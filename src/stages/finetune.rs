@@ -154,13 +154,16 @@ pub fn finetune(
                 let want = want["fnv64"].as_str().unwrap_or_default().to_string();
                 anyhow::ensure!(
                     want == checksum,
-                    "{} started from a frozen student with FNV-1a {want}; {} now has {checksum}:                      resuming would feed the run's action net another belief encoder or variance                      (restore that file, or start a new run in another --out)",
+                    "{} started from a frozen student with FNV-1a {want}; {} now has {checksum}: \
+                     resuming would feed the run's action net another belief encoder or variance \
+                     (restore that file, or start a new run in another --out)",
                     dir.display(),
                     parent.display()
                 );
             }
             Err(_) => eprintln!(
-                "warning: {} has no {PARENT_RECORD} (a run from before it existed): cannot check                  that {} is the student it started from",
+                "warning: {} has no {PARENT_RECORD} (a run from before it existed): cannot check \
+                 that {} is the student it started from",
                 dir.display(),
                 parent.display()
             ),
