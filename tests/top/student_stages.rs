@@ -166,12 +166,15 @@ fn the_shipped_student_configs_load() {
     assert_eq!(dn.cover.probability, 1.0);
     assert_eq!((fn_.cover.probability, fn_.cover.safe), (0.5, 0.1));
     assert!(fn_.cover.hide == 1.0 && fn_.cover.at_edge);
-    // covers up to 6 m away, 20 s to reach them, and a fall costs 10 (session 17's run S); spawns
-    // stay where the curriculum puts them, and only the pit ends an episode (run V stood still)
+    // a hazard found up to 6 m away, the spawn moved so that the cover begins 0.5-2 m ahead, 20 s
+    // episodes (reached even at 0.1 m/s), and a fall costs 10 (session 22's run AM); only the pit
+    // ends an episode (session 17's run V and session 22's AP stood or shuffled)
     assert_eq!(fn_.cover.radius, 6.0);
     assert_eq!(f.task.termination.episode_seconds, 20.0);
     assert_eq!(f.task.rewards.termination, -10.0);
-    assert_eq!(f.task.commands.cover_approach, [0.0, 0.0]);
+    assert_eq!(f.task.commands.cover_approach, [0.5, 2.0]);
+    let [_, far] = f.task.commands.cover_approach;
+    assert!(far / f.task.termination.episode_seconds <= 0.1, "a slow walk reaches the cover");
     assert!(!f.task.termination.hidden_cover);
     // every stage-3 episode is a walk to a goal, through the cover if there is one, and along a
     // clear path if there is none
