@@ -144,7 +144,7 @@ fn distil_and_finetune_tiny_students() {
 }
 
 /// The shipped stage-2 and stage-3 configs load and validate, and stage 3's hazard cover is the one
-/// its comments describe: in half of the episodes, hiding what lies under it, on the robot's way.
+/// its comments describe: in seven of ten episodes, hiding what lies under it, on the robot's way.
 #[test]
 fn the_shipped_student_configs_load() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -164,10 +164,10 @@ fn the_shipped_student_configs_load() {
         (fn_.intensity_min, fn_.intensity_max)
     );
     assert_eq!(dn.cover.probability, 1.0);
-    assert_eq!((fn_.cover.probability, fn_.cover.safe), (0.5, 0.1));
+    assert_eq!((fn_.cover.probability, fn_.cover.safe), (0.7, 0.1));
     assert!(fn_.cover.hide == 1.0 && fn_.cover.at_edge);
     // a hazard found up to 6 m away, the spawn moved so that the cover begins 0.5-2 m ahead, 20 s
-    // episodes (reached even at 0.1 m/s), and a fall costs 10 (session 22's run AM); only the pit
+    // episodes (reached even at 0.1 m/s), and a fall costs 10 (session 22's run AO); only the pit
     // ends an episode (session 17's run V and session 22's AP stood or shuffled)
     assert_eq!(fn_.cover.radius, 6.0);
     assert_eq!(f.task.termination.episode_seconds, 20.0);
