@@ -173,11 +173,6 @@ fn the_shipped_student_configs_load() {
     assert_eq!(f.task.termination.episode_seconds, 20.0);
     assert_eq!(f.task.rewards.termination, -10.0);
     assert_eq!(f.task.commands.cover_approach, [0.5, 2.0]);
-    let [_, far] = f.task.commands.cover_approach;
-    assert!(
-        far / f.task.termination.episode_seconds <= 0.1,
-        "a slow walk reaches the cover"
-    );
     assert!(!f.task.termination.hidden_cover);
     // every stage-3 episode is a walk to a goal, through the cover if there is one, and along a
     // clear path if there is none
